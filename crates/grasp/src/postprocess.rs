@@ -355,7 +355,7 @@ mod tests {
 
     #[test]
     fn peaks_are_spaced_and_ordered() {
-        let n = 100;
+        let n = 120;
         let mut q = vec![0.0f32; n * n];
         q[50 * n + 50] = 0.9;
         q[50 * n + 60] = 0.8; // 10 px away from a better peak: suppressed
