@@ -1,1 +1,28 @@
-//! placeholder
+//! Grasp datasets for GT-PCL: formats, preprocessing, targets, sparse labels, splits
+//! (SPEC §2, §3, §7), and pictures of them.
+//!
+//! Data flow: [`formats::Dataset::open`] scans a folder of a known layout into
+//! [`sample::SampleRef`]s; loading gives a [`sample::Sample`] (RGB, depth in metres with
+//! NaN holes, rectangles in source pixels); [`transform::make_view`] frames, augments
+//! and inpaints it into a 224² [`transform::View`]; [`targets::make_targets`] draws the
+//! four target maps; [`pipeline::make_example`] chains all of it with the sparse label
+//! subset. No tensor engine here.
+#![deny(missing_docs)]
+
+pub mod error;
+pub mod formats;
+pub mod image;
+pub mod inpaint;
+pub mod io;
+pub mod pipeline;
+pub mod sample;
+pub mod sparse;
+pub mod split;
+pub mod targets;
+pub mod transform;
+pub mod viz;
+
+pub use error::{DataError, Result};
+pub use formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};
+pub use sample::{Format, Framing, JacquardDepth, Sample, SampleRef};
+pub use transform::Modality;

@@ -1,0 +1,251 @@
+//! Reading text and images, and writing files atomically.
+//!
+//! Every writer goes through [`write_atomic`]: the bytes go to a temporary file in the
+//! same directory, which is then renamed over the target, so a crash never leaves a
+//! partial file behind.
+
+use crate::error::{DataError, Result};
+use crate::image::{DepthImage, GrayImage, RgbImage};
+use std::io::{Cursor, Write};
+use std::path::Path;
+
+/// Largest image side accepted from outside data, to refuse absurd headers before
+/// allocating for them.
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
+/// Reads a whole file.
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| DataError::io(path, e))
+}
+
+/// Reads a text file, with a line-numbered error if it is not UTF-8.
+pub fn read_text(path: &Path) -> Result<String> {
+    let bytes = read_bytes(path)?;
+    text_from_bytes(path, bytes)
+}
+
+/// Checks bytes are UTF-8, naming the line of the first bad byte otherwise.
+pub fn text_from_bytes(path: &Path, bytes: Vec<u8>) -> Result<String> {
+    String::from_utf8(bytes).map_err(|e| {
+        let offset = e.utf8_error().valid_up_to();
+        let line = 1 + e.as_bytes()[..offset].iter().filter(|&&b| b == b'\n').count();
+        DataError::NotText { path: path.to_path_buf(), line, offset }
+    })
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same folder + rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().ok_or_else(|| DataError::invalid("path", format!("{} has no file name", path.display())))?;
+    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    let res = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    res.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        DataError::io(path, e)
+    })
+}
+
+fn image_err(path: &Path, e: impl std::fmt::Display) -> DataError {
+    DataError::Image { path: path.to_path_buf(), msg: e.to_string() }
+}
+
+fn decode_png(path: &Path) -> Result<image::DynamicImage> {
+    let bytes = read_bytes(path)?;
+    decode_png_bytes(path, &bytes)
+}
+
+/// Decodes PNG bytes (the path is only for messages).
+pub fn decode_png_bytes(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
+    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    reader.limits(limits);
+    reader.decode().map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
+}
+
+/// Loads an 8-bit RGB PNG (grey or RGBA are converted; 16-bit is rejected).
+pub fn load_rgb_png(path: &Path) -> Result<RgbImage> {
+    let img = decode_png(path)?;
+    rgb_from_dynamic(path, img)
+}
+
+/// Converts a decoded image to 8-bit RGB.
+pub fn rgb_from_dynamic(path: &Path, img: image::DynamicImage) -> Result<RgbImage> {
+    use image::DynamicImage as D;
+    let rgb = match img {
+        D::ImageRgb8(i) => i,
+        D::ImageRgba8(_) | D::ImageLuma8(_) | D::ImageLumaA8(_) => img.to_rgb8(),
+        other => {
+            return Err(image_err(path, format!("expected an 8-bit RGB image, found {:?}", other.color())))
+        }
+    };
+    let (w, h) = rgb.dimensions();
+    Ok(RgbImage::from_raw(w as usize, h as usize, rgb.into_raw()))
+}
+
+/// Loads an 8-bit grey PNG (a mask).
+pub fn load_gray_png(path: &Path) -> Result<GrayImage> {
+    let img = decode_png(path)?;
+    let g = img.to_luma8();
+    let (w, h) = g.dimensions();
+    Ok(GrayImage::from_raw(w as usize, h as usize, g.into_raw()))
+}
+
+/// Loads a 16-bit grey PNG of depth in millimetres (scaled by `scale` to metres; 0 is
+/// a hole, kept as NaN).
+pub fn load_depth_png_mm(path: &Path, scale: f32) -> Result<DepthImage> {
+    let bytes = read_bytes(path)?;
+    depth_png_from_bytes(path, &bytes, scale)
+}
+
+/// Decodes a 16-bit depth PNG from bytes (see [`load_depth_png_mm`]).
+pub fn depth_png_from_bytes(path: &Path, bytes: &[u8], scale: f32) -> Result<DepthImage> {
+    let img = decode_png_bytes(path, bytes)?;
+    let g = match img {
+        image::DynamicImage::ImageLuma16(g) => g,
+        other => {
+            return Err(image_err(path, format!("expected a 16-bit grey depth PNG, found {:?}", other.color())))
+        }
+    };
+    let (w, h) = g.dimensions();
+    let data = g.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 * scale }).collect();
+    Ok(DepthImage::from_raw(w as usize, h as usize, data))
+}
+
+/// Loads a single-channel floating-point TIFF of depth in metres (any compression the
+/// `tiff` crate reads, LZW included). Values ≤ 0 (Cornell's missing points, Jacquard
+/// stereo's −1) and non-finite values become NaN holes.
+pub fn load_depth_tiff(path: &Path) -> Result<DepthImage> {
+    let bytes = read_bytes(path)?;
+    depth_tiff_from_bytes(path, &bytes)
+}
+
+/// Decodes a depth TIFF from bytes (see [`load_depth_tiff`]).
+pub fn depth_tiff_from_bytes(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
+    use tiff::decoder::{Decoder, DecodingResult, Limits};
+    let mut dec = Decoder::new(Cursor::new(bytes))
+        .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?
+        .with_limits(Limits::default());
+    let (w, h) = dec.dimensions().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+    if w == 0 || h == 0 || w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(image_err(path, format!("TIFF of {w}×{h} pixels is outside 1..={MAX_IMAGE_SIDE}")));
+    }
+    let ct = dec.colortype().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+    let img = dec.read_image().map_err(|e| image_err(path, format!("cannot decode TIFF: {e}")))?;
+    let data: Vec<f32> = match img {
+        DecodingResult::F32(v) => v,
+        DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
+        _ => return Err(image_err(path, format!("expected a float32 depth TIFF in metres, found {ct:?}"))),
+    };
+    if data.len() != (w as usize) * (h as usize) {
+        return Err(image_err(path, format!("expected one channel of {w}×{h}, found {} values ({ct:?})", data.len())));
+    }
+    let data = data.into_iter().map(|v| if v.is_finite() && v > 0.0 { v } else { f32::NAN }).collect();
+    Ok(DepthImage::from_raw(w as usize, h as usize, data))
+}
+
+/// Encodes an RGB image as PNG bytes.
+pub fn encode_rgb_png(img: &RgbImage) -> Result<Vec<u8>> {
+    encode_png(&img.data, img.width, img.height, image::ExtendedColorType::Rgb8)
+}
+
+/// Encodes a grey image as PNG bytes.
+pub fn encode_gray_png(img: &GrayImage) -> Result<Vec<u8>> {
+    encode_png(&img.data, img.width, img.height, image::ExtendedColorType::L8)
+}
+
+fn encode_png(data: &[u8], w: usize, h: usize, ct: image::ExtendedColorType) -> Result<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    let enc = image::codecs::png::PngEncoder::new_with_quality(
+        &mut out,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    enc.write_image(data, w as u32, h as u32, ct)
+        .map_err(|e| DataError::invalid("png", e.to_string()))?;
+    Ok(out)
+}
+
+/// Writes an RGB PNG atomically.
+pub fn save_rgb_png(path: &Path, img: &RgbImage) -> Result<()> {
+    write_atomic(path, &encode_rgb_png(img)?)
+}
+
+/// Writes a grey PNG atomically.
+pub fn save_gray_png(path: &Path, img: &GrayImage) -> Result<()> {
+    write_atomic(path, &encode_gray_png(img)?)
+}
+
+/// Encodes depth as a float32 LZW TIFF (Jacquard's format); holes are written as
+/// `hole_value` (Jacquard perfect depth has none; stereo uses −1).
+pub fn encode_depth_tiff(img: &DepthImage, hole_value: f32) -> Result<Vec<u8>> {
+    use tiff::encoder::{colortype, compression::Lzw, TiffEncoder};
+    let data: Vec<f32> = img.data.iter().map(|&v| if v.is_nan() { hole_value } else { v }).collect();
+    let mut cur = Cursor::new(Vec::new());
+    let err = |e: tiff::TiffError| DataError::invalid("tiff", e.to_string());
+    let mut enc = TiffEncoder::new(&mut cur).map_err(err)?;
+    enc.write_image_with_compression::<colortype::Gray32Float, _>(img.width as u32, img.height as u32, Lzw, &data)
+        .map_err(err)?;
+    Ok(cur.into_inner())
+}
+
+/// Writes a depth TIFF atomically (see [`encode_depth_tiff`]).
+pub fn save_depth_tiff(path: &Path, img: &DepthImage, hole_value: f32) -> Result<()> {
+    write_atomic(path, &encode_depth_tiff(img, hole_value)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_utf8_names_line() {
+        let e = text_from_bytes(Path::new("a.txt"), b"1 2\n3 4\n\xff5 6\n".to_vec()).unwrap_err();
+        assert!(matches!(e, DataError::NotText { line: 3, offset: 8, .. }), "{e}");
+        assert_eq!(e.to_string(), "a.txt:3: not valid UTF-8 text (byte offset 8)");
+    }
+
+    #[test]
+    fn depth_tiff_round_trip_with_holes() {
+        let d = DepthImage::from_raw(3, 2, vec![0.5, f32::NAN, 1.0, 2.0, 0.25, 0.75]);
+        let bytes = encode_depth_tiff(&d, -1.0).unwrap();
+        let back = depth_tiff_from_bytes(Path::new("x.tiff"), &bytes).unwrap();
+        assert_eq!((back.width, back.height), (3, 2));
+        assert!(back.data[1].is_nan());
+        assert_eq!(back.data[5], 0.75);
+    }
+
+    #[test]
+    fn truncated_files_are_errors_not_panics() {
+        let d = DepthImage::from_raw(64, 64, vec![1.0; 64 * 64]);
+        let bytes = encode_depth_tiff(&d, -1.0).unwrap();
+        for cut in [0, 4, 8, 20, bytes.len() / 2, bytes.len() - 1] {
+            assert!(depth_tiff_from_bytes(Path::new("t.tiff"), &bytes[..cut]).is_err(), "cut {cut}");
+        }
+        let png = encode_rgb_png(&RgbImage::new(32, 32)).unwrap();
+        for cut in [0, 8, 30, png.len() / 2, png.len() - 5] {
+            let e = decode_png_bytes(Path::new("t.png"), &png[..cut]);
+            assert!(e.is_err(), "cut {cut}");
+            assert!(e.unwrap_err().to_string().starts_with("t.png: "));
+        }
+    }
+
+    #[test]
+    fn atomic_write_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.bin");
+        write_atomic(&p, b"abc").unwrap();
+        write_atomic(&p, b"defg").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"defg");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        let e = write_atomic(&dir.path().join("no/such/dir/f"), b"x").unwrap_err();
+        assert!(e.to_string().contains("no/such/dir/f"));
+    }
+}
