@@ -1,1 +1,20 @@
-fn main(){}
+//! `gtpcl`: grasp detection with GT-PCL. A thin binary: parse arguments, resolve them
+//! into settings, call one library function per subcommand, print the result.
+
+mod args;
+mod bench;
+mod cmd;
+mod progress;
+
+use clap::Parser;
+
+fn main() {
+    let cli = args::Cli::parse();
+    if let Err(e) = cmd::run(cli) {
+        eprintln!("error: {e}");
+        for cause in e.chain().skip(1) {
+            eprintln!("  caused by: {cause}");
+        }
+        std::process::exit(1);
+    }
+}

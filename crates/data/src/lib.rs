@@ -13,6 +13,7 @@ pub mod error;
 pub mod formats;
 pub mod image;
 pub mod inpaint;
+pub mod inspect;
 pub mod io;
 pub mod pipeline;
 pub mod sample;

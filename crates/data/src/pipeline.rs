@@ -30,7 +30,13 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        PipelineConfig { size: INPUT_SIZE, modality: Modality::Rgbd, augment: Some(AugmentConfig::default()), label_ratio: 1.0, seed: 0 }
+        PipelineConfig {
+            size: INPUT_SIZE,
+            modality: Modality::Rgbd,
+            augment: Some(AugmentConfig::default()),
+            label_ratio: 1.0,
+            seed: 0,
+        }
     }
 }
 
@@ -49,7 +55,13 @@ pub struct Example {
 
 /// Makes example `index` of `ds` for `epoch`; `training` applies augmentation and the
 /// sparse subset, otherwise every rectangle is used and the view is not augmented.
-pub fn make_example(ds: &Dataset, index: usize, cfg: &PipelineConfig, epoch: u64, training: bool) -> Result<Example> {
+pub fn make_example(
+    ds: &Dataset,
+    index: usize,
+    cfg: &PipelineConfig,
+    epoch: u64,
+    training: bool,
+) -> Result<Example> {
     validate_ratio(cfg.label_ratio)?;
     let opts = LoadOptions {
         rgb: cfg.modality.uses_rgb(),
@@ -61,7 +73,10 @@ pub fn make_example(ds: &Dataset, index: usize, cfg: &PipelineConfig, epoch: u64
     let aug = match (&cfg.augment, training) {
         (Some(a), true) => {
             let key = format!("{}#{epoch}", sample.id);
-            Augmentation::random(a, &mut ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key)))
+            Augmentation::random(
+                a,
+                &mut ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key)),
+            )
         }
         _ => Augmentation::NONE,
     };
@@ -76,5 +91,10 @@ pub fn make_example(ds: &Dataset, index: usize, cfg: &PipelineConfig, epoch: u64
     };
     let targets = make_targets(&kept, cfg.size);
     let input = view.input(cfg.modality)?;
-    Ok(Example { id: sample.id, input, targets, view })
+    Ok(Example {
+        id: sample.id,
+        input,
+        targets,
+        view,
+    })
 }

@@ -24,7 +24,10 @@ pub fn validate_ratio(r: f64) -> Result<()> {
     if r > 0.0 && r <= 1.0 {
         Ok(())
     } else {
-        Err(DataError::invalid("label_ratio", format!("{r} is not in (0, 1]")))
+        Err(DataError::invalid(
+            "label_ratio",
+            format!("{r} is not in (0, 1]"),
+        ))
     }
 }
 
@@ -60,7 +63,11 @@ mod tests {
         assert_eq!(keep_count(1, 0.3), 1);
         assert_eq!(keep_count(5, 0.3), 2); // round(1.5) = 2
         assert_eq!(keep_count(0, 0.3), 0);
-        assert!(validate_ratio(0.0).is_err() && validate_ratio(1.5).is_err() && validate_ratio(f64::NAN).is_err());
+        assert!(
+            validate_ratio(0.0).is_err()
+                && validate_ratio(1.5).is_err()
+                && validate_ratio(f64::NAN).is_err()
+        );
     }
 
     #[test]

@@ -33,7 +33,12 @@ impl Default for MetricConfig {
 }
 
 /// Whether one predicted grasp matches one ground-truth rectangle, and its IoU.
-pub fn grasp_match(pred: &GraspRect, pred_angle: f64, gt: &GraspRect, cfg: &MetricConfig) -> (bool, f64) {
+pub fn grasp_match(
+    pred: &GraspRect,
+    pred_angle: f64,
+    gt: &GraspRect,
+    cfg: &MetricConfig,
+) -> (bool, f64) {
     let dtheta = angle_difference(pred_angle, gt.angle());
     if dtheta >= cfg.angle_threshold_deg.to_radians() {
         return (false, 0.0);

@@ -57,12 +57,29 @@ impl GraspMaps {
         sin: Vec<f32>,
         opening: Vec<f32>,
     ) -> Result<Self, MapError> {
-        for (map, v) in [("quality", &quality), ("cos", &cos), ("sin", &sin), ("width", &opening)] {
+        for (map, v) in [
+            ("quality", &quality),
+            ("cos", &cos),
+            ("sin", &sin),
+            ("width", &opening),
+        ] {
             if v.len() != width * height {
-                return Err(MapError::WrongLength { map, len: v.len(), width, height });
+                return Err(MapError::WrongLength {
+                    map,
+                    len: v.len(),
+                    width,
+                    height,
+                });
             }
         }
-        Ok(GraspMaps { width, height, quality, cos, sin, opening })
+        Ok(GraspMaps {
+            width,
+            height,
+            quality,
+            cos,
+            sin,
+            opening,
+        })
     }
 }
 
@@ -131,8 +148,12 @@ pub fn decode_maps(maps: &GraspMaps, cfg: &PostprocessConfig) -> DecodedMaps {
     gaussian_blur(&mut quality, w, h, cfg.quality_sigma, &mut scratch);
     let angle = match cfg.angle_smoothing {
         AngleSmoothing::Angle => {
-            let mut a: Vec<f32> =
-                maps.cos.iter().zip(&maps.sin).map(|(&c, &s)| decode_angle(c, s)).collect();
+            let mut a: Vec<f32> = maps
+                .cos
+                .iter()
+                .zip(&maps.sin)
+                .map(|(&c, &s)| decode_angle(c, s))
+                .collect();
             gaussian_blur(&mut a, w, h, cfg.angle_sigma, &mut scratch);
             a
         }
@@ -140,12 +161,21 @@ pub fn decode_maps(maps: &GraspMaps, cfg: &PostprocessConfig) -> DecodedMaps {
             let (mut c, mut s) = (maps.cos.clone(), maps.sin.clone());
             gaussian_blur(&mut c, w, h, cfg.angle_sigma, &mut scratch);
             gaussian_blur(&mut s, w, h, cfg.angle_sigma, &mut scratch);
-            c.iter().zip(&s).map(|(&c, &s)| decode_angle(c, s)).collect()
+            c.iter()
+                .zip(&s)
+                .map(|(&c, &s)| decode_angle(c, s))
+                .collect()
         }
     };
     let mut opening: Vec<f32> = maps.opening.iter().map(|&v| decode_width(v)).collect();
     gaussian_blur(&mut opening, w, h, cfg.width_sigma, &mut scratch);
-    DecodedMaps { width: w, height: h, quality, angle, opening }
+    DecodedMaps {
+        width: w,
+        height: h,
+        quality,
+        angle,
+        opening,
+    }
 }
 
 /// The `max_grasps` best grasps of a set of maps, best first.
@@ -155,18 +185,35 @@ pub fn detect_grasps(maps: &GraspMaps, cfg: &PostprocessConfig, max_grasps: usiz
 }
 
 /// Peaks of already decoded maps, as grasps, best first.
-pub fn grasps_from_decoded(d: &DecodedMaps, cfg: &PostprocessConfig, max_grasps: usize) -> Vec<Grasp> {
-    peak_local_max(&d.quality, d.width, d.height, cfg.min_distance, cfg.threshold, max_grasps)
-        .into_iter()
-        .map(|(x, y)| {
-            let i = y * d.width + x;
-            let opening = d.opening[i] as f64;
-            Grasp {
-                quality: d.quality[i] as f64,
-                ..Grasp::new(x as f64, y as f64, d.angle[i] as f64, opening, opening * PREDICTED_JAW_RATIO)
-            }
-        })
-        .collect()
+pub fn grasps_from_decoded(
+    d: &DecodedMaps,
+    cfg: &PostprocessConfig,
+    max_grasps: usize,
+) -> Vec<Grasp> {
+    peak_local_max(
+        &d.quality,
+        d.width,
+        d.height,
+        cfg.min_distance,
+        cfg.threshold,
+        max_grasps,
+    )
+    .into_iter()
+    .map(|(x, y)| {
+        let i = y * d.width + x;
+        let opening = d.opening[i] as f64;
+        Grasp {
+            quality: d.quality[i] as f64,
+            ..Grasp::new(
+                x as f64,
+                y as f64,
+                d.angle[i] as f64,
+                opening,
+                opening * PREDICTED_JAW_RATIO,
+            )
+        }
+    })
+    .collect()
 }
 
 /// Local maxima `(col, row)` of `img`, best first: equal to the maximum of their
@@ -183,7 +230,10 @@ pub fn peak_local_max(
     if max_peaks == 0 || width <= 2 * d || height <= 2 * d {
         return Vec::new();
     }
-    let clean: Vec<f32> = img.iter().map(|&v| if v.is_nan() { f32::NEG_INFINITY } else { v }).collect();
+    let clean: Vec<f32> = img
+        .iter()
+        .map(|&v| if v.is_nan() { f32::NEG_INFINITY } else { v })
+        .collect();
     let maxed = max_filter(&clean, width, height, d);
     let mut cands: Vec<(f32, usize, usize)> = Vec::new();
     for y in d..height - d {
@@ -198,7 +248,9 @@ pub fn peak_local_max(
     cands.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.2, a.1).cmp(&(b.2, b.1))));
     let mut out: Vec<(usize, usize)> = Vec::new();
     for (_, x, y) in cands {
-        let far = out.iter().all(|&(px, py)| px.abs_diff(x).max(py.abs_diff(y)) >= d);
+        let far = out
+            .iter()
+            .all(|&(px, py)| px.abs_diff(x).max(py.abs_diff(y)) >= d);
         if far {
             out.push((x, y));
             if out.len() == max_peaks {
@@ -210,7 +262,8 @@ pub fn peak_local_max(
 }
 
 /// Maximum over a `(2r+1)²` window clipped to the image (equal to edge-replicating
-/// padding), in O(pixels) with a monotonic queue per row and column.
+/// padding): a monotonic queue along each row, then an element-wise maximum over the
+/// rows of the window, which runs over contiguous memory.
 pub fn max_filter(img: &[f32], width: usize, height: usize, r: usize) -> Vec<f32> {
     let mut tmp = vec![0.0f32; img.len()];
     let mut dq = VecDeque::new();
@@ -218,15 +271,12 @@ pub fn max_filter(img: &[f32], width: usize, height: usize, r: usize) -> Vec<f32
         let row = y * width..(y + 1) * width;
         max_1d(&img[row.clone()], &mut tmp[row], r, &mut dq);
     }
-    let mut out = vec![0.0f32; img.len()];
-    let (mut col, mut res) = (vec![0.0f32; height], vec![0.0f32; height]);
-    for x in 0..width {
-        for y in 0..height {
-            col[y] = tmp[y * width + x];
-        }
-        max_1d(&col, &mut res, r, &mut dq);
-        for y in 0..height {
-            out[y * width + x] = res[y];
+    let mut out = vec![f32::NEG_INFINITY; img.len()];
+    for y in 0..height {
+        let dst = &mut out[y * width..(y + 1) * width];
+        for yy in y.saturating_sub(r)..=(y + r).min(height - 1) {
+            let src = &tmp[yy * width..(yy + 1) * width];
+            dst.iter_mut().zip(src).for_each(|(d, &s)| *d = d.max(s));
         }
     }
     out
@@ -268,46 +318,44 @@ pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
 }
 
 /// In-place separable Gaussian blur with nearest-edge extension; `sigma ≤ 0` is a no-op.
-pub fn gaussian_blur(img: &mut [f32], width: usize, height: usize, sigma: f32, scratch: &mut Vec<f32>) {
+/// Both passes run tap by tap over contiguous rows, so the inner loops vectorise.
+pub fn gaussian_blur(
+    img: &mut [f32],
+    width: usize,
+    height: usize,
+    sigma: f32,
+    scratch: &mut Vec<f32>,
+) {
     if sigma <= 0.0 || width == 0 || height == 0 {
         return;
     }
     let k = gaussian_kernel(sigma);
     let r = k.len() / 2;
+    scratch.clear();
     scratch.resize(img.len(), 0.0);
     // Rows: img → scratch.
-    let mut line = vec![0.0f32; width.max(height) + 2 * r];
+    let mut line = vec![0.0f32; width + 2 * r];
     for y in 0..height {
         let src = &img[y * width..(y + 1) * width];
-        pad_nearest(src, r, &mut line);
-        convolve(&line[..width + 2 * r], &k, &mut scratch[y * width..(y + 1) * width]);
-    }
-    // Columns: scratch → img.
-    let mut col = vec![0.0f32; height];
-    let mut res = vec![0.0f32; height];
-    for x in 0..width {
-        for y in 0..height {
-            col[y] = scratch[y * width + x];
-        }
-        pad_nearest(&col, r, &mut line);
-        convolve(&line[..height + 2 * r], &k, &mut res);
-        for y in 0..height {
-            img[y * width + x] = res[y];
+        line[..r].fill(src[0]);
+        line[r..r + width].copy_from_slice(src);
+        line[r + width..].fill(src[width - 1]);
+        let dst = &mut scratch[y * width..(y + 1) * width];
+        for (t, &kt) in k.iter().enumerate() {
+            dst.iter_mut()
+                .zip(&line[t..t + width])
+                .for_each(|(d, &s)| *d += kt * s);
         }
     }
-}
-
-fn pad_nearest(src: &[f32], r: usize, line: &mut [f32]) {
-    let n = src.len();
-    line[..r].fill(src[0]);
-    line[r..r + n].copy_from_slice(src);
-    line[r + n..r + n + r].fill(src[n - 1]);
-}
-
-fn convolve(padded: &[f32], k: &[f32], out: &mut [f32]) {
-    for (i, o) in out.iter_mut().enumerate() {
-        let win = &padded[i..i + k.len()];
-        *o = win.iter().zip(k).map(|(a, b)| a * b).sum();
+    // Columns: scratch → img, one output row at a time.
+    for y in 0..height {
+        let dst = &mut img[y * width..(y + 1) * width];
+        dst.fill(0.0);
+        for (t, &kt) in k.iter().enumerate() {
+            let yy = (y + t).saturating_sub(r).min(height - 1);
+            let src = &scratch[yy * width..(yy + 1) * width];
+            dst.iter_mut().zip(src).for_each(|(d, &s)| *d += kt * s);
+        }
     }
 }
 
@@ -403,7 +451,21 @@ mod tests {
 
     #[test]
     fn wrong_map_length_is_an_error() {
-        let e = GraspMaps::new(4, 4, vec![0.0; 16], vec![0.0; 16], vec![0.0; 15], vec![0.0; 16]);
-        assert!(matches!(e, Err(MapError::WrongLength { map: "sin", len: 15, .. })));
+        let e = GraspMaps::new(
+            4,
+            4,
+            vec![0.0; 16],
+            vec![0.0; 16],
+            vec![0.0; 15],
+            vec![0.0; 16],
+        );
+        assert!(matches!(
+            e,
+            Err(MapError::WrongLength {
+                map: "sin",
+                len: 15,
+                ..
+            })
+        ));
     }
 }

@@ -15,7 +15,11 @@ pub fn convex_row_range(poly: &[Point], y: f64) -> Option<(f64, f64)> {
     let n = poly.len();
     for i in 0..n {
         let (a, b) = (poly[i], poly[(i + 1) % n]);
-        let (ymin, ymax) = if a[1] < b[1] { (a[1], b[1]) } else { (b[1], a[1]) };
+        let (ymin, ymax) = if a[1] < b[1] {
+            (a[1], b[1])
+        } else {
+            (b[1], a[1])
+        };
         if y < ymin || y > ymax {
             continue;
         }

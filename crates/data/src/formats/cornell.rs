@@ -21,7 +21,8 @@ pub const FRAME_SIZE: (usize, usize) = (640, 480);
 /// `pcdNNNNr.png` → `NNNN`.
 pub fn parse_rgb_name(name: &str) -> Option<u32> {
     let digits = name.strip_prefix("pcd")?.strip_suffix("r.png")?;
-    (digits.len() == 4 && digits.bytes().all(|b| b.is_ascii_digit())).then(|| digits.parse().ok())?
+    (digits.len() == 4 && digits.bytes().all(|b| b.is_ascii_digit()))
+        .then(|| digits.parse().ok())?
 }
 
 /// Finds every `pcdNNNNr.png` under `root` (two folders down) and its companions.
@@ -32,8 +33,12 @@ pub fn scan(root: &Path) -> Result<Vec<SampleRef>> {
     };
     let mut out = Vec::new();
     walk(root, 2, &mut |p| {
-        let Some(name) = p.file_name().and_then(|n| n.to_str()) else { return };
-        let Some(num) = parse_rgb_name(name) else { return };
+        let Some(name) = p.file_name().and_then(|n| n.to_str()) else {
+            return;
+        };
+        let Some(num) = parse_rgb_name(name) else {
+            return;
+        };
         let stem = format!("pcd{num:04}");
         let sib = |s: &str| Some(p.with_file_name(format!("{stem}{s}"))).filter(|q| q.is_file());
         out.push(SampleRef {
@@ -57,10 +62,12 @@ pub fn parse_z(path: &Path, text: &str) -> Result<HashMap<u32, String>> {
     for (i, line) in text.lines().enumerate() {
         let mut f = line.split_whitespace();
         let Some(img) = f.next() else { continue };
-        let obj = f.next().ok_or_else(|| DataError::parse(path, i + 1, "expected `image_id object_id`"))?;
-        let img: u32 = img
-            .parse()
-            .map_err(|_| DataError::parse(path, i + 1, format!("image id `{img}` is not an integer")))?;
+        let obj = f
+            .next()
+            .ok_or_else(|| DataError::parse(path, i + 1, "expected `image_id object_id`"))?;
+        let img: u32 = img.parse().map_err(|_| {
+            DataError::parse(path, i + 1, format!("image id `{img}` is not an integer"))
+        })?;
         map.insert(img, obj.to_string());
     }
     Ok(map)
@@ -77,7 +84,11 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, V
         }
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != 2 {
-            return Err(DataError::parse(path, i + 1, format!("expected `x y`, found {} fields", f.len())));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!("expected `x y`, found {} fields", f.len()),
+            ));
         }
         let x = parse_f64(path, i + 1, "x", f[0])?;
         let y = parse_f64(path, i + 1, "y", f[1])?;
@@ -88,7 +99,10 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, V
         return Err(DataError::parse(
             path,
             line,
-            format!("{} corner lines is not a multiple of 4: the rectangle starting here is incomplete", pts.len()),
+            format!(
+                "{} corner lines is not a multiple of 4: the rectangle starting here is incomplete",
+                pts.len()
+            ),
         ));
     }
     let mut rects = Vec::new();
@@ -99,7 +113,11 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, V
         if r.is_finite() {
             rects.push((c[0].0, r));
         } else {
-            dropped.push(Dropped { path: path.to_path_buf(), line: c[0].0, reason: "NaN coordinate".into() });
+            dropped.push(Dropped {
+                path: path.to_path_buf(),
+                line: c[0].0,
+                reason: "NaN coordinate".into(),
+            });
         }
     }
     Ok((rects, dropped))
@@ -126,7 +144,11 @@ pub fn depth_from_pcd(path: &Path, text: &str, width: usize, height: usize) -> R
                 Some("DATA") => {
                     let kind = f.next().unwrap_or("");
                     if kind != "ascii" {
-                        return Err(DataError::parse(path, i + 1, format!("only `DATA ascii` point clouds are read, found `{kind}`")));
+                        return Err(DataError::parse(
+                            path,
+                            i + 1,
+                            format!("only `DATA ascii` point clouds are read, found `{kind}`"),
+                        ));
                     }
                     for (k, name) in ["x", "y", "z", "index"].iter().enumerate() {
                         idx[k] = fields.iter().position(|f| f == name).ok_or_else(|| {
@@ -142,14 +164,22 @@ pub fn depth_from_pcd(path: &Path, text: &str, width: usize, height: usize) -> R
         }
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != fields.len() {
-            return Err(DataError::parse(path, i + 1, format!("expected {} fields, found {}", fields.len(), f.len())));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!("expected {} fields, found {}", fields.len(), f.len()),
+            ));
         }
         let x = parse_f64(path, i + 1, "x", f[idx[0]])?;
         let y = parse_f64(path, i + 1, "y", f[idx[1]])?;
         let z = parse_f64(path, i + 1, "z", f[idx[2]])?;
         let index = parse_f64(path, i + 1, "index", f[idx[3]])?;
         if !(index >= 0.0 && index.fract() == 0.0 && (index as usize) < width * height) {
-            return Err(DataError::parse(path, i + 1, format!("index {index} is outside the {width}×{height} frame")));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!("index {index} is outside the {width}×{height} frame"),
+            ));
         }
         let d = ((x * x + y * y + z * z).sqrt() / 1000.0) as f32;
         if d.is_finite() && d > 0.0 {
@@ -158,10 +188,18 @@ pub fn depth_from_pcd(path: &Path, text: &str, width: usize, height: usize) -> R
         points += 1;
     }
     if !in_data {
-        return Err(DataError::parse(path, text.lines().count().max(1), "no `DATA ascii` line: not a PCD file"));
+        return Err(DataError::parse(
+            path,
+            text.lines().count().max(1),
+            "no `DATA ascii` line: not a PCD file",
+        ));
     }
     if points == 0 {
-        return Err(DataError::parse(path, text.lines().count().max(1), "the point cloud has no points"));
+        return Err(DataError::parse(
+            path,
+            text.lines().count().max(1),
+            "the point cloud has no points",
+        ));
     }
     Ok(DepthImage::from_raw(width, height, data))
 }
@@ -185,7 +223,10 @@ mod tests {
     #[test]
     fn cpos_errors_name_the_line() {
         let e = parse_cpos(Path::new("c.txt"), "1 2\n3 4\n5 6\n7 8\n9 10\n").unwrap_err();
-        assert_eq!(e.to_string().split(':').take(2).collect::<Vec<_>>(), ["c.txt", "5"]);
+        assert_eq!(
+            e.to_string().split(':').take(2).collect::<Vec<_>>(),
+            ["c.txt", "5"]
+        );
         let e = parse_cpos(Path::new("c.txt"), "1 2\n3 x\n").unwrap_err();
         assert!(e.to_string().starts_with("c.txt:2: y: `x`"), "{e}");
         let e = parse_cpos(Path::new("c.txt"), "1 2 3\n").unwrap_err();

@@ -45,7 +45,10 @@ pub fn class_angle(cls: u32) -> f64 {
 }
 
 /// Parses an annotation file.
-pub fn parse_annotations(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
+pub fn parse_annotations(
+    path: &Path,
+    text: &str,
+) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -55,13 +58,26 @@ pub fn parse_annotations(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRe
         }
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != 5 {
-            return Err(DataError::parse(path, i + 1, format!("expected `cls xmin ymin xmax ymax`, found {} fields", f.len())));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!(
+                    "expected `cls xmin ymin xmax ymax`, found {} fields",
+                    f.len()
+                ),
+            ));
         }
         let cls: u32 = f[0]
             .parse()
             .ok()
             .filter(|c| (1..=19).contains(c))
-            .ok_or_else(|| DataError::parse(path, i + 1, format!("cls `{}` is not an angle class 1..=19", f[0])))?;
+            .ok_or_else(|| {
+                DataError::parse(
+                    path,
+                    i + 1,
+                    format!("cls `{}` is not an angle class 1..=19", f[0]),
+                )
+            })?;
         let mut b = [0.0; 4];
         for (k, name) in ["xmin", "ymin", "xmax", "ymax"].iter().enumerate() {
             b[k] = parse_f64(path, i + 1, name, f[k + 1])?;
@@ -74,7 +90,13 @@ pub fn parse_annotations(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRe
             });
             continue;
         }
-        let g = Grasp::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0, class_angle(cls), b[2] - b[0], b[3] - b[1]);
+        let g = Grasp::new(
+            (b[0] + b[2]) / 2.0,
+            (b[1] + b[3]) / 2.0,
+            class_angle(cls),
+            b[2] - b[0],
+            b[3] - b[1],
+        );
         rects.push((i + 1, g.to_rect()));
     }
     Ok((rects, dropped))

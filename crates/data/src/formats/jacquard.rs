@@ -15,8 +15,12 @@ use std::path::Path;
 pub fn scan(root: &Path, depth: JacquardDepth) -> Result<Vec<SampleRef>> {
     let mut out = Vec::new();
     walk(root, 3, &mut |p| {
-        let Some(name) = p.file_name().and_then(|n| n.to_str()) else { return };
-        let Some(prefix) = name.strip_suffix("_RGB.png") else { return };
+        let Some(name) = p.file_name().and_then(|n| n.to_str()) else {
+            return;
+        };
+        let Some(prefix) = name.strip_suffix("_RGB.png") else {
+            return;
+        };
         let sib = |s: &str| Some(p.with_file_name(format!("{prefix}{s}"))).filter(|q| q.is_file());
         let object = p
             .parent()
@@ -56,7 +60,10 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>,
             return Err(DataError::parse(
                 path,
                 i + 1,
-                format!("expected `x;y;theta;opening;jaws`, found {} fields", f.len()),
+                format!(
+                    "expected `x;y;theta;opening;jaws`, found {} fields",
+                    f.len()
+                ),
             ));
         }
         let mut v = [0.0; 5];
@@ -64,7 +71,11 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>,
             v[k] = parse_f64(path, i + 1, name, f[k])?;
         }
         if v.iter().any(|x| !x.is_finite()) {
-            dropped.push(Dropped { path: path.to_path_buf(), line: i + 1, reason: "non-finite value".into() });
+            dropped.push(Dropped {
+                path: path.to_path_buf(),
+                line: i + 1,
+                reason: "non-finite value".into(),
+            });
             continue;
         }
         if v[3] <= 0.0 || v[4] <= 0.0 {
@@ -84,7 +95,14 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>,
 /// Formats one grasp as a Jacquard line `x;y;theta_deg;opening;jaws` (the flipped sign
 /// undone), the format of the Jacquard benchmark's submissions.
 pub fn format_grasp(g: &Grasp) -> String {
-    format!("{:.2};{:.2};{:.2};{:.2};{:.2}", g.x, g.y, -g.angle.to_degrees(), g.opening, g.jaw)
+    format!(
+        "{:.2};{:.2};{:.2};{:.2};{:.2}",
+        g.x,
+        g.y,
+        -g.angle.to_degrees(),
+        g.opening,
+        g.jaw
+    )
 }
 
 #[cfg(test)]

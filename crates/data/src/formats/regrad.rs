@@ -18,15 +18,23 @@ use std::path::Path;
 pub fn scan(root: &Path) -> Result<Vec<SampleRef>> {
     let mut out = Vec::new();
     walk(root, 2, &mut |p| {
-        let Some(name) = p.file_name().and_then(|n| n.to_str()) else { return };
-        let Some(stem) = name.strip_suffix(".json") else { return };
+        let Some(name) = p.file_name().and_then(|n| n.to_str()) else {
+            return;
+        };
+        let Some(stem) = name.strip_suffix(".json") else {
+            return;
+        };
         let rgb = p.with_file_name(format!("{stem}.png"));
         let depth = p.with_file_name(format!("{stem}_depth.png"));
         let rel = p.strip_prefix(root).unwrap_or(p).with_extension("");
         out.push(SampleRef {
             format: Format::Regrad,
             id: rel.to_string_lossy().replace('\\', "/"),
-            object_id: p.parent().filter(|d| d != &root).and_then(|d| d.file_name()).map(|n| n.to_string_lossy().into_owned()),
+            object_id: p
+                .parent()
+                .filter(|d| d != &root)
+                .and_then(|d| d.file_name())
+                .map(|n| n.to_string_lossy().into_owned()),
             rgb: rgb.is_file().then_some(rgb),
             depth: depth.is_file().then_some(depth),
             point_cloud: None,
@@ -40,7 +48,8 @@ pub fn scan(root: &Path) -> Result<Vec<SampleRef>> {
 
 /// Parses a view's grasp JSON; the "line" of a rectangle is its 1-based entry index.
 pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
-    let v: Value = serde_json::from_str(text).map_err(|e| DataError::parse(path, e.line(), format!("invalid JSON: {e}")))?;
+    let v: Value = serde_json::from_str(text)
+        .map_err(|e| DataError::parse(path, e.line(), format!("invalid JSON: {e}")))?;
     let entries = v
         .as_array()
         .ok_or_else(|| DataError::parse(path, 1, "expected a JSON array of grasp entries"))?;
@@ -51,19 +60,36 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>,
             field: format!("{}: entry {}", path.display(), i + 1),
             msg: format!("{msg}; expected [obj_id, [[cx, cy], [w, h], theta_deg], scores]"),
         };
-        let box_ = e.get(1).and_then(Value::as_array).ok_or_else(|| bad("no rotated box"))?;
+        let box_ = e
+            .get(1)
+            .and_then(Value::as_array)
+            .ok_or_else(|| bad("no rotated box"))?;
         let pair = |k: usize| -> Result<(f64, f64)> {
-            let a = box_.get(k).and_then(Value::as_array).ok_or_else(|| bad("box part is not a pair"))?;
-            match (a.first().and_then(Value::as_f64), a.get(1).and_then(Value::as_f64), a.len()) {
+            let a = box_
+                .get(k)
+                .and_then(Value::as_array)
+                .ok_or_else(|| bad("box part is not a pair"))?;
+            match (
+                a.first().and_then(Value::as_f64),
+                a.get(1).and_then(Value::as_f64),
+                a.len(),
+            ) {
                 (Some(x), Some(y), 2) => Ok((x, y)),
                 _ => Err(bad("box part is not a pair of numbers")),
             }
         };
         let (cx, cy) = pair(0)?;
         let (w, h) = pair(1)?;
-        let t = box_.get(2).and_then(Value::as_f64).ok_or_else(|| bad("no angle"))?;
+        let t = box_
+            .get(2)
+            .and_then(Value::as_f64)
+            .ok_or_else(|| bad("no angle"))?;
         if !(w > 0.0 && h > 0.0 && [cx, cy, t].iter().all(|v| v.is_finite())) {
-            dropped.push(Dropped { path: path.to_path_buf(), line: i + 1, reason: format!("degenerate box w {w} h {h}") });
+            dropped.push(Dropped {
+                path: path.to_path_buf(),
+                line: i + 1,
+                reason: format!("degenerate box w {w} h {h}"),
+            });
             continue;
         }
         rects.push((i + 1, Grasp::new(cx, cy, -t.to_radians(), w, h).to_rect()));
@@ -77,7 +103,8 @@ mod tests {
 
     #[test]
     fn entries() {
-        let t = r#"[[3, [[640.0, 480.0], [60.0, 20.0], 30.0], [0.9]], [4, [[10, 10], [0, 5], 0], 1]]"#;
+        let t =
+            r#"[[3, [[640.0, 480.0], [60.0, 20.0], 30.0], [0.9]], [4, [[10, 10], [0, 5], 0], 1]]"#;
         let (r, d) = parse_grasps(Path::new("v.json"), t).unwrap();
         assert_eq!(r.len(), 1);
         assert_eq!(d.len(), 1);

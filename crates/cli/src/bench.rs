@@ -1,0 +1,235 @@
+//! `gtpcl bench`: speed figures as medians over repetitions, printed as a table and
+//! optionally written as JSON. Targets live here, never in timed tests.
+
+use crate::args::BenchArgs;
+use anyhow::{Context, Result};
+use gtpcl_data::formats::{Dataset, ScanOptions};
+use gtpcl_data::pipeline::{make_example, PipelineConfig};
+use gtpcl_data::targets::make_targets;
+use gtpcl_grasp::encoding::INPUT_SIZE;
+use gtpcl_grasp::postprocess::{detect_grasps, PostprocessConfig};
+use gtpcl_grasp::{iou_exact, iou_raster, Grasp, GraspMaps};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// One measured figure.
+#[derive(Debug, Serialize)]
+pub struct Figure {
+    /// What was measured.
+    pub name: String,
+    /// Median over repetitions.
+    pub median: f64,
+    /// Smallest and largest repetition.
+    pub min: f64,
+    /// Largest repetition.
+    pub max: f64,
+    /// Unit of the figure.
+    pub unit: String,
+    /// The aim the issue set, if any, in the same unit.
+    pub aim: Option<String>,
+}
+
+/// Median, min and max of repetitions.
+pub fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let med = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    (med, v[0], v[n - 1])
+}
+
+fn figure(name: &str, reps: Vec<f64>, unit: &str, aim: Option<&str>) -> Figure {
+    let (median, min, max) = stats(reps);
+    Figure {
+        name: name.into(),
+        median,
+        min,
+        max,
+        unit: unit.into(),
+        aim: aim.map(String::from),
+    }
+}
+
+fn threads(a: Option<usize>) -> usize {
+    a.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    let want = |n: &str| a.only.is_empty() || a.only.iter().any(|o| o == n);
+    let reps = a.reps.max(1);
+    let mut figs = Vec::new();
+    if want("data") {
+        let dir = a
+            .dataset
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
+        let ds = Dataset::open(&dir, ScanOptions::default()).with_context(|| {
+            format!(
+                "pipeline benchmark needs a Jacquard folder: {}",
+                dir.display()
+            )
+        })?;
+        figs.push(bench_pipeline(&ds, threads(a.threads), reps)?);
+        figs.push(bench_pipeline(&ds, 1, reps.min(3))?);
+    }
+    if want("iou") {
+        figs.extend(bench_iou(reps));
+    }
+    if want("postprocess") {
+        figs.push(bench_postprocess(reps));
+    }
+    figs.extend(extra_benches(&a, &want, reps)?);
+    println!(
+        "{:<48} {:>12} {:>12} {:>12}  {:<10} aim",
+        "benchmark", "median", "min", "max", "unit"
+    );
+    for f in &figs {
+        println!(
+            "{:<48} {:>12.3} {:>12.3} {:>12.3}  {:<10} {}",
+            f.name,
+            f.median,
+            f.min,
+            f.max,
+            f.unit,
+            f.aim.as_deref().unwrap_or("")
+        );
+    }
+    if let Some(p) = &a.json {
+        crate::cmd::write_json(p, &figs)?;
+    }
+    Ok(())
+}
+
+/// Placeholder-free hook for benchmarks added by later modules (synthesis, trials).
+fn extra_benches(
+    _a: &BenchArgs,
+    _want: &dyn Fn(&str) -> bool,
+    _reps: usize,
+) -> Result<Vec<Figure>> {
+    Ok(Vec::new())
+}
+
+/// Training samples per second: load + augment + targets, RGB-D, `threads` workers.
+fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize) -> Result<Figure> {
+    let cfg = PipelineConfig {
+        label_ratio: 0.3,
+        ..Default::default()
+    };
+    let n = ds.samples.len().max(2 * threads);
+    let mut rates = Vec::new();
+    for rep in 0..reps {
+        let t = Instant::now();
+        let errors = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads)
+                .map(|w| {
+                    s.spawn(move || {
+                        let mut bad = 0;
+                        for i in (w..n).step_by(threads) {
+                            bad += make_example(ds, i % ds.samples.len(), &cfg, rep as u64, true)
+                                .is_err() as usize;
+                        }
+                        bad
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or(1))
+                .sum::<usize>()
+        });
+        anyhow::ensure!(errors == 0, "{errors} samples failed to load");
+        rates.push(n as f64 / t.elapsed().as_secs_f64());
+    }
+    Ok(figure(
+        &format!("pipeline: Jacquard 1024² → 224² RGB-D ({threads} thr)"),
+        rates,
+        "samples/s",
+        (threads > 1).then_some("≥ 100"),
+    ))
+}
+
+/// Rotated-rectangle IoU pairs per second, exact and raster, on overlapping pairs.
+fn bench_iou(reps: usize) -> Vec<Figure> {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let pairs: Vec<_> = (0..20_000)
+        .map(|_| {
+            let a = Grasp::new(
+                rng.gen_range(50.0..170.0),
+                rng.gen_range(50.0..170.0),
+                rng.gen_range(-1.5..1.5),
+                rng.gen_range(20.0..80.0),
+                rng.gen_range(10.0..40.0),
+            );
+            let b = Grasp::new(
+                a.x + rng.gen_range(-15.0..15.0),
+                a.y + rng.gen_range(-15.0..15.0),
+                a.angle + rng.gen_range(-0.5..0.5),
+                a.opening * rng.gen_range(0.7..1.3),
+                a.jaw,
+            );
+            (a.to_rect(), b.to_rect())
+        })
+        .collect();
+    let mut out = Vec::new();
+    for (name, f, aim) in [
+        (
+            "IoU exact (convex clipping)",
+            iou_exact as fn(&_, &_) -> f64,
+            Some("≥ 5 M"),
+        ),
+        ("IoU raster (lattice count)", iou_raster, None),
+    ] {
+        let mut rates = Vec::new();
+        for _ in 0..reps {
+            let t = Instant::now();
+            let mut s = 0.0;
+            let rounds = if aim.is_some() { 20 } else { 2 };
+            for _ in 0..rounds {
+                for (a, b) in &pairs {
+                    s += f(std::hint::black_box(a), std::hint::black_box(b));
+                }
+            }
+            std::hint::black_box(s);
+            rates.push((rounds * pairs.len()) as f64 / t.elapsed().as_secs_f64() / 1e6);
+        }
+        out.push(figure(name, rates, "M pairs/s", aim));
+    }
+    out
+}
+
+/// Post-processing of one 224² map set (smooth, decode, peaks → grasps).
+fn bench_postprocess(reps: usize) -> Figure {
+    let rects: Vec<_> = [(60.0, 60.0, 0.3), (150.0, 80.0, -0.9), (110.0, 160.0, 1.2)]
+        .iter()
+        .map(|&(x, y, t)| Grasp::new(x, y, t, 50.0, 20.0).to_rect())
+        .collect();
+    let t = make_targets(&rects, INPUT_SIZE);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let noisy: Vec<f32> = t
+        .quality
+        .iter()
+        .map(|q| q * 0.9 + rng.gen_range(0.0..0.1))
+        .collect();
+    let maps =
+        GraspMaps::new(INPUT_SIZE, INPUT_SIZE, noisy, t.cos, t.sin, t.width).expect("sizes match");
+    let cfg = PostprocessConfig::default();
+    let mut times = Vec::new();
+    for _ in 0..reps.max(5) * 4 {
+        let t = Instant::now();
+        std::hint::black_box(detect_grasps(&maps, &cfg, 5));
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    figure(
+        "post-process one 224² map set → top-5 grasps",
+        times,
+        "ms",
+        Some("≤ 2"),
+    )
+}

@@ -1,0 +1,161 @@
+//! `gtpcl dataset inspect | render | split`.
+
+use super::{open_dataset, write_json};
+use crate::args::{InspectArgs, OnBad, RenderArgs, SplitArgs, SplitKindArg};
+use crate::progress::bar;
+use anyhow::{bail, Context, Result};
+use gtpcl_data::formats::{BadSamples, Labels, LoadOptions};
+use gtpcl_data::inspect::inspect as scan;
+use gtpcl_data::sparse::{keyed_seed, sparse_indices, validate_ratio};
+use gtpcl_data::split::{make_split, SplitKind};
+use gtpcl_data::targets::make_targets;
+use gtpcl_data::transform::{make_view, AugmentConfig, Augmentation};
+use gtpcl_data::{io, viz};
+use gtpcl_grasp::encoding::INPUT_SIZE;
+use rand::SeedableRng;
+use serde_json::json;
+
+pub fn inspect(a: InspectArgs) -> Result<()> {
+    let ds = open_dataset(&a.dataset)?;
+    let policy = match a.on_bad {
+        OnBad::Skip => BadSamples::Skip,
+        OnBad::Stop => BadSamples::Stop,
+    };
+    let pb = bar(ds.samples.len(), "loading");
+    let r = scan(&ds, policy, |i, _| pb.set_position(i as u64))
+        .context("a sample failed to load (--on-bad stop)")?;
+    pb.finish_and_clear();
+    println!("dataset   {} ({})", r.root, r.format);
+    println!("images    {}  objects {}", r.images, r.objects);
+    let m = &r.modalities;
+    println!(
+        "files     rgb {}  depth {}  point-cloud {}  labels {}  mask {}  scene {}",
+        m.rgb, m.depth, m.point_cloud, m.labels, m.mask, m.scene
+    );
+    let sizes: Vec<String> = r.sizes.iter().map(|(k, v)| format!("{k} ×{v}")).collect();
+    println!("sizes     {}", sizes.join(", "));
+    println!(
+        "labels    {} labelled images, {} rectangles, per image min {} mean {:.1} max {}",
+        r.labelled_images, r.rectangles, r.rects_min, r.rects_mean, r.rects_max
+    );
+    if let Some((lo, hi)) = r.depth_range {
+        println!(
+            "depth     {lo:.3} .. {hi:.3} m, holes {:.2}% before inpainting",
+            100.0 * r.depth_hole_fraction.unwrap_or(0.0)
+        );
+    }
+    println!("dropped   {} rectangles", r.dropped);
+    for d in &r.dropped_examples {
+        println!("          {d}");
+    }
+    println!("bad       {} samples", r.bad.len());
+    for (id, e) in &r.bad {
+        println!("          {id}: {e}");
+    }
+    if let Some(p) = &a.json {
+        write_json(p, &r)?;
+    }
+    Ok(())
+}
+
+pub fn render(a: RenderArgs) -> Result<()> {
+    validate_ratio(a.label_ratio)?;
+    let ds = open_dataset(&a.dataset)?;
+    let index = match (&a.id, a.index) {
+        (Some(id), _) => ds
+            .index_of(id)
+            .with_context(|| format!("no sample with id `{id}` in {}", ds.root.display()))?,
+        (None, Some(i)) if i < ds.samples.len() => i,
+        (None, Some(i)) => bail!(
+            "--index {i} is past the last of {} samples",
+            ds.samples.len()
+        ),
+        (None, None) => 0,
+    };
+    let r = &ds.samples[index];
+    let opts = LoadOptions {
+        rgb: r.rgb.is_some(),
+        depth: r.depth.is_some() || r.point_cloud.is_some(),
+        mask: false,
+        labels: Labels::Optional,
+    };
+    let sample = ds.load(index, &opts)?;
+    let aug = if a.augment {
+        let key = format!("{}#{}", sample.id, a.epoch);
+        Augmentation::random(
+            &AugmentConfig::default(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(keyed_seed(a.seed, &key)),
+        )
+    } else {
+        Augmentation::NONE
+    };
+    let view = make_view(&sample, ds.format.framing(), &aug, INPUT_SIZE)?;
+    let kept: Vec<_> = sparse_indices(view.rects.len(), a.label_ratio, a.seed, &sample.id)
+        .into_iter()
+        .map(|i| view.rects[i])
+        .collect();
+    let targets = make_targets(&kept, INPUT_SIZE);
+    let sheet = viz::render_view(&view, &targets);
+    io::save_rgb_png(&a.out, &sheet)
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    let side = a.out.with_extension("json");
+    let grasps: Vec<_> = view.rects.iter().map(|r| r.to_grasp()).collect();
+    write_json(
+        &side,
+        &json!({
+            "id": sample.id,
+            "panels": ["view with rectangles (jaws red, opening edges blue)", "depth (if RGB and depth)", "quality", "cos 2θ", "sin 2θ", "width / 150"],
+            "augmentation": aug,
+            "affine_source_to_view": view.affine,
+            "label_ratio": a.label_ratio,
+            "kept_rectangles": kept.len(),
+            "grasps_in_view": grasps,
+            "dropped": sample.dropped,
+        }),
+    )?;
+    println!(
+        "wrote {} and {} ({} rectangles, {} kept for targets)",
+        a.out.display(),
+        side.display(),
+        view.rects.len(),
+        kept.len()
+    );
+    Ok(())
+}
+
+pub fn split(a: SplitArgs) -> Result<()> {
+    let ds = open_dataset(&a.dataset)?;
+    let kind = match a.kind {
+        SplitKindArg::ImageWise => SplitKind::ImageWise {
+            test_fraction: a.test_fraction,
+            seed: a.seed,
+        },
+        SplitKindArg::KFold => SplitKind::KFold {
+            folds: a.folds,
+            fold: a.fold,
+            seed: a.seed,
+        },
+        SplitKindArg::ObjectWise => SplitKind::ObjectWise {
+            test_fraction: a.test_fraction,
+            seed: a.seed,
+        },
+        SplitKindArg::Sorted => SplitKind::Sorted {
+            test_fraction: a.test_fraction,
+        },
+    };
+    let items: Vec<_> = ds
+        .samples
+        .iter()
+        .map(|s| (s.id.clone(), s.object_id.clone()))
+        .collect();
+    let s = make_split(&items, kind)?;
+    s.save(&a.out)
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    println!(
+        "wrote {}: {} train, {} test images",
+        a.out.display(),
+        s.train.len(),
+        s.test.len()
+    );
+    Ok(())
+}

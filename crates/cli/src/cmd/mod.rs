@@ -1,0 +1,44 @@
+//! One function per subcommand: resolve arguments into library settings, call the
+//! library, print or write the result.
+
+mod dataset;
+
+use crate::args::{Cli, Command, DatasetArgs, DatasetCommand, FormatArg};
+use anyhow::{Context, Result};
+use gtpcl_data::{Dataset, Format, JacquardDepth, ScanOptions};
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Dataset(DatasetCommand::Inspect(a)) => dataset::inspect(a),
+        Command::Dataset(DatasetCommand::Render(a)) => dataset::render(a),
+        Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
+        Command::Bench(a) => crate::bench::run(a),
+    }
+}
+
+/// Opens the dataset the arguments name.
+pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
+    let format = a.format.map(|f| match f {
+        FormatArg::Cornell => Format::Cornell,
+        FormatArg::Jacquard => Format::Jacquard,
+        FormatArg::Ivalab => Format::Ivalab,
+        FormatArg::Regrad => Format::Regrad,
+    });
+    let opts = ScanOptions {
+        format,
+        jacquard_depth: if a.stereo {
+            JacquardDepth::Stereo
+        } else {
+            JacquardDepth::Perfect
+        },
+    };
+    Dataset::open(&a.dir, opts).with_context(|| format!("cannot open dataset {}", a.dir.display()))
+}
+
+/// Writes JSON atomically.
+pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    gtpcl_data::io::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
