@@ -413,8 +413,8 @@ impl View {
             }
         } else if let Some(d) = &self.depth {
             let g = crate::viz::depth_to_gray(d);
-            for i in 0..n {
-                img.data[3 * i..3 * i + 3].fill(g[i]);
+            for (px, &v) in img.data.chunks_exact_mut(3).zip(&g) {
+                px.fill(v);
             }
         }
         img

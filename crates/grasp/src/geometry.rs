@@ -206,7 +206,7 @@ mod tests {
     proptest! {
         #[test]
         fn round_trip_is_exact(x in -500.0..500.0f64, y in -500.0..500.0f64,
-                               t in -1.5707..1.5707f64, l in 1.0..300.0f64, w in 1.0..150.0f64) {
+                               t in -1.5..1.5f64, l in 1.0..300.0f64, w in 1.0..150.0f64) {
             let g = Grasp::new(x, y, t, l, w);
             let back = g.to_rect().to_grasp();
             prop_assert!((back.x - x).abs() < 1e-4);

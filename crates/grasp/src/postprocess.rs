@@ -286,7 +286,7 @@ fn max_1d(src: &[f32], dst: &mut [f32], r: usize, dq: &mut VecDeque<usize>) {
     let n = src.len();
     dq.clear();
     let mut next = 0;
-    for i in 0..n {
+    for (i, out) in dst.iter_mut().enumerate().take(n) {
         let hi = (i + r).min(n - 1);
         while next <= hi {
             while dq.back().is_some_and(|&b| src[b] <= src[next]) {
@@ -299,7 +299,7 @@ fn max_1d(src: &[f32], dst: &mut [f32], r: usize, dq: &mut VecDeque<usize>) {
         while dq.front().is_some_and(|&f| f < lo) {
             dq.pop_front();
         }
-        dst[i] = src[dq[0]];
+        *out = src[dq[0]];
     }
 }
 

@@ -6,6 +6,7 @@
 //! A rectangle with a `NaN` coordinate is dropped whole and reported. Object ids come
 //! from a `z.txt` at the root (`image_id object_id ...` per line) when present.
 
+use super::ParsedLabels;
 use super::{parse_f64, walk};
 use crate::error::{DataError, Result};
 use crate::image::DepthImage;
@@ -75,7 +76,7 @@ pub fn parse_z(path: &Path, text: &str) -> Result<HashMap<u32, String>> {
 
 /// Parses a `cpos.txt`: groups of 4 `x y` lines. Returns the rectangles with the line
 /// of their first corner, and the ones dropped for a `NaN`.
-pub fn parse_cpos(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
+pub fn parse_cpos(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut pts: Vec<(usize, [f64; 2])> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let l = line.trim();
@@ -94,7 +95,7 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, V
         let y = parse_f64(path, i + 1, "y", f[1])?;
         pts.push((i + 1, [x, y]));
     }
-    if pts.len() % 4 != 0 {
+    if !pts.len().is_multiple_of(4) {
         let (line, _) = pts[pts.len() - pts.len() % 4];
         return Err(DataError::parse(
             path,

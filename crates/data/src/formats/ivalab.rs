@@ -5,9 +5,10 @@
 //! so it is SPEC §1's angle directly.
 
 use super::parse_f64;
+use super::ParsedLabels;
 use crate::error::{DataError, Result};
 use crate::sample::{Dropped, Format, SampleRef};
-use gtpcl_grasp::{Grasp, GraspRect};
+use gtpcl_grasp::Grasp;
 use std::path::Path;
 
 /// Pairs `images/*.png` with `annotations/*.txt`. Ids are the file stems; the object
@@ -45,10 +46,7 @@ pub fn class_angle(cls: u32) -> f64 {
 }
 
 /// Parses an annotation file.
-pub fn parse_annotations(
-    path: &Path,
-    text: &str,
-) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
+pub fn parse_annotations(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
     for (i, line) in text.lines().enumerate() {

@@ -4,10 +4,11 @@
 //! flipped relative to SPEC §1, so θ = −theta_deg·π/180. The synthetic scenes add a
 //! `_scene.json` side file.
 
+use super::ParsedLabels;
 use super::{parse_f64, walk};
 use crate::error::{DataError, Result};
 use crate::sample::{Dropped, Format, JacquardDepth, SampleRef};
-use gtpcl_grasp::{Grasp, GraspRect};
+use gtpcl_grasp::Grasp;
 use std::path::Path;
 
 /// Finds every `*_RGB.png` (three folders down) and its companions. The object id is
@@ -47,7 +48,7 @@ pub fn scan(root: &Path, depth: JacquardDepth) -> Result<Vec<SampleRef>> {
 }
 
 /// Parses a `grasps.txt`; lines with a NaN value are dropped and reported.
-pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
+pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
     for (i, line) in text.lines().enumerate() {

@@ -14,6 +14,13 @@ use gtpcl_grasp::GraspRect;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// What a label parser returns: each rectangle with its 1-based line (JSON: entry),
+/// and the rectangles it dropped.
+pub type ParsedLabels = (Vec<(usize, GraspRect)>, Vec<Dropped>);
+
+/// Samples that loaded, and the ids of those that did not with their errors.
+pub type LoadedSamples = (Vec<Sample>, Vec<(String, DataError)>);
+
 /// A scanned dataset: its root, layout and samples (sorted by id).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
@@ -142,7 +149,7 @@ impl Dataset {
         opts: &LoadOptions,
         policy: BadSamples,
         mut progress: impl FnMut(usize, usize),
-    ) -> Result<(Vec<Sample>, Vec<(String, DataError)>)> {
+    ) -> Result<LoadedSamples> {
         let mut good = Vec::new();
         let mut bad = Vec::new();
         for i in 0..self.samples.len() {

@@ -8,9 +8,10 @@
 //! (16-bit depth in millimetres), anywhere up to two folders down.
 
 use super::walk;
+use super::ParsedLabels;
 use crate::error::{DataError, Result};
 use crate::sample::{Dropped, Format, SampleRef};
-use gtpcl_grasp::{Grasp, GraspRect};
+use gtpcl_grasp::Grasp;
 use serde_json::Value;
 use std::path::Path;
 
@@ -47,7 +48,7 @@ pub fn scan(root: &Path) -> Result<Vec<SampleRef>> {
 }
 
 /// Parses a view's grasp JSON; the "line" of a rectangle is its 1-based entry index.
-pub fn parse_grasps(path: &Path, text: &str) -> Result<(Vec<(usize, GraspRect)>, Vec<Dropped>)> {
+pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
     let v: Value = serde_json::from_str(text)
         .map_err(|e| DataError::parse(path, e.line(), format!("invalid JSON: {e}")))?;
     let entries = v

@@ -1,0 +1,333 @@
+//! Fixtures in the real layouts, written by the tests themselves: a Cornell folder with
+//! cpos and PCD files, a Jacquard folder, an ivalab folder and REGRAD views; then every
+//! bad-input case (NaN row, truncated PNG / TIFF, odd number of lines, missing depth,
+//! empty label file, non-UTF-8) must give a typed error naming the file (and line), or
+//! a reported drop, never a panic or a silent zero.
+
+use gtpcl_data::formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};
+use gtpcl_data::image::{DepthImage, GrayImage, RgbImage};
+use gtpcl_data::inspect::inspect;
+use gtpcl_data::{io, DataError, Format};
+use std::path::Path;
+
+fn rgb(w: usize, h: usize) -> RgbImage {
+    let mut img = RgbImage::new(w, h);
+    for (i, v) in img.data.iter_mut().enumerate() {
+        *v = (i * 7 % 251) as u8;
+    }
+    img
+}
+
+fn write(p: &Path, bytes: &[u8]) {
+    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+    std::fs::write(p, bytes).unwrap();
+}
+
+/// A Cornell folder `01/` with pcd0100 (cpos + depth TIFF) and pcd0101 (cpos + PCD only).
+fn cornell(root: &Path) {
+    let d = root.join("01");
+    for n in ["0100", "0101"] {
+        write(
+            &d.join(format!("pcd{n}r.png")),
+            &io::encode_rgb_png(&rgb(640, 480)).unwrap(),
+        );
+        write(
+            &d.join(format!("pcd{n}cpos.txt")),
+            b"300.0 200.0\n340.0 200.0\n340.0 220.0\n300.0 220.0\nNaN NaN\n1 1\n2 2\n3 3\n",
+        );
+    }
+    let depth = DepthImage::from_raw(640, 480, vec![0.7; 640 * 480]);
+    write(
+        &d.join("pcd0100d.tiff"),
+        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+    );
+    let mut pcd = String::from("# .PCD v.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z rgb index\nSIZE 4 4 4 4 4\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n");
+    for (i, idx) in [0usize, 641, 1000].iter().enumerate() {
+        pcd.push_str(&format!("{} 0 {} 4.2108e+06 {idx}\n", 100 * i, 600.0));
+    }
+    write(&d.join("pcd0101.txt"), pcd.as_bytes());
+    write(&root.join("z.txt"), b"100 7 a\n101 7 a\n");
+}
+
+fn jacquard(root: &Path) {
+    let d = root.join("objA");
+    write(
+        &d.join("0_objA_RGB.png"),
+        &io::encode_rgb_png(&rgb(64, 64)).unwrap(),
+    );
+    let depth = DepthImage::from_raw(
+        64,
+        64,
+        (0..64 * 64)
+            .map(|i| if i % 10 == 0 { f32::NAN } else { 1.5 })
+            .collect(),
+    );
+    write(
+        &d.join("0_objA_perfect_depth.tiff"),
+        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+    );
+    write(
+        &d.join("0_objA_stereo_depth.tiff"),
+        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+    );
+    write(
+        &d.join("0_objA_mask.png"),
+        &io::encode_gray_png(&GrayImage::from_raw(64, 64, vec![255; 64 * 64])).unwrap(),
+    );
+    write(
+        &d.join("0_objA_grasps.txt"),
+        b"32;32;10;20;8\r\n30;30;-45;16;6\r\n",
+    );
+}
+
+const ALL: LoadOptions = LoadOptions {
+    rgb: true,
+    depth: true,
+    mask: true,
+    labels: Labels::Required,
+};
+
+#[test]
+fn cornell_fixture_reads_cpos_tiff_and_pcd() {
+    let t = tempfile::tempdir().unwrap();
+    cornell(t.path());
+    let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    assert_eq!(ds.format, Format::Cornell);
+    assert_eq!(ds.samples.len(), 2);
+    assert_eq!(
+        ds.samples[0].object_id.as_deref(),
+        Some("7"),
+        "object ids from z.txt"
+    );
+    let s = ds.load(0, &ALL).unwrap();
+    assert_eq!(s.rects.len(), 1);
+    assert_eq!(s.dropped.len(), 1, "NaN rectangle dropped and reported");
+    assert_eq!(s.dropped[0].line, 5);
+    assert!(s.dropped[0].path.ends_with("pcd0100cpos.txt"));
+    assert_eq!(s.depth.as_ref().unwrap().range(), Some((0.7, 0.7)));
+    // pcd0101 has no TIFF: depth comes from the point cloud, holes left for inpainting.
+    let s = ds.load(1, &ALL).unwrap();
+    let d = s.depth.unwrap();
+    assert_eq!((d.width, d.height), (640, 480));
+    assert!((d.data[641] - (100.0f32.powi(2) + 600.0f32.powi(2)).sqrt() / 1000.0).abs() < 1e-6);
+    assert_eq!(d.holes(), 640 * 480 - 3);
+}
+
+#[test]
+fn jacquard_fixture_and_stereo_holes() {
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    let s = ds.load(0, &ALL).unwrap();
+    assert_eq!(s.object_id.as_deref(), Some("objA"));
+    assert_eq!(s.rects.len(), 2);
+    assert!(s.mask.is_some());
+    assert_eq!(s.depth.unwrap().holes(), 410);
+}
+
+#[test]
+fn ivalab_and_regrad_fixtures() {
+    let t = tempfile::tempdir().unwrap();
+    write(
+        &t.path().join("iv/images/pcd0100r_preprocessed_1.png"),
+        &io::encode_rgb_png(&rgb(224, 224)).unwrap(),
+    );
+    write(
+        &t.path().join("iv/annotations/pcd0100r_preprocessed_1.txt"),
+        b"10 90 100 130 120\n",
+    );
+    let ds = Dataset::open(&t.path().join("iv"), ScanOptions::default()).unwrap();
+    assert_eq!(ds.format, Format::Ivalab);
+    assert_eq!(
+        ds.load(
+            0,
+            &LoadOptions {
+                depth: false,
+                ..ALL
+            }
+        )
+        .unwrap()
+        .rects
+        .len(),
+        1
+    );
+
+    let r = t.path().join("rg/scene1");
+    write(
+        &r.join("view0.png"),
+        &io::encode_rgb_png(&rgb(128, 96)).unwrap(),
+    );
+    let mut mm = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(128, 96);
+    mm.pixels_mut().for_each(|p| p.0[0] = 800);
+    mm.save(r.join("view0_depth.png")).unwrap();
+    write(
+        &r.join("view0.json"),
+        br#"[[1, [[64, 48], [30, 10], 15.0], [0.8]]]"#,
+    );
+    let ds = Dataset::open(&t.path().join("rg"), ScanOptions::default()).unwrap();
+    assert_eq!(ds.format, Format::Regrad);
+    let s = ds.load(0, &ALL).unwrap();
+    assert_eq!(s.rects.len(), 1);
+    assert_eq!(s.depth.unwrap().range(), Some((0.8, 0.8)));
+}
+
+fn expect_err(
+    root: &Path,
+    idx: usize,
+    opts: &LoadOptions,
+    file: &str,
+    line: Option<usize>,
+) -> DataError {
+    let ds = Dataset::open(root, ScanOptions::default()).unwrap();
+    let e = match ds.load(idx, opts) {
+        Ok(s) => panic!(
+            "expected an error naming {file}, but {} loaded with {} rectangles",
+            s.id,
+            s.rects.len()
+        ),
+        Err(e) => e,
+    };
+    let msg = e.to_string();
+    assert!(msg.contains(file), "`{msg}` should name {file}");
+    if let Some(l) = line {
+        assert!(
+            msg.contains(&format!("{file}:{l}:")),
+            "`{msg}` should name line {l}"
+        );
+    }
+    e
+}
+
+#[test]
+fn odd_number_of_corner_lines() {
+    let t = tempfile::tempdir().unwrap();
+    cornell(t.path());
+    write(
+        &t.path().join("01/pcd0100cpos.txt"),
+        b"1 1\n2 2\n3 3\n4 4\n5 5\n6 6\n",
+    );
+    expect_err(t.path(), 0, &ALL, "pcd0100cpos.txt", Some(5));
+}
+
+#[test]
+fn non_utf8_label_file() {
+    let t = tempfile::tempdir().unwrap();
+    cornell(t.path());
+    write(&t.path().join("01/pcd0100cpos.txt"), b"1 1\n2 \xfe2\n");
+    let e = expect_err(t.path(), 0, &ALL, "pcd0100cpos.txt", Some(2));
+    assert!(matches!(e, DataError::NotText { .. }));
+}
+
+#[test]
+fn empty_label_file() {
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    write(&t.path().join("objA/0_objA_grasps.txt"), b"");
+    let e = expect_err(t.path(), 0, &ALL, "0_objA_grasps.txt", None);
+    assert!(matches!(e, DataError::NoLabels { dropped: 0, .. }), "{e}");
+    // Only NaN rows: the drops are counted in the error.
+    cornell(t.path());
+    write(
+        &t.path().join("01/pcd0100cpos.txt"),
+        b"NaN 1\n1 1\n1 1\n1 1\n",
+    );
+    let e = expect_err(t.path(), 0, &ALL, "pcd0100cpos.txt", None);
+    assert!(matches!(e, DataError::NoLabels { dropped: 1, .. }), "{e}");
+}
+
+#[test]
+fn truncated_png_and_tiff() {
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    let p = t.path().join("objA/0_objA_RGB.png");
+    let bytes = std::fs::read(&p).unwrap();
+    write(&p, &bytes[..bytes.len() / 2]);
+    let e = expect_err(t.path(), 0, &ALL, "0_objA_RGB.png", None);
+    assert!(matches!(e, DataError::Image { .. }));
+    jacquard(t.path());
+    let p = t.path().join("objA/0_objA_perfect_depth.tiff");
+    let bytes = std::fs::read(&p).unwrap();
+    write(&p, &bytes[..bytes.len() / 3]);
+    expect_err(t.path(), 0, &ALL, "0_objA_perfect_depth.tiff", None);
+}
+
+#[test]
+fn missing_depth() {
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    std::fs::remove_file(t.path().join("objA/0_objA_perfect_depth.tiff")).unwrap();
+    let e = expect_err(t.path(), 0, &ALL, "0_objA_RGB.png", None);
+    assert!(
+        matches!(e, DataError::Missing { what, .. } if what.contains("depth")),
+        "{e}"
+    );
+    // RGB-only loading still works.
+    let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    assert!(ds
+        .load(
+            0,
+            &LoadOptions {
+                depth: false,
+                ..ALL
+            }
+        )
+        .is_ok());
+}
+
+#[test]
+fn wrong_kinds_and_sizes() {
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    // An RGB PNG where the float depth TIFF should be.
+    write(
+        &t.path().join("objA/0_objA_perfect_depth.tiff"),
+        &io::encode_rgb_png(&rgb(64, 64)).unwrap(),
+    );
+    expect_err(t.path(), 0, &ALL, "0_objA_perfect_depth.tiff", None);
+    // Depth of another size than the RGB image.
+    let d = DepthImage::from_raw(32, 32, vec![1.0; 32 * 32]);
+    write(
+        &t.path().join("objA/0_objA_perfect_depth.tiff"),
+        &io::encode_depth_tiff(&d, -1.0).unwrap(),
+    );
+    let e = expect_err(t.path(), 0, &ALL, "0_objA_perfect_depth.tiff", None);
+    assert!(matches!(e, DataError::Mismatch { .. }), "{e}");
+}
+
+#[test]
+fn bad_pcd_lines() {
+    let t = tempfile::tempdir().unwrap();
+    cornell(t.path());
+    write(
+        &t.path().join("01/pcd0101.txt"),
+        b"VERSION .7\nFIELDS x y z rgb index\nDATA ascii\n1 2 3 4 5\n1 2 3\n",
+    );
+    expect_err(t.path(), 1, &ALL, "pcd0101.txt", Some(5));
+}
+
+#[test]
+fn whole_dataset_scan_skips_or_stops() {
+    let t = tempfile::tempdir().unwrap();
+    cornell(t.path());
+    write(&t.path().join("01/pcd0101cpos.txt"), b"1 1\n2 2\n3 3\n");
+    let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    let (good, bad) = ds.load_all(&ALL, BadSamples::Skip, |_, _| {}).unwrap();
+    assert_eq!((good.len(), bad.len()), (1, 1));
+    assert_eq!(bad[0].0, "pcd0101");
+    assert!(ds.load_all(&ALL, BadSamples::Stop, |_, _| {}).is_err());
+    let r = inspect(&ds, BadSamples::Skip, |_, _| {}).unwrap();
+    assert_eq!(r.bad.len(), 1);
+    assert!(r.bad[0].1.contains("pcd0101cpos.txt:1:"), "{}", r.bad[0].1);
+    assert_eq!(r.dropped, 1);
+    assert!(inspect(&ds, BadSamples::Stop, |_, _| {}).is_err());
+}
+
+#[test]
+fn not_a_dataset() {
+    let t = tempfile::tempdir().unwrap();
+    write(&t.path().join("readme.md"), b"hello");
+    let e = Dataset::open(t.path(), ScanOptions::default()).unwrap_err();
+    assert!(matches!(e, DataError::Layout { .. }), "{e}");
+    let e = Dataset::open(&t.path().join("nope"), ScanOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("nope"));
+}
