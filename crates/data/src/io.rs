@@ -256,9 +256,24 @@ pub fn save_gray_png(path: &Path, img: &GrayImage) -> Result<()> {
     write_atomic(path, &encode_gray_png(img)?)
 }
 
-/// Encodes depth as a float32 LZW TIFF (Jacquard's format); holes are written as
-/// `hole_value` (Jacquard perfect depth has none; stereo uses −1).
-pub fn encode_depth_tiff(img: &DepthImage, hole_value: f32) -> Result<Vec<u8>> {
+/// Compression of written depth TIFFs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DepthCompression {
+    /// Uncompressed float32: fastest to write and read (noisy floats barely compress).
+    #[default]
+    None,
+    /// LZW, as Jacquard's own files.
+    Lzw,
+}
+
+/// Encodes depth as a float32 TIFF; holes are written as `hole_value` (Jacquard perfect
+/// depth has none; stereo uses −1).
+pub fn encode_depth_tiff(
+    img: &DepthImage,
+    hole_value: f32,
+    compression: DepthCompression,
+) -> Result<Vec<u8>> {
     use tiff::encoder::{colortype, Compression, TiffEncoder};
     let data: Vec<f32> = img
         .data
@@ -267,17 +282,24 @@ pub fn encode_depth_tiff(img: &DepthImage, hole_value: f32) -> Result<Vec<u8>> {
         .collect();
     let mut cur = Cursor::new(Vec::new());
     let err = |e: tiff::TiffError| DataError::invalid("tiff", e.to_string());
-    let mut enc = TiffEncoder::new(&mut cur)
-        .map_err(err)?
-        .with_compression(Compression::Lzw);
+    let c = match compression {
+        DepthCompression::None => Compression::Uncompressed,
+        DepthCompression::Lzw => Compression::Lzw,
+    };
+    let mut enc = TiffEncoder::new(&mut cur).map_err(err)?.with_compression(c);
     enc.write_image::<colortype::Gray32Float>(img.width as u32, img.height as u32, &data)
         .map_err(err)?;
     Ok(cur.into_inner())
 }
 
 /// Writes a depth TIFF atomically (see [`encode_depth_tiff`]).
-pub fn save_depth_tiff(path: &Path, img: &DepthImage, hole_value: f32) -> Result<()> {
-    write_atomic(path, &encode_depth_tiff(img, hole_value)?)
+pub fn save_depth_tiff(
+    path: &Path,
+    img: &DepthImage,
+    hole_value: f32,
+    compression: DepthCompression,
+) -> Result<()> {
+    write_atomic(path, &encode_depth_tiff(img, hole_value, compression)?)
 }
 
 #[cfg(test)]
@@ -307,7 +329,7 @@ mod tests {
     #[test]
     fn depth_tiff_round_trip_with_holes() {
         let d = DepthImage::from_raw(3, 2, vec![0.5, f32::NAN, 1.0, 2.0, 0.25, 0.75]);
-        let bytes = encode_depth_tiff(&d, -1.0).unwrap();
+        let bytes = encode_depth_tiff(&d, -1.0, DepthCompression::Lzw).unwrap();
         let back = depth_tiff_from_bytes(Path::new("x.tiff"), &bytes).unwrap();
         assert_eq!((back.width, back.height), (3, 2));
         assert!(back.data[1].is_nan());
@@ -317,7 +339,7 @@ mod tests {
     #[test]
     fn truncated_files_are_errors_not_panics() {
         let d = DepthImage::from_raw(64, 64, vec![1.0; 64 * 64]);
-        let bytes = encode_depth_tiff(&d, -1.0).unwrap();
+        let bytes = encode_depth_tiff(&d, -1.0, DepthCompression::None).unwrap();
         for cut in [0, 4, 8, 20, bytes.len() / 2, bytes.len() - 1] {
             assert!(
                 depth_tiff_from_bytes(Path::new("t.tiff"), &bytes[..cut]).is_err(),

@@ -19,6 +19,7 @@ pub mod pipeline;
 pub mod sample;
 pub mod sparse;
 pub mod split;
+pub mod synth;
 pub mod targets;
 pub mod transform;
 pub mod viz;

@@ -144,10 +144,13 @@ pub fn vstack(rows: &[RgbImage], gap: usize) -> RgbImage {
 /// The sample sheet: the view with its rectangles (jaws red, opening edges blue), the
 /// depth (if any), then the four target maps quality, cos 2θ, sin 2θ (blue −1 … red +1)
 /// and width/150 (viridis 0 … 1).
-pub fn render_view(view: &View, targets: &Targets) -> RgbImage {
+/// At most `max_rects` rectangles are drawn (evenly spaced through the list), so dense
+/// label sets stay readable; the targets use all of them.
+pub fn render_view(view: &View, targets: &Targets, max_rects: usize) -> RgbImage {
     let s = view.size;
     let mut img = view.display_rgb();
-    for r in &view.rects {
+    let stride = view.rects.len().div_ceil(max_rects.max(1)).max(1);
+    for r in view.rects.iter().step_by(stride) {
         draw_rect(&mut img, r, OPENING_COLOUR, JAW_COLOUR);
     }
     let mut panels = vec![img];

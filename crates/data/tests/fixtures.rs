@@ -39,7 +39,7 @@ fn cornell(root: &Path) {
     let depth = DepthImage::from_raw(640, 480, vec![0.7; 640 * 480]);
     write(
         &d.join("pcd0100d.tiff"),
-        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+        &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap(),
     );
     let mut pcd = String::from("# .PCD v.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z rgb index\nSIZE 4 4 4 4 4\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n");
     for (i, idx) in [0usize, 641, 1000].iter().enumerate() {
@@ -64,11 +64,11 @@ fn jacquard(root: &Path) {
     );
     write(
         &d.join("0_objA_perfect_depth.tiff"),
-        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+        &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap(),
     );
     write(
         &d.join("0_objA_stereo_depth.tiff"),
-        &io::encode_depth_tiff(&depth, -1.0).unwrap(),
+        &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap(),
     );
     write(
         &d.join("0_objA_mask.png"),
@@ -288,7 +288,7 @@ fn wrong_kinds_and_sizes() {
     let d = DepthImage::from_raw(32, 32, vec![1.0; 32 * 32]);
     write(
         &t.path().join("objA/0_objA_perfect_depth.tiff"),
-        &io::encode_depth_tiff(&d, -1.0).unwrap(),
+        &io::encode_depth_tiff(&d, -1.0, io::DepthCompression::None).unwrap(),
     );
     let e = expect_err(t.path(), 0, &ALL, "0_objA_perfect_depth.tiff", None);
     assert!(matches!(e, DataError::Mismatch { .. }), "{e}");

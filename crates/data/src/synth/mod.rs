@@ -1,0 +1,1092 @@
+//! Synthetic top-down RGB-D grasp scenes in the Jacquard layout, with exact geometry,
+//! dense analytic labels and simulated grasp trials: the embedded default dataset.
+//!
+//! A scene is a table plane seen from above (slightly tilted, 1.0–1.3 m away) with one to
+//! four objects of varied shapes ([`shape::ObjectKind`]), sizes, heights, colours,
+//! textures and poses, sometimes overlapping (the taller occludes). Rendering gives:
+//! RGB with Lambertian shading of a bevelled height map and soft shadows, perfect depth
+//! (metres, float32 LZW TIFF), stereo-like depth with noise and −1 holes at depth edges
+//! and in random blobs, and the object mask. Labels are antipodal grasps across each
+//! object's local width at several jaw sizes, kept only when they pass the simulated
+//! [`trial`]; they are written as Jacquard `grasps.txt` lines. A `_scene.json` side file
+//! holds the exact shapes, so trials can be rerun on any predicted grasp.
+//!
+//! Every scene draws from its own generator keyed by (seed, scene index): the same seed
+//! gives byte-identical files whatever the number of threads.
+
+pub mod shape;
+pub mod trial;
+
+use crate::error::{DataError, Result};
+use crate::formats::jacquard::format_grasp;
+use crate::image::{DepthImage, GrayImage, RgbImage};
+use crate::io;
+use crate::sparse::keyed_seed;
+use gtpcl_grasp::Grasp;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use shape::{Object, ObjectKind, Part, Pose, Primitive, Texture};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use trial::{Gripper, TrialGrasp, TrialScene, Verdict};
+
+/// Settings of the generator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SynthConfig {
+    /// Image side, px (1024 like Jacquard).
+    pub size: usize,
+    /// Width of the table area seen, mm.
+    pub field_of_view_mm: f64,
+    /// Most objects in a scene.
+    pub max_objects: usize,
+    /// Chance that a scene has a single object.
+    pub single_object_chance: f64,
+    /// Chance that an object may overlap those already placed.
+    pub overlap_chance: f64,
+    /// Most labels kept per scene.
+    pub max_labels: usize,
+    /// Jaw sizes of the labels, mm.
+    pub jaw_sizes_mm: [f64; 3],
+    /// Spacing of candidate grasp centres, mm.
+    pub candidate_spacing_mm: f64,
+    /// Angle step of candidates, degrees.
+    pub candidate_angle_step_deg: f64,
+    /// The gripper the labels are made for.
+    pub gripper: Gripper,
+    /// Compression of the depth TIFFs.
+    pub depth_compression: io::DepthCompression,
+    /// Base seed.
+    pub seed: u64,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig {
+            size: 1024,
+            field_of_view_mm: 300.0,
+            max_objects: 4,
+            single_object_chance: 0.5,
+            overlap_chance: 0.2,
+            max_labels: 300,
+            jaw_sizes_mm: [10.0, 15.0, 20.0],
+            candidate_spacing_mm: 6.0,
+            candidate_angle_step_deg: 15.0,
+            gripper: Gripper::default(),
+            depth_compression: io::DepthCompression::None,
+            seed: 0,
+        }
+    }
+}
+
+impl SynthConfig {
+    /// Rejects impossible settings.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, m: String| Err(DataError::invalid(format!("synth.{f}"), m));
+        if !(64..=8192).contains(&self.size) {
+            return bad("size", format!("{} is not in 64..=8192", self.size));
+        }
+        if !(self.field_of_view_mm > 50.0 && self.field_of_view_mm.is_finite()) {
+            return bad(
+                "field_of_view_mm",
+                format!("{} must exceed 50", self.field_of_view_mm),
+            );
+        }
+        if self.max_objects == 0 || self.max_objects > 8 {
+            return bad(
+                "max_objects",
+                format!("{} is not in 1..=8", self.max_objects),
+            );
+        }
+        let g = &self.gripper;
+        if !(g.max_opening_mm > g.min_opening_mm && g.min_opening_mm > 0.0) {
+            return bad(
+                "gripper",
+                format!(
+                    "opening range {}..{} mm is empty",
+                    g.min_opening_mm, g.max_opening_mm
+                ),
+            );
+        }
+        if !(g.friction > 0.0 && g.friction.is_finite()) {
+            return bad(
+                "gripper.friction",
+                format!("{} must be positive", g.friction),
+            );
+        }
+        if !(self.candidate_spacing_mm > 0.5 && self.candidate_angle_step_deg >= 1.0) {
+            return bad(
+                "candidates",
+                "spacing must exceed 0.5 mm and the angle step 1°".into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// Millimetres per pixel.
+    pub fn mm_per_px(&self) -> f64 {
+        self.field_of_view_mm / self.size as f64
+    }
+}
+
+/// One scene: everything needed to render it again and to run trials on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scene {
+    /// Scene name (also the Jacquard object id and folder).
+    pub name: String,
+    /// Image side, px.
+    pub size: usize,
+    /// Millimetres per pixel.
+    pub mm_per_px: f64,
+    /// Camera-to-table distance at the image centre, m.
+    pub table_depth_m: f64,
+    /// Table tilt: depth change per pixel along x and y, m.
+    pub tilt_m_per_px: [f64; 2],
+    /// Table colour (linear RGB).
+    pub table_colour: [f64; 3],
+    /// Table texture.
+    pub table_texture: Texture,
+    /// Light direction (unit, towards the light; z up).
+    pub light: [f64; 3],
+    /// The objects.
+    pub objects: Vec<Object>,
+    /// The gripper the labels were made for.
+    pub gripper: Gripper,
+    /// Generator seed of this scene.
+    pub seed: u64,
+}
+
+/// The images of a rendered scene.
+#[derive(Debug, Clone)]
+pub struct Rendered {
+    /// RGB.
+    pub rgb: RgbImage,
+    /// Perfect depth, m.
+    pub depth: DepthImage,
+    /// Stereo-like depth, m, NaN holes.
+    pub stereo: DepthImage,
+    /// Object mask (255 on objects).
+    pub mask: GrayImage,
+    /// Height above the table, mm.
+    pub heights: Vec<f32>,
+}
+
+fn hash_unit(x: i64, y: i64, seed: u64) -> f64 {
+    let mut h = seed
+        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    h ^= h >> 33;
+    h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    h ^= h >> 33;
+    h = h.wrapping_mul(0xC4CE_B9FE_1A85_EC53);
+    h ^= h >> 33;
+    (h >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Smooth value noise in `[0, 1]` with features of `scale` pixels.
+fn value_noise(x: f64, y: f64, scale: f64, seed: u64) -> f64 {
+    let (fx, fy) = (x / scale, y / scale);
+    let (ix, iy) = (fx.floor() as i64, fy.floor() as i64);
+    let (tx, ty) = (fx - ix as f64, fy - iy as f64);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let v = |dx, dy| hash_unit(ix + dx, iy + dy, seed);
+    let a = v(0, 0) + sx * (v(1, 0) - v(0, 0));
+    let b = v(0, 1) + sx * (v(1, 1) - v(0, 1));
+    a + sy * (b - a)
+}
+
+fn texture_factor(t: &Texture, x: f64, y: f64, seed: u64) -> f64 {
+    let fine = 0.03 * (hash_unit(x as i64, y as i64, seed ^ 7) - 0.5);
+    fine + match *t {
+        Texture::Plain => 1.0,
+        Texture::Stripes { period, angle } => {
+            let d = x * angle.cos() + y * angle.sin();
+            if (d / period).rem_euclid(1.0) < 0.5 {
+                1.0
+            } else {
+                0.78
+            }
+        }
+        Texture::Checker { cell } => {
+            let k = ((x / cell).floor() as i64 + (y / cell).floor() as i64).rem_euclid(2);
+            if k == 0 {
+                1.0
+            } else {
+                0.8
+            }
+        }
+        Texture::Blotches { scale } => {
+            0.86 + 0.1 * value_noise(x, y, scale, seed)
+                + 0.06 * value_noise(x, y, scale / 3.0, seed ^ 1)
+        }
+    }
+}
+
+fn random_texture(rng: &mut ChaCha8Rng) -> Texture {
+    match rng.gen_range(0..4) {
+        0 => Texture::Plain,
+        1 => Texture::Stripes {
+            period: rng.gen_range(6.0..30.0),
+            angle: rng.gen_range(0.0..PI),
+        },
+        2 => Texture::Checker {
+            cell: rng.gen_range(5.0..20.0),
+        },
+        _ => Texture::Blotches {
+            scale: rng.gen_range(8.0..40.0),
+        },
+    }
+}
+
+fn random_colour(rng: &mut ChaCha8Rng) -> [f64; 3] {
+    // A saturated hue at varied brightness, so objects stand out from the table in RGB.
+    let h = rng.gen_range(0.0..6.0f64);
+    let (s, v) = (rng.gen_range(0.45..0.95), rng.gen_range(0.35..0.95));
+    let c = v * s;
+    let x = c * (1.0 - ((h % 2.0) - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [r + m, g + m, b + m]
+}
+
+/// Builds an object of `kind` centred at `pose`, sizes drawn in mm and converted to px.
+fn make_object(id: usize, kind: ObjectKind, pose: Pose, mmpp: f64, rng: &mut ChaCha8Rng) -> Object {
+    let px = |mm: f64| mm / mmpp;
+    let part = |primitive, local: Pose, height_mm| Part {
+        primitive,
+        pose: pose.compose(&local),
+        height_mm,
+    };
+    let at = |x: f64, y: f64| Pose { x, y, angle: 0.0 };
+    let h = rng.gen_range(20.0..110.0);
+    let parts = match kind {
+        ObjectKind::Box => {
+            let (hx, hy) = (px(rng.gen_range(12.0..60.0)), px(rng.gen_range(10.0..35.0)));
+            vec![part(
+                Primitive::Rect {
+                    hx,
+                    hy,
+                    round: px(rng.gen_range(0.5..4.0)),
+                },
+                at(0.0, 0.0),
+                h,
+            )]
+        }
+        ObjectKind::Cylinder => vec![part(
+            Primitive::Circle {
+                r: px(rng.gen_range(12.0..38.0)),
+            },
+            at(0.0, 0.0),
+            h,
+        )],
+        ObjectKind::Ellipse => {
+            let a = px(rng.gen_range(18.0..55.0));
+            vec![part(
+                Primitive::Ellipse {
+                    a,
+                    b: a * rng.gen_range(0.35..0.8),
+                },
+                at(0.0, 0.0),
+                h * 0.6,
+            )]
+        }
+        ObjectKind::LShape | ObjectKind::TShape => {
+            let len = px(rng.gen_range(30.0..65.0));
+            let w = px(rng.gen_range(8.0..18.0));
+            let hh = h * 0.5;
+            let bar = Primitive::Rect {
+                hx: len,
+                hy: w,
+                round: px(1.0),
+            };
+            let stem_len = px(rng.gen_range(20.0..50.0));
+            let stem = Primitive::Rect {
+                hx: w,
+                hy: stem_len,
+                round: px(1.0),
+            };
+            let x = if kind == ObjectKind::LShape {
+                -len + w
+            } else {
+                0.0
+            };
+            vec![
+                part(bar, at(0.0, 0.0), hh),
+                part(stem, at(x, stem_len - w), hh),
+            ]
+        }
+        ObjectKind::Ring => {
+            let r_out = px(rng.gen_range(20.0..42.0));
+            let wall = px(rng.gen_range(4.0..12.0));
+            vec![part(
+                Primitive::Annulus {
+                    r_out,
+                    r_in: r_out - wall,
+                },
+                at(0.0, 0.0),
+                rng.gen_range(15.0..50.0),
+            )]
+        }
+        ObjectKind::Mug => {
+            let r_out = px(rng.gen_range(22.0..40.0));
+            let wall = px(rng.gen_range(2.5..5.0));
+            let hr = px(rng.gen_range(9.0..15.0));
+            let hw = px(rng.gen_range(2.5..4.0));
+            vec![
+                part(
+                    Primitive::Annulus {
+                        r_out,
+                        r_in: r_out - wall,
+                    },
+                    at(0.0, 0.0),
+                    h.max(60.0),
+                ),
+                part(Primitive::Circle { r: r_out - wall }, at(0.0, 0.0), 6.0),
+                part(
+                    Primitive::Annulus {
+                        r_out: hr,
+                        r_in: hr - hw,
+                    },
+                    at(r_out + hr - 1.5 * hw, 0.0),
+                    h.max(60.0) * 0.75,
+                ),
+            ]
+        }
+        ObjectKind::Tool => {
+            let handle_len = px(rng.gen_range(45.0..90.0));
+            let handle_w = px(rng.gen_range(5.0..11.0));
+            let head_len = px(rng.gen_range(12.0..28.0));
+            let head_w = px(rng.gen_range(12.0..30.0));
+            let hh = rng.gen_range(12.0..30.0);
+            vec![
+                part(
+                    Primitive::Rect {
+                        hx: handle_len,
+                        hy: handle_w,
+                        round: handle_w * 0.8,
+                    },
+                    at(0.0, 0.0),
+                    hh,
+                ),
+                part(
+                    Primitive::Rect {
+                        hx: head_len,
+                        hy: head_w,
+                        round: px(2.0),
+                    },
+                    at(handle_len + head_len * 0.8, 0.0),
+                    hh * 0.6,
+                ),
+            ]
+        }
+    };
+    Object {
+        id,
+        kind,
+        parts,
+        colour: random_colour(rng),
+        texture: random_texture(rng),
+    }
+}
+
+/// Draws scene `index` of the configuration.
+pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
+    let seed = keyed_seed(cfg.seed, &format!("scene-{index}"));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mmpp = cfg.mm_per_px();
+    let s = cfg.size as f64;
+    let n = if rng.gen_bool(cfg.single_object_chance) {
+        1
+    } else {
+        rng.gen_range(2..=cfg.max_objects.max(2))
+    };
+    let mut objects: Vec<Object> = Vec::new();
+    let mut tries = 0;
+    while objects.len() < n && tries < 200 {
+        tries += 1;
+        let kind = *ObjectKind::ALL
+            .choose(&mut rng)
+            .expect("kinds are not empty");
+        let spread = if n == 1 { 0.12 } else { 0.3 };
+        let pose = Pose {
+            x: s * rng.gen_range(0.5 - spread..0.5 + spread),
+            y: s * rng.gen_range(0.5 - spread..0.5 + spread),
+            angle: rng.gen_range(-PI..PI),
+        };
+        let o = make_object(objects.len(), kind, pose, mmpp, &mut rng);
+        let b = o.bounds();
+        if b[0] < 0.05 * s || b[1] < 0.05 * s || b[2] > 0.95 * s || b[3] > 0.95 * s {
+            continue;
+        }
+        let may_overlap = rng.gen_bool(cfg.overlap_chance);
+        let clear = objects.iter().all(|q| {
+            let c = q.bounds();
+            b[2] + 15.0 < c[0] || c[2] + 15.0 < b[0] || b[3] + 15.0 < c[1] || c[3] + 15.0 < b[1]
+        });
+        if clear || may_overlap {
+            objects.push(o);
+        }
+    }
+    let az = rng.gen_range(-PI..PI);
+    let el: f64 = rng.gen_range(0.9..1.3);
+    let grey = rng.gen_range(0.55..0.85);
+    let tint = [
+        rng.gen_range(0.95..1.05),
+        rng.gen_range(0.95..1.05),
+        rng.gen_range(0.9..1.05),
+    ];
+    Scene {
+        name: format!("synth{index:05}"),
+        size: cfg.size,
+        mm_per_px: mmpp,
+        table_depth_m: rng.gen_range(1.0..1.3),
+        tilt_m_per_px: [
+            rng.gen_range(-5e-5..5e-5) * 1024.0 / s,
+            rng.gen_range(-5e-5..5e-5) * 1024.0 / s,
+        ],
+        table_colour: [grey * tint[0], grey * tint[1], grey * tint[2]],
+        table_texture: if rng.gen_bool(0.5) {
+            Texture::Blotches {
+                scale: rng.gen_range(20.0..80.0),
+            }
+        } else {
+            Texture::Plain
+        },
+        light: [
+            el.cos() * az.cos() * 0.6,
+            el.cos() * az.sin() * 0.6,
+            el.sin(),
+        ],
+        objects,
+        gripper: cfg.gripper,
+        seed,
+    }
+}
+
+/// Box blur of radius `r` (three passes approximate a Gaussian), in O(pixels).
+fn box_blur(v: &mut [f32], w: usize, h: usize, r: usize) {
+    let mut tmp = vec![0.0f32; v.len()];
+    for _ in 0..3 {
+        for y in 0..h {
+            let row = &v[y * w..(y + 1) * w];
+            let mut acc: f32 = row[..r.min(w)].iter().sum();
+            for x in 0..w {
+                if x + r < w {
+                    acc += row[x + r];
+                }
+                if x > r {
+                    acc -= row[x - r - 1];
+                }
+                let n = (x + r).min(w - 1) - x.saturating_sub(r) + 1;
+                tmp[y * w + x] = acc / n as f32;
+            }
+        }
+        for x in 0..w {
+            let mut acc: f32 = (0..r.min(h)).map(|y| tmp[y * w + x]).sum();
+            for y in 0..h {
+                if y + r < h {
+                    acc += tmp[(y + r) * w + x];
+                }
+                if y > r {
+                    acc -= tmp[(y - r - 1) * w + x];
+                }
+                let n = (y + r).min(h - 1) - y.saturating_sub(r) + 1;
+                v[y * w + x] = acc / n as f32;
+            }
+        }
+    }
+}
+
+/// Renders a scene.
+pub fn render(scene: &Scene) -> Rendered {
+    let n = scene.size;
+    let mut heights = vec![0.0f32; n * n];
+    let mut owner = vec![u8::MAX; n * n];
+    for o in &scene.objects {
+        let b = o.bounds();
+        let (x0, y0) = (
+            b[0].floor().max(0.0) as usize,
+            b[1].floor().max(0.0) as usize,
+        );
+        let (x1, y1) = (
+            (b[2].ceil() as usize).min(n - 1),
+            (b[3].ceil() as usize).min(n - 1),
+        );
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                if let Some(h) = o.height_at([x as f64, y as f64]) {
+                    let i = y * n + x;
+                    if h as f32 > heights[i] || owner[i] == u8::MAX {
+                        heights[i] = heights[i].max(h as f32);
+                        owner[i] = o.id as u8;
+                    }
+                }
+            }
+        }
+    }
+    // Depth: table plane minus heights.
+    let c = (n as f64 - 1.0) / 2.0;
+    let table = |x: usize, y: usize| {
+        scene.table_depth_m
+            + scene.tilt_m_per_px[0] * (x as f64 - c)
+            + scene.tilt_m_per_px[1] * (y as f64 - c)
+    };
+    let mut depth = vec![0.0f32; n * n];
+    for y in 0..n {
+        for x in 0..n {
+            depth[y * n + x] = (table(x, y) - heights[y * n + x] as f64 / 1000.0) as f32;
+        }
+    }
+    // Shading from a bevelled (blurred) height map; soft shadows from a shifted blur.
+    let mut bevel = heights.clone();
+    box_blur(&mut bevel, n, n, (n / 340).max(1));
+    let mut shadow: Vec<f32> = owner
+        .iter()
+        .map(|&o| if o == u8::MAX { 0.0 } else { 1.0 })
+        .collect();
+    box_blur(&mut shadow, n, n, (n / 80).max(1));
+    let l = scene.light;
+    let (sx, sy) = (
+        (-l[0] * n as f64 / 60.0) as i64,
+        (l[1] * n as f64 / 60.0) as i64,
+    );
+    let mmpp = scene.mm_per_px as f32;
+    let mut rgb = RgbImage::new(n, n);
+    let tex_seed = scene.seed ^ 0xA5A5;
+    for y in 0..n {
+        for x in 0..n {
+            let i = y * n + x;
+            let (xm, xp) = (x.saturating_sub(1), (x + 1).min(n - 1));
+            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(n - 1));
+            let gx = (bevel[y * n + xp] - bevel[y * n + xm]) / (2.0 * mmpp);
+            let gy = (bevel[yp * n + x] - bevel[ym * n + x]) / (2.0 * mmpp);
+            // Normal of z = h(x, y) with image y down: (−∂h/∂x, +∂h/∂y, 1) in (x right, y up, z).
+            let nv = [-gx as f64, gy as f64, 1.0];
+            let nl = (nv[0] * nv[0] + nv[1] * nv[1] + 1.0).sqrt();
+            let lambert = ((nv[0] * l[0] + nv[1] * l[1] + nv[2] * l[2]) / nl).max(0.0);
+            let (base, tex) = match owner[i] {
+                u8::MAX => (scene.table_colour, &scene.table_texture),
+                k => (
+                    scene.objects[k as usize].colour,
+                    &scene.objects[k as usize].texture,
+                ),
+            };
+            let mut shade = 0.35 + 0.65 * lambert / l[2].max(0.3);
+            if owner[i] == u8::MAX {
+                let (qx, qy) = (
+                    (x as i64 - sx).clamp(0, n as i64 - 1),
+                    (y as i64 - sy).clamp(0, n as i64 - 1),
+                );
+                shade *= 1.0 - 0.45 * shadow[qy as usize * n + qx as usize] as f64;
+            }
+            let f = texture_factor(
+                tex,
+                x as f64,
+                y as f64,
+                tex_seed.wrapping_add(owner[i] as u64),
+            ) * shade;
+            let px = [0, 1, 2].map(|k| (255.0 * (base[k] * f).clamp(0.0, 1.0)).round() as u8);
+            rgb.data[3 * i..3 * i + 3].copy_from_slice(&px);
+        }
+    }
+    // Stereo: noise plus holes at depth edges and in a few blobs.
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ 0x5151);
+    let mut stereo = depth.clone();
+    let blobs: Vec<(f64, f64, f64)> = (0..rng.gen_range(0..4))
+        .map(|_| {
+            (
+                rng.gen_range(0.0..n as f64),
+                rng.gen_range(0.0..n as f64),
+                rng.gen_range(4.0..20.0) * n as f64 / 1024.0,
+            )
+        })
+        .collect();
+    for y in 0..n {
+        for x in 0..n {
+            let i = y * n + x;
+            let edge = x > 0 && y > 0 && {
+                let d = |j: usize| (heights[i] - heights[j]).abs();
+                d(i - 1).max(d(i - n)) > 8.0
+            };
+            let noise = 0.0008 * (hash_unit(x as i64, y as i64, scene.seed ^ 3) - 0.5)
+                + 0.0015 * (value_noise(x as f64, y as f64, 24.0, scene.seed ^ 9) - 0.5);
+            let in_blob = blobs
+                .iter()
+                .any(|&(bx, by, r)| (x as f64 - bx).hypot(y as f64 - by) < r);
+            stereo[i] = if (edge && hash_unit(x as i64, y as i64, scene.seed ^ 11) < 0.7) || in_blob
+            {
+                f32::NAN
+            } else {
+                depth[i] + noise as f32
+            };
+        }
+    }
+    let mask = owner
+        .iter()
+        .map(|&o| if o == u8::MAX { 0 } else { 255 })
+        .collect();
+    Rendered {
+        rgb,
+        depth: DepthImage::from_raw(n, n, depth),
+        stereo: DepthImage::from_raw(n, n, stereo),
+        mask: GrayImage::from_raw(n, n, mask),
+        heights,
+    }
+}
+
+/// The trial view of a rendered scene.
+pub fn trial_scene<'a>(scene: &'a Scene, heights: &'a [f32]) -> TrialScene<'a> {
+    TrialScene {
+        objects: &scene.objects,
+        mm_per_px: scene.mm_per_px,
+        heights,
+        width: scene.size,
+        height: scene.size,
+    }
+}
+
+/// Antipodal label candidates that pass the trial: for centres on a grid over each
+/// object and angles in steps, the chord of the object's part above the approach height
+/// through the centre is measured, the grasp is centred on the chord with the label
+/// clearance on both sides, and kept, at each jaw size, if the trial succeeds.
+/// At most `cfg.max_labels` are returned (a seeded sample), in a fixed order.
+pub fn make_labels(scene: &Scene, heights: &[f32], cfg: &SynthConfig) -> Vec<Grasp> {
+    let ts = trial_scene(scene, heights);
+    let g = &scene.gripper;
+    let mmpp = scene.mm_per_px;
+    let step = cfg.candidate_spacing_mm / mmpp;
+    let clearance = g.label_clearance_mm / mmpp;
+    let angles: Vec<f64> = (0..(180.0 / cfg.candidate_angle_step_deg).round() as usize)
+        .map(|k| (-90.0 + k as f64 * cfg.candidate_angle_step_deg).to_radians())
+        .collect();
+    let mut out = Vec::new();
+    for o in &scene.objects {
+        let z = ts.approach_height(o, g);
+        let b = o.bounds();
+        let mut y = b[1] + step / 2.0;
+        while y < b[3] {
+            let mut x = b[0] + step / 2.0;
+            while x < b[2] {
+                if o.sdf_above([x, y], z) < 0.0 {
+                    for &a in &angles {
+                        let (s, c) = a.sin_cos();
+                        let u = [c, -s];
+                        let exit = |dir: f64| {
+                            let mut t = 0.0;
+                            loop {
+                                let p = [x + dir * t * u[0], y + dir * t * u[1]];
+                                let d = o.sdf_above(p, z);
+                                if d >= 0.0 || t > scene.size as f64 {
+                                    return t;
+                                }
+                                t += (-0.9 * d).max(0.25);
+                            }
+                        };
+                        let (tp, tm) = (exit(1.0), exit(-1.0));
+                        let shift = (tp - tm) / 2.0;
+                        let centre = [x + shift * u[0], y + shift * u[1]];
+                        let opening = tp + tm + 2.0 * clearance;
+                        for &jaw_mm in &cfg.jaw_sizes_mm {
+                            let tg = TrialGrasp {
+                                centre,
+                                angle: a,
+                                opening,
+                                jaw: jaw_mm / mmpp,
+                            };
+                            if let Verdict::Success { object } = ts.trial(&tg, g) {
+                                if object == o.id {
+                                    out.push(Grasp::new(centre[0], centre[1], a, opening, tg.jaw));
+                                }
+                            }
+                        }
+                    }
+                }
+                x += step;
+            }
+            y += step;
+        }
+    }
+    if out.len() > cfg.max_labels {
+        let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ 0x1ABE1);
+        out.shuffle(&mut rng);
+        out.truncate(cfg.max_labels);
+    }
+    out
+}
+
+/// The files of one written scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WrittenScene {
+    /// The scene's folder.
+    pub dir: PathBuf,
+    /// Number of labels written.
+    pub labels: usize,
+}
+
+/// Generates, renders, labels and writes scene `index` under `out` in the Jacquard layout:
+/// `out/<name>/0_<name>_{RGB.png, perfect_depth.tiff, stereo_depth.tiff, mask.png,
+/// grasps.txt, scene.json}`. Every file is written atomically.
+pub fn write_scene(out: &Path, cfg: &SynthConfig, index: usize) -> Result<WrittenScene> {
+    let scene = generate_scene(cfg, index);
+    let r = render(&scene);
+    let labels = make_labels(&scene, &r.heights, cfg);
+    let dir = out.join(&scene.name);
+    std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
+    let f = |s: &str| dir.join(format!("0_{}_{s}", scene.name));
+    io::save_rgb_png(&f("RGB.png"), &r.rgb)?;
+    io::save_depth_tiff(
+        &f("perfect_depth.tiff"),
+        &r.depth,
+        -1.0,
+        cfg.depth_compression,
+    )?;
+    io::save_depth_tiff(
+        &f("stereo_depth.tiff"),
+        &r.stereo,
+        -1.0,
+        cfg.depth_compression,
+    )?;
+    io::save_gray_png(&f("mask.png"), &r.mask)?;
+    let mut text = String::new();
+    for g in &labels {
+        text.push_str(&format_grasp(g));
+        text.push('\n');
+    }
+    io::write_atomic(&f("grasps.txt"), text.as_bytes())?;
+    let json = serde_json::to_string_pretty(&scene)
+        .map_err(|e| DataError::invalid("scene", e.to_string()))?;
+    io::write_atomic(&f("scene.json"), json.as_bytes())?;
+    Ok(WrittenScene {
+        dir,
+        labels: labels.len(),
+    })
+}
+
+/// Reads a `_scene.json` side file.
+pub fn load_scene(path: &Path) -> Result<Scene> {
+    let text = io::read_text(path)?;
+    let s: Scene =
+        serde_json::from_str(&text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
+    if s.size == 0 || s.size > io::MAX_IMAGE_SIDE as usize || !(s.mm_per_px > 0.0) {
+        return Err(DataError::parse(
+            path,
+            1,
+            format!(
+                "size {} / mm_per_px {} are not a valid scene",
+                s.size, s.mm_per_px
+            ),
+        ));
+    }
+    if s.objects.iter().enumerate().any(|(i, o)| o.id != i) {
+        return Err(DataError::parse(
+            path,
+            1,
+            "object ids must be 0, 1, 2, … in order",
+        ));
+    }
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formats::{Dataset, LoadOptions, ScanOptions};
+    use crate::Format;
+
+    /// A 512² scene at 0.5 mm/px with a 100 × 30 mm box, 40 mm tall, centred at
+    /// (256, 256) and lying along x, plus any extra parts as neighbours.
+    fn box_scene(neighbours: &[Part]) -> (Scene, Vec<f32>) {
+        let part = Part {
+            primitive: Primitive::Rect {
+                hx: 100.0,
+                hy: 30.0,
+                round: 0.0,
+            },
+            pose: Pose {
+                x: 256.0,
+                y: 256.0,
+                angle: 0.0,
+            },
+            height_mm: 40.0,
+        };
+        let mut objects = vec![Object {
+            id: 0,
+            kind: ObjectKind::Box,
+            parts: vec![part],
+            colour: [0.8, 0.2, 0.2],
+            texture: Texture::Plain,
+        }];
+        for (i, p) in neighbours.iter().enumerate() {
+            objects.push(Object {
+                id: i + 1,
+                kind: ObjectKind::Box,
+                parts: vec![*p],
+                colour: [0.2, 0.8, 0.2],
+                texture: Texture::Plain,
+            });
+        }
+        let scene = Scene {
+            name: "hand".into(),
+            size: 512,
+            mm_per_px: 0.5,
+            table_depth_m: 1.0,
+            tilt_m_per_px: [0.0, 0.0],
+            table_colour: [0.7, 0.7, 0.7],
+            table_texture: Texture::Plain,
+            light: [0.0, 0.0, 1.0],
+            objects,
+            gripper: Gripper::default(),
+            seed: 0,
+        };
+        let h = render(&scene).heights;
+        (scene, h)
+    }
+
+    fn try_grasp(
+        scene: &Scene,
+        h: &[f32],
+        deg: f64,
+        opening_mm: f64,
+        jaw_mm: f64,
+        g: &Gripper,
+    ) -> Verdict {
+        let tg = TrialGrasp {
+            centre: [256.0, 256.0],
+            angle: deg.to_radians(),
+            opening: opening_mm / 0.5,
+            jaw: jaw_mm / 0.5,
+        };
+        trial_scene(scene, h).trial(&tg, g)
+    }
+
+    #[test]
+    fn across_the_short_side_succeeds() {
+        let (s, h) = box_scene(&[]);
+        let v = try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default());
+        assert_eq!(v, Verdict::Success { object: 0 });
+    }
+
+    #[test]
+    fn along_the_long_side_fails() {
+        let (s, h) = box_scene(&[]);
+        let g = Gripper::default();
+        // 100 mm + clearance is beyond the 85 mm gripper.
+        assert!(matches!(
+            try_grasp(&s, &h, 0.0, 110.0, 15.0, &g),
+            Verdict::OpeningOutOfRange { .. }
+        ));
+        // Within range, the fingers land on the box itself.
+        assert!(matches!(
+            try_grasp(&s, &h, 0.0, 80.0, 15.0, &g),
+            Verdict::FingerCollision { .. }
+        ));
+    }
+
+    #[test]
+    fn a_finger_landing_on_a_neighbour_fails() {
+        // The upper pad spans y 200..216; a neighbour box covering y 195..215 is under it.
+        let n = Part {
+            primitive: Primitive::Rect {
+                hx: 40.0,
+                hy: 10.0,
+                round: 0.0,
+            },
+            pose: Pose {
+                x: 256.0,
+                y: 205.0,
+                angle: 0.0,
+            },
+            height_mm: 30.0,
+        };
+        let (s, h) = box_scene(&[n]);
+        assert!(matches!(
+            try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default()),
+            Verdict::FingerCollision { finger: 2 }
+        ));
+        // A thin plate between the pad and the box is touched first.
+        let plate = Part {
+            primitive: Primitive::Rect {
+                hx: 40.0,
+                hy: 2.0,
+                round: 0.0,
+            },
+            pose: Pose {
+                x: 256.0,
+                y: 221.0,
+                angle: 0.0,
+            },
+            height_mm: 30.0,
+        };
+        let (s, h) = box_scene(&[plate]);
+        assert_eq!(
+            try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default()),
+            Verdict::NeighbourContact {
+                finger: 2,
+                object: 1
+            }
+        );
+        // A low neighbour below the approach height (40 − 15 = 25 mm) is no obstacle.
+        let low = Part {
+            height_mm: 10.0,
+            ..n
+        };
+        let (s, h) = box_scene(&[low]);
+        assert!(try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default()).success());
+    }
+
+    #[test]
+    fn a_slanted_grasp_slips_unless_friction_is_high() {
+        // 40° off the box's normal: outside a μ = 0.5 cone (26.6°), inside μ = 1 (45°).
+        let (s, h) = box_scene(&[]);
+        let g = Gripper::default();
+        assert!(
+            matches!(try_grasp(&s, &h, 130.0, 55.0, 5.0, &g), Verdict::Slip { angle_deg, .. } if (angle_deg - 40.0).abs() < 2.0)
+        );
+        let grippy = Gripper { friction: 1.0, ..g };
+        assert!(try_grasp(&s, &h, 130.0, 55.0, 5.0, &grippy).success());
+    }
+
+    #[test]
+    fn empty_table_is_no_object() {
+        let (s, h) = box_scene(&[]);
+        let tg = TrialGrasp {
+            centre: [60.0, 60.0],
+            angle: 0.0,
+            opening: 60.0,
+            jaw: 20.0,
+        };
+        assert_eq!(
+            trial_scene(&s, &h).trial(&tg, &Gripper::default()),
+            Verdict::NoObject
+        );
+    }
+
+    fn small() -> SynthConfig {
+        SynthConfig {
+            size: 256,
+            seed: 5,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn same_seed_same_bytes() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let cfg = small();
+        for i in 0..2 {
+            let wa = write_scene(a.path(), &cfg, i).unwrap();
+            let wb = write_scene(b.path(), &cfg, i).unwrap();
+            let mut names: Vec<_> = std::fs::read_dir(&wa.dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name())
+                .collect();
+            names.sort();
+            assert_eq!(names.len(), 6);
+            for n in names {
+                assert_eq!(
+                    std::fs::read(wa.dir.join(&n)).unwrap(),
+                    std::fs::read(wb.dir.join(&n)).unwrap(),
+                    "{n:?}"
+                );
+            }
+        }
+        let other = SynthConfig { seed: 6, ..cfg };
+        let wc = write_scene(b.path(), &other, 0).unwrap();
+        assert_ne!(
+            std::fs::read(wc.dir.join("0_synth00000_RGB.png")).unwrap(),
+            std::fs::read(a.path().join("synth00000/0_synth00000_RGB.png")).unwrap()
+        );
+    }
+
+    #[test]
+    fn written_labels_pass_their_own_trial_and_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = small();
+        let mut total = 0;
+        for i in 0..4 {
+            total += write_scene(dir.path(), &cfg, i).unwrap().labels;
+        }
+        assert!(total > 50, "{total} labels");
+        let ds = Dataset::open(dir.path(), ScanOptions::default()).unwrap();
+        assert_eq!(ds.format, Format::Jacquard);
+        assert_eq!(ds.samples.len(), 4);
+        for (i, r) in ds.samples.iter().enumerate() {
+            let scene = load_scene(r.scene.as_ref().unwrap()).unwrap();
+            let heights = render(&scene).heights;
+            let ts = trial_scene(&scene, &heights);
+            let Ok(sample) = ds.load(
+                i,
+                &LoadOptions {
+                    mask: true,
+                    ..Default::default()
+                },
+            ) else {
+                // A scene where no grasp passed has an empty label file: it must say so.
+                assert_eq!(
+                    std::fs::read_to_string(r.labels.as_ref().unwrap()).unwrap(),
+                    ""
+                );
+                continue;
+            };
+            assert!(sample.depth.as_ref().unwrap().range().unwrap().0 > 0.5);
+            assert!(sample.mask.unwrap().data.contains(&255));
+            for rect in &sample.rects {
+                let g = rect.to_grasp();
+                let tg = TrialGrasp {
+                    centre: [g.x, g.y],
+                    angle: g.angle,
+                    opening: g.opening,
+                    jaw: g.jaw,
+                };
+                let v = ts.trial(&tg, &scene.gripper);
+                assert!(
+                    v.success(),
+                    "{}: label {g:?} fails its trial: {v:?}",
+                    sample.id
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn stereo_depth_has_holes_perfect_has_none() {
+        let cfg = small();
+        let s = generate_scene(&cfg, 1);
+        let r = render(&s);
+        assert_eq!(r.depth.holes(), 0);
+        assert!(r.stereo.holes() > 0);
+        let (lo, hi) = r.depth.range().unwrap();
+        assert!(lo >= 0.85 && hi <= 1.35, "{lo}..{hi}");
+    }
+
+    #[test]
+    fn bad_configs_are_refused() {
+        assert!(SynthConfig {
+            size: 10,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        let g = Gripper {
+            friction: -1.0,
+            ..Default::default()
+        };
+        assert!(SynthConfig {
+            gripper: g,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("friction"));
+        assert!(SynthConfig::default().validate().is_ok());
+    }
+}
