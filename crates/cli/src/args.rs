@@ -19,7 +19,11 @@ pub enum Command {
     /// Look at datasets: counts, pictures, splits.
     #[command(subcommand)]
     Dataset(DatasetCommand),
-    // @synth-eval
+    /// Render synthetic RGB-D grasp scenes in the Jacquard layout.
+    Synth(SynthArgs),
+    /// Score predicted grasps against a dataset: rectangle metric (and simulated grasp
+    /// trials on synthetic scenes).
+    Eval(EvalArgs),
     /// Print speed figures (medians) of the data pipeline, IoU, post-processing and
     /// scene synthesis.
     Bench(BenchArgs),
@@ -112,10 +116,14 @@ pub struct RenderArgs {
     /// Draw targets from this share of the rectangles (sparse labels).
     #[arg(long, default_value_t = 1.0)]
     pub label_ratio: f64,
-    /// Grasps to judge by simulated trial (JSON list of {x, y, angle, opening, jaw} in
-    /// source pixels); synthetic scenes only.
+    /// Grasps to draw and judge by simulated trial on a synthetic scene: a predictions
+    /// file (JSON object image id → [{x, y, angle, opening, jaw, quality}], source
+    /// pixels); the entry of this sample is used.
     #[arg(long)]
     pub grasps: Option<PathBuf>,
+    /// Draw at most this many label rectangles (all are used for the targets).
+    #[arg(long, default_value_t = 40)]
+    pub max_rects: usize,
 }
 
 /// Split kinds.

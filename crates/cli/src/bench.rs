@@ -36,29 +36,17 @@ pub struct Figure {
 pub fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    let med = if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    };
+    let med = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
     (med, v[0], v[n - 1])
 }
 
 fn figure(name: &str, reps: Vec<f64>, unit: &str, aim: Option<&str>) -> Figure {
     let (median, min, max) = stats(reps);
-    Figure {
-        name: name.into(),
-        median,
-        min,
-        max,
-        unit: unit.into(),
-        aim: aim.map(String::from),
-    }
+    Figure { name: name.into(), median, min, max, unit: unit.into(), aim: aim.map(String::from) }
 }
 
 fn threads(a: Option<usize>) -> usize {
-    a.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1)
+    a.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1)
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
@@ -66,16 +54,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let reps = a.reps.max(1);
     let mut figs = Vec::new();
     if want("data") {
-        let dir = a
-            .dataset
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
-        let ds = Dataset::open(&dir, ScanOptions::default()).with_context(|| {
-            format!(
-                "pipeline benchmark needs a Jacquard folder: {}",
-                dir.display()
-            )
-        })?;
+        let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
+        let ds = Dataset::open(&dir, ScanOptions::default())
+            .with_context(|| format!("pipeline benchmark needs a Jacquard folder: {}", dir.display()))?;
         figs.push(bench_pipeline(&ds, threads(a.threads), reps)?);
         figs.push(bench_pipeline(&ds, 1, reps.min(3))?);
     }
@@ -86,10 +67,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         figs.push(bench_postprocess(reps));
     }
     figs.extend(extra_benches(&a, &want, reps)?);
-    println!(
-        "{:<48} {:>12} {:>12} {:>12}  {:<10} aim",
-        "benchmark", "median", "min", "max", "unit"
-    );
+    println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {
         println!(
             "{:<48} {:>12.3} {:>12.3} {:>12.3}  {:<10} {}",
@@ -107,21 +85,72 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Placeholder-free hook for benchmarks added by later modules (synthesis, trials).
-fn extra_benches(
-    _a: &BenchArgs,
-    _want: &dyn Fn(&str) -> bool,
-    _reps: usize,
-) -> Result<Vec<Figure>> {
-    Ok(Vec::new())
+/// Synthetic scenes per second at 1024² (render + labels + all files written), and
+/// simulated trials per second.
+fn extra_benches(a: &BenchArgs, want: &dyn Fn(&str) -> bool, reps: usize) -> Result<Vec<Figure>> {
+    use gtpcl_data::synth::trial::TrialGrasp;
+    use gtpcl_data::synth::{generate_scene, height_map, trial_scene, write_scene, SynthConfig};
+    let mut out = Vec::new();
+    let cfg = SynthConfig::default();
+    if want("synth") {
+        let t = threads(a.threads);
+        let dir = std::env::temp_dir().join(format!("gtpcl-bench-synth-{}", std::process::id()));
+        let per_rep = 2 * t;
+        let mut rates = Vec::new();
+        for rep in 0..reps.min(3) {
+            let start = Instant::now();
+            std::thread::scope(|s| -> Result<()> {
+                let hs: Vec<_> = (0..t)
+                    .map(|w| {
+                        let dir = &dir;
+                        let cfg = &cfg;
+                        s.spawn(move || -> Result<()> {
+                            for i in (w..per_rep).step_by(t) {
+                                write_scene(dir, cfg, rep * per_rep + i)?;
+                            }
+                            Ok(())
+                        })
+                    })
+                    .collect();
+                for h in hs {
+                    h.join().map_err(|_| anyhow::anyhow!("a synth worker panicked"))??;
+                }
+                Ok(())
+            })?;
+            rates.push(per_rep as f64 / start.elapsed().as_secs_f64());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        out.push(figure(&format!("synth: 1024² scenes written ({t} thr)"), rates, "scenes/s", Some("≥ 5")));
+    }
+    if want("trial") {
+        let scene = generate_scene(&cfg, 3);
+        let (heights, _) = height_map(&scene);
+        let ts = trial_scene(&scene, &heights);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let b = scene.objects[0].bounds();
+        let grasps: Vec<TrialGrasp> = (0..2000)
+            .map(|_| TrialGrasp {
+                centre: [rng.gen_range(b[0]..b[2]), rng.gen_range(b[1]..b[3])],
+                angle: rng.gen_range(-1.57..1.57),
+                opening: rng.gen_range(40.0..250.0),
+                jaw: rng.gen_range(20.0..60.0),
+            })
+            .collect();
+        let mut rates = Vec::new();
+        for _ in 0..reps {
+            let start = Instant::now();
+            let ok = grasps.iter().filter(|g| ts.trial(g, &scene.gripper).success()).count();
+            std::hint::black_box(ok);
+            rates.push(grasps.len() as f64 / start.elapsed().as_secs_f64() / 1e3);
+        }
+        out.push(figure("simulated grasp trials (1 thr)", rates, "k trials/s", None));
+    }
+    Ok(out)
 }
 
 /// Training samples per second: load + augment + targets, RGB-D, `threads` workers.
 fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize) -> Result<Figure> {
-    let cfg = PipelineConfig {
-        label_ratio: 0.3,
-        ..Default::default()
-    };
+    let cfg = PipelineConfig { label_ratio: 0.3, ..Default::default() };
     let n = ds.samples.len().max(2 * threads);
     let mut rates = Vec::new();
     for rep in 0..reps {
@@ -132,17 +161,14 @@ fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize) -> Result<Figure> {
                     s.spawn(move || {
                         let mut bad = 0;
                         for i in (w..n).step_by(threads) {
-                            bad += make_example(ds, i % ds.samples.len(), &cfg, rep as u64, true)
-                                .is_err() as usize;
+                            bad += make_example(ds, i % ds.samples.len(), &cfg, rep as u64, true).is_err()
+                                as usize;
                         }
                         bad
                     })
                 })
                 .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or(1))
-                .sum::<usize>()
+            handles.into_iter().map(|h| h.join().unwrap_or(1)).sum::<usize>()
         });
         anyhow::ensure!(errors == 0, "{errors} samples failed to load");
         rates.push(n as f64 / t.elapsed().as_secs_f64());
@@ -179,11 +205,7 @@ fn bench_iou(reps: usize) -> Vec<Figure> {
         .collect();
     let mut out = Vec::new();
     for (name, f, aim) in [
-        (
-            "IoU exact (convex clipping)",
-            iou_exact as fn(&_, &_) -> f64,
-            Some("≥ 5 M"),
-        ),
+        ("IoU exact (convex clipping)", iou_exact as fn(&_, &_) -> f64, Some("≥ 5 M")),
         ("IoU raster (lattice count)", iou_raster, None),
     ] {
         let mut rates = Vec::new();
@@ -212,13 +234,8 @@ fn bench_postprocess(reps: usize) -> Figure {
         .collect();
     let t = make_targets(&rects, INPUT_SIZE);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let noisy: Vec<f32> = t
-        .quality
-        .iter()
-        .map(|q| q * 0.9 + rng.gen_range(0.0..0.1))
-        .collect();
-    let maps =
-        GraspMaps::new(INPUT_SIZE, INPUT_SIZE, noisy, t.cos, t.sin, t.width).expect("sizes match");
+    let noisy: Vec<f32> = t.quality.iter().map(|q| q * 0.9 + rng.gen_range(0.0..0.1)).collect();
+    let maps = GraspMaps::new(INPUT_SIZE, INPUT_SIZE, noisy, t.cos, t.sin, t.width).expect("sizes match");
     let cfg = PostprocessConfig::default();
     let mut times = Vec::new();
     for _ in 0..reps.max(5) * 4 {
@@ -226,10 +243,5 @@ fn bench_postprocess(reps: usize) -> Figure {
         std::hint::black_box(detect_grasps(&maps, &cfg, 5));
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    figure(
-        "post-process one 224² map set → top-5 grasps",
-        times,
-        "ms",
-        Some("≤ 2"),
-    )
+    figure("post-process one 224² map set → top-5 grasps", times, "ms", Some("≤ 2"))
 }

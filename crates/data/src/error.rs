@@ -89,27 +89,17 @@ pub enum DataError {
 impl DataError {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        DataError::Io {
-            path: path.into(),
-            source,
-        }
+        DataError::Io { path: path.into(), source }
     }
 
     /// A parse error at `path:line`.
     pub fn parse(path: impl Into<PathBuf>, line: usize, msg: impl Into<String>) -> Self {
-        DataError::Parse {
-            path: path.into(),
-            line,
-            msg: msg.into(),
-        }
+        DataError::Parse { path: path.into(), line, msg: msg.into() }
     }
 
     /// An invalid value of `field`.
     pub fn invalid(field: impl Into<String>, msg: impl Into<String>) -> Self {
-        DataError::Invalid {
-            field: field.into(),
-            msg: msg.into(),
-        }
+        DataError::Invalid { field: field.into(), msg: msg.into() }
     }
 }
 

@@ -17,21 +17,13 @@ pub struct RgbImage {
 impl RgbImage {
     /// A black image.
     pub fn new(width: usize, height: usize) -> Self {
-        RgbImage {
-            width,
-            height,
-            data: vec![0; width * height * 3],
-        }
+        RgbImage { width, height, data: vec![0; width * height * 3] }
     }
 
     /// Wraps raw bytes (`data.len()` must be `width × height × 3`).
     pub fn from_raw(width: usize, height: usize, data: Vec<u8>) -> Self {
         assert_eq!(data.len(), width * height * 3, "RGB buffer size");
-        RgbImage {
-            width,
-            height,
-            data,
-        }
+        RgbImage { width, height, data }
     }
 
     /// The pixel at `(x, y)`.
@@ -53,8 +45,7 @@ impl RgbImage {
         for y in 0..src.height.min(self.height.saturating_sub(y0)) {
             let n = src.width.min(self.width.saturating_sub(x0)) * 3;
             let d = 3 * ((y0 + y) * self.width + x0);
-            self.data[d..d + n]
-                .copy_from_slice(&src.data[3 * y * src.width..3 * y * src.width + n]);
+            self.data[d..d + n].copy_from_slice(&src.data[3 * y * src.width..3 * y * src.width + n]);
         }
     }
 }
@@ -74,11 +65,7 @@ impl GrayImage {
     /// Wraps raw bytes (`data.len()` must be `width × height`).
     pub fn from_raw(width: usize, height: usize, data: Vec<u8>) -> Self {
         assert_eq!(data.len(), width * height, "grey buffer size");
-        GrayImage {
-            width,
-            height,
-            data,
-        }
+        GrayImage { width, height, data }
     }
 }
 
@@ -97,11 +84,7 @@ impl DepthImage {
     /// Wraps raw values (`data.len()` must be `width × height`).
     pub fn from_raw(width: usize, height: usize, data: Vec<f32>) -> Self {
         assert_eq!(data.len(), width * height, "depth buffer size");
-        DepthImage {
-            width,
-            height,
-            data,
-        }
+        DepthImage { width, height, data }
     }
 
     /// Number of NaN holes.

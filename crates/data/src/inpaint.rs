@@ -58,10 +58,8 @@ pub fn inpaint(img: &mut DepthImage) -> bool {
 fn push_pull(data: &[f32], w: usize, h: usize) -> Vec<f32> {
     // Push: weighted averages down to 1×1.
     let mut levels: Vec<(Vec<f32>, Vec<f32>, usize, usize)> = Vec::new();
-    let (v0, w0): (Vec<f32>, Vec<f32>) = data
-        .iter()
-        .map(|&v| if v.is_nan() { (0.0, 0.0) } else { (v, 1.0) })
-        .unzip();
+    let (v0, w0): (Vec<f32>, Vec<f32>) =
+        data.iter().map(|&v| if v.is_nan() { (0.0, 0.0) } else { (v, 1.0) }).unzip();
     levels.push((v0, w0, w, h));
     while {
         let (_, _, lw, lh) = levels.last().unwrap();
@@ -92,11 +90,7 @@ fn push_pull(data: &[f32], w: usize, h: usize) -> Vec<f32> {
         for y in 0..*lh {
             for x in 0..*lw {
                 let i = y * lw + x;
-                cur[i] = if wt[i] > 0.0 {
-                    s[i] / wt[i]
-                } else {
-                    parent[(y / 2) * pw + x / 2]
-                };
+                cur[i] = if wt[i] > 0.0 { s[i] / wt[i] } else { parent[(y / 2) * pw + x / 2] };
             }
         }
         parent = cur;
@@ -131,15 +125,8 @@ mod tests {
     #[test]
     fn valid_pixels_are_untouched_and_fill_is_bounded() {
         let (w, h) = (20, 20);
-        let data: Vec<f32> = (0..w * h)
-            .map(|i| {
-                if i % 7 == 0 {
-                    f32::NAN
-                } else {
-                    0.5 + (i % w) as f32 * 0.01
-                }
-            })
-            .collect();
+        let data: Vec<f32> =
+            (0..w * h).map(|i| if i % 7 == 0 { f32::NAN } else { 0.5 + (i % w) as f32 * 0.01 }).collect();
         let mut d = DepthImage::from_raw(w, h, data.clone());
         inpaint(&mut d);
         for (a, b) in data.iter().zip(&d.data) {

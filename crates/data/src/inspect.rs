@@ -78,11 +78,7 @@ pub fn inspect(
         m.mask += s.mask.is_some() as usize;
         m.scene += s.scene.is_some() as usize;
     }
-    let objects: BTreeSet<&str> = ds
-        .samples
-        .iter()
-        .filter_map(|s| s.object_id.as_deref())
-        .collect();
+    let objects: BTreeSet<&str> = ds.samples.iter().filter_map(|s| s.object_id.as_deref()).collect();
     let mut r = InspectReport {
         root: ds.root.display().to_string(),
         format: ds.format.name().into(),
@@ -109,15 +105,10 @@ pub fn inspect(
             mask: false,
             labels: Labels::Optional,
         };
-        let res = ds
-            .load(i, &opts)
-            .and_then(|s| match (&sr.labels, s.rects.is_empty()) {
-                (Some(p), true) => Err(DataError::NoLabels {
-                    path: p.clone(),
-                    dropped: s.dropped.len(),
-                }),
-                _ => Ok(s),
-            });
+        let res = ds.load(i, &opts).and_then(|s| match (&sr.labels, s.rects.is_empty()) {
+            (Some(p), true) => Err(DataError::NoLabels { path: p.clone(), dropped: s.dropped.len() }),
+            _ => Ok(s),
+        });
         match res {
             Ok(s) => {
                 if let Some((w, h)) = s.size() {
@@ -130,17 +121,8 @@ pub fn inspect(
                     r.rects_max = r.rects_max.max(s.rects.len());
                 }
                 r.dropped += s.dropped.len();
-                for d in s
-                    .dropped
-                    .iter()
-                    .take(20usize.saturating_sub(r.dropped_examples.len()))
-                {
-                    r.dropped_examples.push(format!(
-                        "{}:{}: {}",
-                        d.path.display(),
-                        d.line,
-                        d.reason
-                    ));
+                for d in s.dropped.iter().take(20usize.saturating_sub(r.dropped_examples.len())) {
+                    r.dropped_examples.push(format!("{}:{}: {}", d.path.display(), d.line, d.reason));
                 }
                 if let Some(d) = &s.depth {
                     holes += d.holes();

@@ -28,32 +28,18 @@ pub fn read_text(path: &Path) -> Result<String> {
 pub fn text_from_bytes(path: &Path, bytes: Vec<u8>) -> Result<String> {
     String::from_utf8(bytes).map_err(|e| {
         let offset = e.utf8_error().valid_up_to();
-        let line = 1 + e.as_bytes()[..offset]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count();
-        DataError::NotText {
-            path: path.to_path_buf(),
-            line,
-            offset,
-        }
+        let line = 1 + e.as_bytes()[..offset].iter().filter(|&&b| b == b'\n').count();
+        DataError::NotText { path: path.to_path_buf(), line, offset }
     })
 }
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| {
-        DataError::invalid("path", format!("{} has no file name", path.display()))
-    })?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| DataError::invalid("path", format!("{} has no file name", path.display())))?;
+    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
     let res = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -67,10 +53,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 fn image_err(path: &Path, e: impl std::fmt::Display) -> DataError {
-    DataError::Image {
-        path: path.to_path_buf(),
-        msg: e.to_string(),
-    }
+    DataError::Image { path: path.to_path_buf(), msg: e.to_string() }
 }
 
 fn decode_png(path: &Path) -> Result<image::DynamicImage> {
@@ -85,9 +68,7 @@ pub fn decode_png_bytes(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage
     limits.max_image_width = Some(MAX_IMAGE_SIDE);
     limits.max_image_height = Some(MAX_IMAGE_SIDE);
     reader.limits(limits);
-    reader
-        .decode()
-        .map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
+    reader.decode().map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
 }
 
 /// Loads an 8-bit RGB PNG (grey or RGBA are converted; 16-bit is rejected).
@@ -103,10 +84,7 @@ pub fn rgb_from_dynamic(path: &Path, img: image::DynamicImage) -> Result<RgbImag
         D::ImageRgb8(i) => i,
         D::ImageRgba8(_) | D::ImageLuma8(_) | D::ImageLumaA8(_) => img.to_rgb8(),
         other => {
-            return Err(image_err(
-                path,
-                format!("expected an 8-bit RGB image, found {:?}", other.color()),
-            ))
+            return Err(image_err(path, format!("expected an 8-bit RGB image, found {:?}", other.color())))
         }
     };
     let (w, h) = rgb.dimensions();
@@ -136,19 +114,12 @@ pub fn depth_png_from_bytes(path: &Path, bytes: &[u8], scale: f32) -> Result<Dep
         other => {
             return Err(image_err(
                 path,
-                format!(
-                    "expected a 16-bit grey depth PNG, found {:?}",
-                    other.color()
-                ),
+                format!("expected a 16-bit grey depth PNG, found {:?}", other.color()),
             ))
         }
     };
     let (w, h) = g.dimensions();
-    let data = g
-        .into_raw()
-        .into_iter()
-        .map(|v| if v == 0 { f32::NAN } else { v as f32 * scale })
-        .collect();
+    let data = g.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 * scale }).collect();
     Ok(DepthImage::from_raw(w as usize, h as usize, data))
 }
 
@@ -166,71 +137,35 @@ pub fn depth_tiff_from_bytes(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
     let mut dec = Decoder::new(Cursor::new(bytes))
         .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?
         .with_limits(Limits::default());
-    let (w, h) = dec
-        .dimensions()
-        .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+    let (w, h) = dec.dimensions().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
     if w == 0 || h == 0 || w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
-        return Err(image_err(
-            path,
-            format!("TIFF of {w}×{h} pixels is outside 1..={MAX_IMAGE_SIDE}"),
-        ));
+        return Err(image_err(path, format!("TIFF of {w}×{h} pixels is outside 1..={MAX_IMAGE_SIDE}")));
     }
-    let ct = dec
-        .colortype()
-        .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
-    let img = dec
-        .read_image()
-        .map_err(|e| image_err(path, format!("cannot decode TIFF: {e}")))?;
+    let ct = dec.colortype().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+    let img = dec.read_image().map_err(|e| image_err(path, format!("cannot decode TIFF: {e}")))?;
     let data: Vec<f32> = match img {
         DecodingResult::F32(v) => v,
         DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
-        _ => {
-            return Err(image_err(
-                path,
-                format!("expected a float32 depth TIFF in metres, found {ct:?}"),
-            ))
-        }
+        _ => return Err(image_err(path, format!("expected a float32 depth TIFF in metres, found {ct:?}"))),
     };
     if data.len() != (w as usize) * (h as usize) {
         return Err(image_err(
             path,
-            format!(
-                "expected one channel of {w}×{h}, found {} values ({ct:?})",
-                data.len()
-            ),
+            format!("expected one channel of {w}×{h}, found {} values ({ct:?})", data.len()),
         ));
     }
-    let data = data
-        .into_iter()
-        .map(|v| {
-            if v.is_finite() && v > 0.0 {
-                v
-            } else {
-                f32::NAN
-            }
-        })
-        .collect();
+    let data = data.into_iter().map(|v| if v.is_finite() && v > 0.0 { v } else { f32::NAN }).collect();
     Ok(DepthImage::from_raw(w as usize, h as usize, data))
 }
 
 /// Encodes an RGB image as PNG bytes.
 pub fn encode_rgb_png(img: &RgbImage) -> Result<Vec<u8>> {
-    encode_png(
-        &img.data,
-        img.width,
-        img.height,
-        image::ExtendedColorType::Rgb8,
-    )
+    encode_png(&img.data, img.width, img.height, image::ExtendedColorType::Rgb8)
 }
 
 /// Encodes a grey image as PNG bytes.
 pub fn encode_gray_png(img: &GrayImage) -> Result<Vec<u8>> {
-    encode_png(
-        &img.data,
-        img.width,
-        img.height,
-        image::ExtendedColorType::L8,
-    )
+    encode_png(&img.data, img.width, img.height, image::ExtendedColorType::L8)
 }
 
 fn encode_png(data: &[u8], w: usize, h: usize, ct: image::ExtendedColorType) -> Result<Vec<u8>> {
@@ -241,8 +176,7 @@ fn encode_png(data: &[u8], w: usize, h: usize, ct: image::ExtendedColorType) -> 
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Adaptive,
     );
-    enc.write_image(data, w as u32, h as u32, ct)
-        .map_err(|e| DataError::invalid("png", e.to_string()))?;
+    enc.write_image(data, w as u32, h as u32, ct).map_err(|e| DataError::invalid("png", e.to_string()))?;
     Ok(out)
 }
 
@@ -275,11 +209,7 @@ pub fn encode_depth_tiff(
     compression: DepthCompression,
 ) -> Result<Vec<u8>> {
     use tiff::encoder::{colortype, Compression, TiffEncoder};
-    let data: Vec<f32> = img
-        .data
-        .iter()
-        .map(|&v| if v.is_nan() { hole_value } else { v })
-        .collect();
+    let data: Vec<f32> = img.data.iter().map(|&v| if v.is_nan() { hole_value } else { v }).collect();
     let mut cur = Cursor::new(Vec::new());
     let err = |e: tiff::TiffError| DataError::invalid("tiff", e.to_string());
     let c = match compression {
@@ -287,8 +217,7 @@ pub fn encode_depth_tiff(
         DepthCompression::Lzw => Compression::Lzw,
     };
     let mut enc = TiffEncoder::new(&mut cur).map_err(err)?.with_compression(c);
-    enc.write_image::<colortype::Gray32Float>(img.width as u32, img.height as u32, &data)
-        .map_err(err)?;
+    enc.write_image::<colortype::Gray32Float>(img.width as u32, img.height as u32, &data).map_err(err)?;
     Ok(cur.into_inner())
 }
 
@@ -309,21 +238,8 @@ mod tests {
     #[test]
     fn non_utf8_names_line() {
         let e = text_from_bytes(Path::new("a.txt"), b"1 2\n3 4\n\xff5 6\n".to_vec()).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                DataError::NotText {
-                    line: 3,
-                    offset: 8,
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        assert_eq!(
-            e.to_string(),
-            "a.txt:3: not valid UTF-8 text (byte offset 8)"
-        );
+        assert!(matches!(e, DataError::NotText { line: 3, offset: 8, .. }), "{e}");
+        assert_eq!(e.to_string(), "a.txt:3: not valid UTF-8 text (byte offset 8)");
     }
 
     #[test]
@@ -341,10 +257,7 @@ mod tests {
         let d = DepthImage::from_raw(64, 64, vec![1.0; 64 * 64]);
         let bytes = encode_depth_tiff(&d, -1.0, DepthCompression::None).unwrap();
         for cut in [0, 4, 8, 20, bytes.len() / 2, bytes.len() - 1] {
-            assert!(
-                depth_tiff_from_bytes(Path::new("t.tiff"), &bytes[..cut]).is_err(),
-                "cut {cut}"
-            );
+            assert!(depth_tiff_from_bytes(Path::new("t.tiff"), &bytes[..cut]).is_err(), "cut {cut}");
         }
         let png = encode_rgb_png(&RgbImage::new(32, 32)).unwrap();
         for cut in [0, 8, 30, png.len() / 2, png.len() - 5] {

@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod error;
+pub mod evaluate;
 pub mod formats;
 pub mod image;
 pub mod inpaint;

@@ -73,10 +73,7 @@ pub fn make_example(
     let aug = match (&cfg.augment, training) {
         (Some(a), true) => {
             let key = format!("{}#{epoch}", sample.id);
-            Augmentation::random(
-                a,
-                &mut ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key)),
-            )
+            Augmentation::random(a, &mut ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key)))
         }
         _ => Augmentation::NONE,
     };
@@ -91,10 +88,5 @@ pub fn make_example(
     };
     let targets = make_targets(&kept, cfg.size);
     let input = view.input(cfg.modality)?;
-    Ok(Example {
-        id: sample.id,
-        input,
-        targets,
-        view,
-    })
+    Ok(Example { id: sample.id, input, targets, view })
 }

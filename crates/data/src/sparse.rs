@@ -24,10 +24,7 @@ pub fn validate_ratio(r: f64) -> Result<()> {
     if r > 0.0 && r <= 1.0 {
         Ok(())
     } else {
-        Err(DataError::invalid(
-            "label_ratio",
-            format!("{r} is not in (0, 1]"),
-        ))
+        Err(DataError::invalid("label_ratio", format!("{r} is not in (0, 1]")))
     }
 }
 
@@ -64,9 +61,7 @@ mod tests {
         assert_eq!(keep_count(5, 0.3), 2); // round(1.5) = 2
         assert_eq!(keep_count(0, 0.3), 0);
         assert!(
-            validate_ratio(0.0).is_err()
-                && validate_ratio(1.5).is_err()
-                && validate_ratio(f64::NAN).is_err()
+            validate_ratio(0.0).is_err() && validate_ratio(1.5).is_err() && validate_ratio(f64::NAN).is_err()
         );
     }
 

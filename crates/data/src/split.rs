@@ -68,10 +68,7 @@ fn check_fraction(f: f64) -> Result<()> {
     if f > 0.0 && f < 1.0 {
         Ok(())
     } else {
-        Err(DataError::invalid(
-            "split.test_fraction",
-            format!("{f} is not in (0, 1)"),
-        ))
+        Err(DataError::invalid("split.test_fraction", format!("{f} is not in (0, 1)")))
     }
 }
 
@@ -82,24 +79,15 @@ fn held_out(n: usize, f: f64) -> usize {
 /// Splits `items` (image id, object id) by `kind`.
 pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result<Split> {
     if items.len() < 2 {
-        return Err(DataError::invalid(
-            "split",
-            format!("need at least 2 images, have {}", items.len()),
-        ));
+        return Err(DataError::invalid("split", format!("need at least 2 images, have {}", items.len())));
     }
     let mut ids: Vec<&(String, Option<String>)> = items.iter().collect();
     ids.sort_by(|a, b| a.0.cmp(&b.0));
     let (train, test): (Vec<String>, Vec<String>) = match kind {
-        SplitKind::ImageWise {
-            test_fraction,
-            seed,
-        } => {
+        SplitKind::ImageWise { test_fraction, seed } => {
             check_fraction(test_fraction)?;
             let mut v: Vec<String> = ids.iter().map(|i| i.0.clone()).collect();
-            v.shuffle(&mut ChaCha8Rng::seed_from_u64(keyed_seed(
-                seed,
-                "image-wise",
-            )));
+            v.shuffle(&mut ChaCha8Rng::seed_from_u64(keyed_seed(seed, "image-wise")));
             let k = v.len() - held_out(v.len(), test_fraction);
             let test = v.split_off(k);
             (v, test)
@@ -123,10 +111,7 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
             }
             (tr, te)
         }
-        SplitKind::ObjectWise {
-            test_fraction,
-            seed,
-        } => {
+        SplitKind::ObjectWise { test_fraction, seed } => {
             check_fraction(test_fraction)?;
             if ids.iter().all(|i| i.1.is_some()) {
                 let mut groups: BTreeMap<&str, Vec<String>> = BTreeMap::new();
@@ -134,16 +119,10 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
                     groups.entry(obj).or_default().push(id.clone());
                 }
                 if groups.len() < 2 {
-                    return Err(DataError::invalid(
-                        "split",
-                        "an object-wise split needs at least 2 objects",
-                    ));
+                    return Err(DataError::invalid("split", "an object-wise split needs at least 2 objects"));
                 }
                 let mut objs: Vec<&str> = groups.keys().copied().collect();
-                objs.shuffle(&mut ChaCha8Rng::seed_from_u64(keyed_seed(
-                    seed,
-                    "object-wise",
-                )));
+                objs.shuffle(&mut ChaCha8Rng::seed_from_u64(keyed_seed(seed, "object-wise")));
                 let k = objs.len() - held_out(objs.len(), test_fraction);
                 let test_objs: HashSet<&str> = objs[k..].iter().copied().collect();
                 let (mut tr, mut te) = (Vec::new(), Vec::new());
@@ -158,8 +137,8 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
             } else {
                 let v: Vec<String> = ids.iter().map(|i| i.0.clone()).collect();
                 let k = held_out(v.len(), test_fraction);
-                let start = ChaCha8Rng::seed_from_u64(keyed_seed(seed, "object-wise"))
-                    .gen_range(0..=v.len() - k);
+                let start =
+                    ChaCha8Rng::seed_from_u64(keyed_seed(seed, "object-wise")).gen_range(0..=v.len() - k);
                 let test = v[start..start + k].to_vec();
                 let train = v[..start].iter().chain(&v[start + k..]).cloned().collect();
                 (train, test)
@@ -169,12 +148,7 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
             check_fraction(test_fraction)?;
             let mut v: Vec<(String, String)> = ids
                 .iter()
-                .map(|i| {
-                    (
-                        format!("{}/{}", i.1.as_deref().unwrap_or(""), i.0),
-                        i.0.clone(),
-                    )
-                })
+                .map(|i| (format!("{}/{}", i.1.as_deref().unwrap_or(""), i.0), i.0.clone()))
                 .collect();
             v.sort();
             let mut v: Vec<String> = v.into_iter().map(|p| p.1).collect();
@@ -189,8 +163,8 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
 impl Split {
     /// Writes the split as JSON (atomically).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| DataError::invalid("split", e.to_string()))?;
+        let text =
+            serde_json::to_string_pretty(self).map_err(|e| DataError::invalid("split", e.to_string()))?;
         io::write_atomic(path, text.as_bytes())
     }
 
@@ -198,8 +172,8 @@ impl Split {
     /// none may be in both halves.
     pub fn load(path: &Path, known_ids: &HashSet<&str>) -> Result<Split> {
         let text = io::read_text(path)?;
-        let s: Split = serde_json::from_str(&text)
-            .map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
+        let s: Split =
+            serde_json::from_str(&text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
         let train: HashSet<&str> = s.train.iter().map(String::as_str).collect();
         for id in s.train.iter().chain(&s.test) {
             if !known_ids.contains(id.as_str()) {
@@ -224,14 +198,7 @@ mod tests {
     use super::*;
 
     fn items(n: usize, objects: bool) -> Vec<(String, Option<String>)> {
-        (0..n)
-            .map(|i| {
-                (
-                    format!("img{i:03}"),
-                    objects.then(|| format!("obj{}", i / 5)),
-                )
-            })
-            .collect()
+        (0..n).map(|i| (format!("img{i:03}"), objects.then(|| format!("obj{}", i / 5)))).collect()
     }
 
     fn disjoint_cover(s: &Split, n: usize) {
@@ -243,38 +210,13 @@ mod tests {
     #[test]
     fn image_wise_is_seeded() {
         let it = items(50, false);
-        let a = make_split(
-            &it,
-            SplitKind::ImageWise {
-                test_fraction: 0.1,
-                seed: 1,
-            },
-        )
-        .unwrap();
+        let a = make_split(&it, SplitKind::ImageWise { test_fraction: 0.1, seed: 1 }).unwrap();
         assert_eq!(a.test.len(), 5);
         disjoint_cover(&a, 50);
-        assert_eq!(
-            a,
-            make_split(
-                &it,
-                SplitKind::ImageWise {
-                    test_fraction: 0.1,
-                    seed: 1
-                }
-            )
-            .unwrap()
-        );
+        assert_eq!(a, make_split(&it, SplitKind::ImageWise { test_fraction: 0.1, seed: 1 }).unwrap());
         assert_ne!(
             a.test,
-            make_split(
-                &it,
-                SplitKind::ImageWise {
-                    test_fraction: 0.1,
-                    seed: 2
-                }
-            )
-            .unwrap()
-            .test
+            make_split(&it, SplitKind::ImageWise { test_fraction: 0.1, seed: 2 }).unwrap().test
         );
     }
 
@@ -283,57 +225,28 @@ mod tests {
         let it = items(23, false);
         let mut seen = HashSet::new();
         for f in 0..5 {
-            let s = make_split(
-                &it,
-                SplitKind::KFold {
-                    folds: 5,
-                    fold: f,
-                    seed: 3,
-                },
-            )
-            .unwrap();
+            let s = make_split(&it, SplitKind::KFold { folds: 5, fold: f, seed: 3 }).unwrap();
             disjoint_cover(&s, 23);
             for t in s.test {
                 assert!(seen.insert(t));
             }
         }
         assert_eq!(seen.len(), 23);
-        assert!(make_split(
-            &it,
-            SplitKind::KFold {
-                folds: 5,
-                fold: 5,
-                seed: 3
-            }
-        )
-        .is_err());
+        assert!(make_split(&it, SplitKind::KFold { folds: 5, fold: 5, seed: 3 }).is_err());
     }
 
     #[test]
     fn object_wise_keeps_objects_whole() {
         let it = items(40, true);
-        let s = make_split(
-            &it,
-            SplitKind::ObjectWise {
-                test_fraction: 0.25,
-                seed: 9,
-            },
-        )
-        .unwrap();
+        let s = make_split(&it, SplitKind::ObjectWise { test_fraction: 0.25, seed: 9 }).unwrap();
         disjoint_cover(&s, 40);
         let obj = |id: &String| it.iter().find(|i| &i.0 == id).unwrap().1.clone().unwrap();
         let test_objs: HashSet<String> = s.test.iter().map(obj).collect();
         assert_eq!(test_objs.len(), 2);
         assert!(s.train.iter().all(|id| !test_objs.contains(&obj(id))));
         // Without object ids: a contiguous block.
-        let s = make_split(
-            &items(40, false),
-            SplitKind::ObjectWise {
-                test_fraction: 0.25,
-                seed: 9,
-            },
-        )
-        .unwrap();
+        let s =
+            make_split(&items(40, false), SplitKind::ObjectWise { test_fraction: 0.25, seed: 9 }).unwrap();
         let nums: Vec<usize> = s.test.iter().map(|t| t[3..].parse().unwrap()).collect();
         assert!(nums.windows(2).all(|w| w[1] == w[0] + 1));
     }
@@ -356,28 +269,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("split.json");
         let it = items(10, false);
-        let s = make_split(
-            &it,
-            SplitKind::ImageWise {
-                test_fraction: 0.2,
-                seed: 0,
-            },
-        )
-        .unwrap();
+        let s = make_split(&it, SplitKind::ImageWise { test_fraction: 0.2, seed: 0 }).unwrap();
         s.save(&p).unwrap();
         let known: HashSet<&str> = it.iter().map(|i| i.0.as_str()).collect();
         assert_eq!(Split::load(&p, &known).unwrap(), s);
-        let fewer: HashSet<&str> = known
-            .iter()
-            .copied()
-            .filter(|id| *id != s.test[0])
-            .collect();
+        let fewer: HashSet<&str> = known.iter().copied().filter(|id| *id != s.test[0]).collect();
         let e = Split::load(&p, &fewer).unwrap_err();
         assert!(e.to_string().contains(&s.test[0]), "{e}");
         std::fs::write(&p, "{\"kind\": 3}").unwrap();
-        assert!(Split::load(&p, &known)
-            .unwrap_err()
-            .to_string()
-            .contains("split.json:1"));
+        assert!(Split::load(&p, &known).unwrap_err().to_string().contains("split.json:1"));
     }
 }

@@ -42,13 +42,7 @@ pub fn make_targets(rects: &[GraspRect], size: usize) -> Targets {
     }
     let (cos, sin): (Vec<f32>, Vec<f32>) = angle.iter().map(|&a| encode_angle(a)).unzip();
     let width = opening.into_iter().map(encode_width).collect();
-    Targets {
-        size,
-        quality,
-        cos,
-        sin,
-        width,
-    }
+    Targets { size, quality, cos, sin, width }
 }
 
 #[cfg(test)]
@@ -91,10 +85,7 @@ mod tests {
         let maps = GraspMaps::new(224, 224, t.quality, t.cos, t.sin, t.width).unwrap();
         let found = detect_grasps(&maps, &PostprocessConfig::default(), 1);
         let p = found[0];
-        assert!(
-            (p.x - 110.0).abs() <= 1.0 && (p.y - 90.0).abs() <= 1.0,
-            "{p:?}"
-        );
+        assert!((p.x - 110.0).abs() <= 1.0 && (p.y - 90.0).abs() <= 1.0, "{p:?}");
         assert!(angle_difference(p.angle, -0.6) < 0.02);
         assert!((p.opening - 66.0).abs() < 1.0);
     }

@@ -45,10 +45,8 @@ impl Affine {
         let [[a, b], [c, d]] = self.a;
         let det = a * d - b * c;
         let ia = [[d / det, -b / det], [-c / det, a / det]];
-        let ib = [
-            -(ia[0][0] * self.b[0] + ia[0][1] * self.b[1]),
-            -(ia[1][0] * self.b[0] + ia[1][1] * self.b[1]),
-        ];
+        let ib =
+            [-(ia[0][0] * self.b[0] + ia[0][1] * self.b[1]), -(ia[1][0] * self.b[0] + ia[1][1] * self.b[1])];
         Affine { a: ia, b: ib }
     }
 
@@ -74,12 +72,7 @@ pub struct AugmentConfig {
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        AugmentConfig {
-            max_shift: 16.0,
-            rotate: true,
-            zoom_min: 0.5,
-            zoom_max: 1.0,
-        }
+        AugmentConfig { max_shift: 16.0, rotate: true, zoom_min: 0.5, zoom_max: 1.0 }
     }
 }
 
@@ -87,18 +80,12 @@ impl AugmentConfig {
     /// Rejects impossible ranges.
     pub fn validate(&self) -> Result<()> {
         if !(self.max_shift >= 0.0 && self.max_shift.is_finite()) {
-            return Err(DataError::invalid(
-                "augment.max_shift",
-                format!("{} must be ≥ 0", self.max_shift),
-            ));
+            return Err(DataError::invalid("augment.max_shift", format!("{} must be ≥ 0", self.max_shift)));
         }
         if !(self.zoom_min > 0.0 && self.zoom_min <= self.zoom_max && self.zoom_max <= 1.0) {
             return Err(DataError::invalid(
                 "augment.zoom",
-                format!(
-                    "need 0 < zoom_min ≤ zoom_max ≤ 1, got {}..{}",
-                    self.zoom_min, self.zoom_max
-                ),
+                format!("need 0 < zoom_min ≤ zoom_max ≤ 1, got {}..{}", self.zoom_min, self.zoom_max),
             ));
         }
         Ok(())
@@ -118,31 +105,19 @@ pub struct Augmentation {
 
 impl Augmentation {
     /// No augmentation (evaluation).
-    pub const NONE: Augmentation = Augmentation {
-        shift: [0.0, 0.0],
-        quarter_turns: 0,
-        zoom: 1.0,
-    };
+    pub const NONE: Augmentation = Augmentation { shift: [0.0, 0.0], quarter_turns: 0, zoom: 1.0 };
 
     /// Draws one from `cfg`.
     pub fn random(cfg: &AugmentConfig, rng: &mut impl Rng) -> Self {
         let s = cfg.max_shift;
-        let shift = if s > 0.0 {
-            [rng.gen_range(-s..=s), rng.gen_range(-s..=s)]
-        } else {
-            [0.0, 0.0]
-        };
+        let shift = if s > 0.0 { [rng.gen_range(-s..=s), rng.gen_range(-s..=s)] } else { [0.0, 0.0] };
         let quarter_turns = if cfg.rotate { rng.gen_range(0..4u8) } else { 0 };
         let zoom = if cfg.zoom_max > cfg.zoom_min {
             rng.gen_range(cfg.zoom_min..=cfg.zoom_max)
         } else {
             cfg.zoom_max
         };
-        Augmentation {
-            shift,
-            quarter_turns,
-            zoom,
-        }
+        Augmentation { shift, quarter_turns, zoom }
     }
 }
 
@@ -181,9 +156,7 @@ pub fn view_affine(
             };
             let tl = |c: f64, n: usize| {
                 if n >= size {
-                    (c - size as f64 / 2.0)
-                        .round()
-                        .clamp(0.0, (n - size) as f64)
+                    (c - size as f64 / 2.0).round().clamp(0.0, (n - size) as f64)
                 } else {
                     (n as f64 - size as f64) / 2.0
                 }
@@ -192,24 +165,15 @@ pub fn view_affine(
         }
         Framing::Resize => {
             let side = src_w.min(src_h).max(1) as f64;
-            (
-                [(src_w as f64 - 1.0) / 2.0, (src_h as f64 - 1.0) / 2.0],
-                size as f64 / side,
-            )
+            ([(src_w as f64 - 1.0) / 2.0, (src_h as f64 - 1.0) / 2.0], size as f64 / side)
         }
     };
     let r = quarter_turn(aug.quarter_turns);
     let k = scale / aug.zoom;
     let a = [[r[0][0] * k, r[0][1] * k], [r[1][0] * k, r[1][1] * k]];
     // The crop window moves by `shift` output pixels, i.e. shift/scale source pixels.
-    let c = [
-        centre[0] + aug.shift[0] / scale,
-        centre[1] + aug.shift[1] / scale,
-    ];
-    let b = [
-        half - (a[0][0] * c[0] + a[0][1] * c[1]),
-        half - (a[1][0] * c[0] + a[1][1] * c[1]),
-    ];
+    let c = [centre[0] + aug.shift[0] / scale, centre[1] + aug.shift[1] / scale];
+    let b = [half - (a[0][0] * c[0] + a[0][1] * c[1]), half - (a[1][0] * c[0] + a[1][1] * c[1])];
     Affine { a, b }
 }
 
@@ -272,15 +236,10 @@ pub struct View {
 }
 
 /// Warps a sample into a `size²` view.
-pub fn make_view(
-    sample: &Sample,
-    framing: Framing,
-    aug: &Augmentation,
-    size: usize,
-) -> Result<View> {
-    let (w, h) = sample.size().ok_or_else(|| {
-        DataError::invalid(format!("sample {}", sample.id), "has neither RGB nor depth")
-    })?;
+pub fn make_view(sample: &Sample, framing: Framing, aug: &Augmentation, size: usize) -> Result<View> {
+    let (w, h) = sample
+        .size()
+        .ok_or_else(|| DataError::invalid(format!("sample {}", sample.id), "has neither RGB nor depth"))?;
     let affine = view_affine(w, h, framing, &sample.rects, aug, size);
     let inv = affine.inverse();
     let rgb = sample.rgb.as_ref().map(|img| warp_rgb(img, &inv, size));
@@ -297,18 +256,8 @@ pub fn make_view(
         }
         None => None,
     };
-    let rects = sample
-        .rects
-        .iter()
-        .map(|r| r.transformed(affine.a, affine.b))
-        .collect();
-    Ok(View {
-        size,
-        rgb,
-        depth,
-        rects,
-        affine,
-    })
+    let rects = sample.rects.iter().map(|r| r.transformed(affine.a, affine.b)).collect();
+    Ok(View { size, rgb, depth, rects, affine })
 }
 
 fn sample_coords(inv: &Affine, x: usize, y: usize) -> (f64, f64) {
@@ -332,8 +281,7 @@ fn warp_rgb(img: &RgbImage, inv: &Affine, size: usize) -> Vec<f32> {
             let px = |xx: usize, yy: usize| 3 * (yy * img.width + xx);
             let (i00, i10, i01, i11) = (px(x0, y0), px(x1, y0), px(x0, y1), px(x1, y1));
             for c in 0..3 {
-                let v = (1.0 - fy)
-                    * ((1.0 - fx) * img.data[i00 + c] as f32 + fx * img.data[i10 + c] as f32)
+                let v = (1.0 - fy) * ((1.0 - fx) * img.data[i00 + c] as f32 + fx * img.data[i10 + c] as f32)
                     + fy * ((1.0 - fx) * img.data[i01 + c] as f32 + fx * img.data[i11 + c] as f32);
                 out[c * n + y * size + x] = v / 255.0;
             }
@@ -466,10 +414,7 @@ mod tests {
     #[test]
     fn quarter_turn_turns_rect_angles() {
         let r = rect(512.0, 512.0, 10.0);
-        let aug = Augmentation {
-            quarter_turns: 1,
-            ..Augmentation::NONE
-        };
+        let aug = Augmentation { quarter_turns: 1, ..Augmentation::NONE };
         let a = view_affine(1024, 1024, Framing::Resize, &[], &aug, 224);
         let g = r.transformed(a.a, a.b).to_grasp();
         assert!(
@@ -484,16 +429,10 @@ mod tests {
 
     #[test]
     fn zoom_magnifies_and_shift_moves() {
-        let aug = Augmentation {
-            zoom: 0.5,
-            ..Augmentation::NONE
-        };
+        let aug = Augmentation { zoom: 0.5, ..Augmentation::NONE };
         let a = view_affine(224, 224, Framing::Resize, &[], &aug, 224);
         assert!((a.scale() - 2.0).abs() < 1e-12);
-        let aug = Augmentation {
-            shift: [10.0, 0.0],
-            ..Augmentation::NONE
-        };
+        let aug = Augmentation { shift: [10.0, 0.0], ..Augmentation::NONE };
         let a = view_affine(224, 224, Framing::Resize, &[], &aug, 224);
         // Moving the window right moves the content left.
         assert!((a.apply([100.0, 100.0])[0] - 90.0).abs() < 1e-9);
@@ -520,18 +459,11 @@ mod tests {
             dropped: vec![],
         };
         for k in 0..4 {
-            let aug = Augmentation {
-                shift: [3.0, -2.0],
-                quarter_turns: k,
-                zoom: 0.8,
-            };
+            let aug = Augmentation { shift: [3.0, -2.0], quarter_turns: k, zoom: 0.8 };
             let v = make_view(&sample, Framing::Resize, &aug, 64).unwrap();
             let c = v.rects[0].center();
             let (x, y) = (c[0].round() as usize, c[1].round() as usize);
-            assert!(
-                v.rgb.as_ref().unwrap()[y * 64 + x] > 0.9,
-                "turn {k}: centre at {c:?}"
-            );
+            assert!(v.rgb.as_ref().unwrap()[y * 64 + x] > 0.9, "turn {k}: centre at {c:?}");
         }
     }
 
@@ -539,9 +471,7 @@ mod tests {
     fn normalisation() {
         let v = View {
             size: 2,
-            rgb: Some(vec![
-                0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8,
-            ]),
+            rgb: Some(vec![0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8]),
             depth: Some(vec![0.5, 0.5, 3.5, 0.5]),
             rects: vec![],
             affine: view_affine(2, 2, Framing::Resize, &[], &Augmentation::NONE, 2),

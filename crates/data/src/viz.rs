@@ -19,15 +19,7 @@ pub fn depth_to_gray(d: &[f32]) -> Vec<u8> {
         hi = hi.max(v);
     }
     let span = (hi - lo).max(1e-6);
-    d.iter()
-        .map(|&v| {
-            if v.is_finite() {
-                (255.0 * (hi - v) / span) as u8
-            } else {
-                0
-            }
-        })
-        .collect()
+    d.iter().map(|&v| if v.is_finite() { (255.0 * (hi - v) / span) as u8 } else { 0 }).collect()
 }
 
 /// Viridis-like colour of `t` in `[0, 1]`.
@@ -44,20 +36,12 @@ pub fn viridis(t: f32) -> [u8; 3] {
 
 /// Blue–white–red colour of `t` in `[−1, 1]`.
 pub fn diverging(t: f32) -> [u8; 3] {
-    const STOPS: [[f32; 3]; 3] = [
-        [40.0, 70.0, 200.0],
-        [245.0, 245.0, 245.0],
-        [200.0, 40.0, 40.0],
-    ];
+    const STOPS: [[f32; 3]; 3] = [[40.0, 70.0, 200.0], [245.0, 245.0, 245.0], [200.0, 40.0, 40.0]];
     lerp_stops(&STOPS, (t + 1.0) / 2.0)
 }
 
 fn lerp_stops(stops: &[[f32; 3]], t: f32) -> [u8; 3] {
-    let t = if t.is_finite() {
-        t.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
     let f = t * (stops.len() - 1) as f32;
     let i = (f.floor() as usize).min(stops.len() - 2);
     let u = f - i as f32;

@@ -27,20 +27,14 @@ fn write(p: &Path, bytes: &[u8]) {
 fn cornell(root: &Path) {
     let d = root.join("01");
     for n in ["0100", "0101"] {
-        write(
-            &d.join(format!("pcd{n}r.png")),
-            &io::encode_rgb_png(&rgb(640, 480)).unwrap(),
-        );
+        write(&d.join(format!("pcd{n}r.png")), &io::encode_rgb_png(&rgb(640, 480)).unwrap());
         write(
             &d.join(format!("pcd{n}cpos.txt")),
             b"300.0 200.0\n340.0 200.0\n340.0 220.0\n300.0 220.0\nNaN NaN\n1 1\n2 2\n3 3\n",
         );
     }
     let depth = DepthImage::from_raw(640, 480, vec![0.7; 640 * 480]);
-    write(
-        &d.join("pcd0100d.tiff"),
-        &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap(),
-    );
+    write(&d.join("pcd0100d.tiff"), &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap());
     let mut pcd = String::from("# .PCD v.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z rgb index\nSIZE 4 4 4 4 4\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n");
     for (i, idx) in [0usize, 641, 1000].iter().enumerate() {
         pcd.push_str(&format!("{} 0 {} 4.2108e+06 {idx}\n", 100 * i, 600.0));
@@ -51,16 +45,11 @@ fn cornell(root: &Path) {
 
 fn jacquard(root: &Path) {
     let d = root.join("objA");
-    write(
-        &d.join("0_objA_RGB.png"),
-        &io::encode_rgb_png(&rgb(64, 64)).unwrap(),
-    );
+    write(&d.join("0_objA_RGB.png"), &io::encode_rgb_png(&rgb(64, 64)).unwrap());
     let depth = DepthImage::from_raw(
         64,
         64,
-        (0..64 * 64)
-            .map(|i| if i % 10 == 0 { f32::NAN } else { 1.5 })
-            .collect(),
+        (0..64 * 64).map(|i| if i % 10 == 0 { f32::NAN } else { 1.5 }).collect(),
     );
     write(
         &d.join("0_objA_perfect_depth.tiff"),
@@ -74,18 +63,10 @@ fn jacquard(root: &Path) {
         &d.join("0_objA_mask.png"),
         &io::encode_gray_png(&GrayImage::from_raw(64, 64, vec![255; 64 * 64])).unwrap(),
     );
-    write(
-        &d.join("0_objA_grasps.txt"),
-        b"32;32;10;20;8\r\n30;30;-45;16;6\r\n",
-    );
+    write(&d.join("0_objA_grasps.txt"), b"32;32;10;20;8\r\n30;30;-45;16;6\r\n");
 }
 
-const ALL: LoadOptions = LoadOptions {
-    rgb: true,
-    depth: true,
-    mask: true,
-    labels: Labels::Required,
-};
+const ALL: LoadOptions = LoadOptions { rgb: true, depth: true, mask: true, labels: Labels::Required };
 
 #[test]
 fn cornell_fixture_reads_cpos_tiff_and_pcd() {
@@ -94,11 +75,7 @@ fn cornell_fixture_reads_cpos_tiff_and_pcd() {
     let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Cornell);
     assert_eq!(ds.samples.len(), 2);
-    assert_eq!(
-        ds.samples[0].object_id.as_deref(),
-        Some("7"),
-        "object ids from z.txt"
-    );
+    assert_eq!(ds.samples[0].object_id.as_deref(), Some("7"), "object ids from z.txt");
     let s = ds.load(0, &ALL).unwrap();
     assert_eq!(s.rects.len(), 1);
     assert_eq!(s.dropped.len(), 1, "NaN rectangle dropped and reported");
@@ -132,38 +109,17 @@ fn ivalab_and_regrad_fixtures() {
         &t.path().join("iv/images/pcd0100r_preprocessed_1.png"),
         &io::encode_rgb_png(&rgb(224, 224)).unwrap(),
     );
-    write(
-        &t.path().join("iv/annotations/pcd0100r_preprocessed_1.txt"),
-        b"10 90 100 130 120\n",
-    );
+    write(&t.path().join("iv/annotations/pcd0100r_preprocessed_1.txt"), b"10 90 100 130 120\n");
     let ds = Dataset::open(&t.path().join("iv"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Ivalab);
-    assert_eq!(
-        ds.load(
-            0,
-            &LoadOptions {
-                depth: false,
-                ..ALL
-            }
-        )
-        .unwrap()
-        .rects
-        .len(),
-        1
-    );
+    assert_eq!(ds.load(0, &LoadOptions { depth: false, ..ALL }).unwrap().rects.len(), 1);
 
     let r = t.path().join("rg/scene1");
-    write(
-        &r.join("view0.png"),
-        &io::encode_rgb_png(&rgb(128, 96)).unwrap(),
-    );
+    write(&r.join("view0.png"), &io::encode_rgb_png(&rgb(128, 96)).unwrap());
     let mut mm = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(128, 96);
     mm.pixels_mut().for_each(|p| p.0[0] = 800);
     mm.save(r.join("view0_depth.png")).unwrap();
-    write(
-        &r.join("view0.json"),
-        br#"[[1, [[64, 48], [30, 10], 15.0], [0.8]]]"#,
-    );
+    write(&r.join("view0.json"), br#"[[1, [[64, 48], [30, 10], 15.0], [0.8]]]"#);
     let ds = Dataset::open(&t.path().join("rg"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Regrad);
     let s = ds.load(0, &ALL).unwrap();
@@ -171,29 +127,18 @@ fn ivalab_and_regrad_fixtures() {
     assert_eq!(s.depth.unwrap().range(), Some((0.8, 0.8)));
 }
 
-fn expect_err(
-    root: &Path,
-    idx: usize,
-    opts: &LoadOptions,
-    file: &str,
-    line: Option<usize>,
-) -> DataError {
+fn expect_err(root: &Path, idx: usize, opts: &LoadOptions, file: &str, line: Option<usize>) -> DataError {
     let ds = Dataset::open(root, ScanOptions::default()).unwrap();
     let e = match ds.load(idx, opts) {
-        Ok(s) => panic!(
-            "expected an error naming {file}, but {} loaded with {} rectangles",
-            s.id,
-            s.rects.len()
-        ),
+        Ok(s) => {
+            panic!("expected an error naming {file}, but {} loaded with {} rectangles", s.id, s.rects.len())
+        }
         Err(e) => e,
     };
     let msg = e.to_string();
     assert!(msg.contains(file), "`{msg}` should name {file}");
     if let Some(l) = line {
-        assert!(
-            msg.contains(&format!("{file}:{l}:")),
-            "`{msg}` should name line {l}"
-        );
+        assert!(msg.contains(&format!("{file}:{l}:")), "`{msg}` should name line {l}");
     }
     e
 }
@@ -202,10 +147,7 @@ fn expect_err(
 fn odd_number_of_corner_lines() {
     let t = tempfile::tempdir().unwrap();
     cornell(t.path());
-    write(
-        &t.path().join("01/pcd0100cpos.txt"),
-        b"1 1\n2 2\n3 3\n4 4\n5 5\n6 6\n",
-    );
+    write(&t.path().join("01/pcd0100cpos.txt"), b"1 1\n2 2\n3 3\n4 4\n5 5\n6 6\n");
     expect_err(t.path(), 0, &ALL, "pcd0100cpos.txt", Some(5));
 }
 
@@ -227,10 +169,7 @@ fn empty_label_file() {
     assert!(matches!(e, DataError::NoLabels { dropped: 0, .. }), "{e}");
     // Only NaN rows: the drops are counted in the error.
     cornell(t.path());
-    write(
-        &t.path().join("01/pcd0100cpos.txt"),
-        b"NaN 1\n1 1\n1 1\n1 1\n",
-    );
+    write(&t.path().join("01/pcd0100cpos.txt"), b"NaN 1\n1 1\n1 1\n1 1\n");
     let e = expect_err(t.path(), 0, &ALL, "pcd0100cpos.txt", None);
     assert!(matches!(e, DataError::NoLabels { dropped: 1, .. }), "{e}");
 }
@@ -257,21 +196,10 @@ fn missing_depth() {
     jacquard(t.path());
     std::fs::remove_file(t.path().join("objA/0_objA_perfect_depth.tiff")).unwrap();
     let e = expect_err(t.path(), 0, &ALL, "0_objA_RGB.png", None);
-    assert!(
-        matches!(e, DataError::Missing { what, .. } if what.contains("depth")),
-        "{e}"
-    );
+    assert!(matches!(e, DataError::Missing { what, .. } if what.contains("depth")), "{e}");
     // RGB-only loading still works.
     let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
-    assert!(ds
-        .load(
-            0,
-            &LoadOptions {
-                depth: false,
-                ..ALL
-            }
-        )
-        .is_ok());
+    assert!(ds.load(0, &LoadOptions { depth: false, ..ALL }).is_ok());
 }
 
 #[test]
@@ -279,10 +207,7 @@ fn wrong_kinds_and_sizes() {
     let t = tempfile::tempdir().unwrap();
     jacquard(t.path());
     // An RGB PNG where the float depth TIFF should be.
-    write(
-        &t.path().join("objA/0_objA_perfect_depth.tiff"),
-        &io::encode_rgb_png(&rgb(64, 64)).unwrap(),
-    );
+    write(&t.path().join("objA/0_objA_perfect_depth.tiff"), &io::encode_rgb_png(&rgb(64, 64)).unwrap());
     expect_err(t.path(), 0, &ALL, "0_objA_perfect_depth.tiff", None);
     // Depth of another size than the RGB image.
     let d = DepthImage::from_raw(32, 32, vec![1.0; 32 * 32]);

@@ -12,11 +12,7 @@ fn shared(sub: &str) -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
     let p = base.join(sub);
-    assert!(
-        p.is_dir(),
-        "real data folder {} is missing (set GTPCL_SHARED_DATA)",
-        p.display()
-    );
+    assert!(p.is_dir(), "real data folder {} is missing (set GTPCL_SHARED_DATA)", p.display());
     p
 }
 
@@ -25,26 +21,17 @@ fn jacquard_samples_all_load() {
     let ds = Dataset::open(&shared("jacquard-samples"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Jacquard);
     assert_eq!(ds.samples.len(), 28);
-    let objects: std::collections::HashSet<_> = ds
-        .samples
-        .iter()
-        .map(|s| s.object_id.clone().unwrap())
-        .collect();
+    let objects: std::collections::HashSet<_> =
+        ds.samples.iter().map(|s| s.object_id.clone().unwrap()).collect();
     assert_eq!(objects.len(), 6);
-    let (good, bad) = ds
-        .load_all(&LoadOptions::default(), BadSamples::Stop, |_, _| {})
-        .unwrap();
+    let (good, bad) = ds.load_all(&LoadOptions::default(), BadSamples::Stop, |_, _| {}).unwrap();
     assert!(bad.is_empty());
     let mut total = 0;
     for s in &good {
         assert_eq!(s.size(), Some((1024, 1024)), "{}", s.id);
         let d = s.depth.as_ref().unwrap();
         let (lo, hi) = d.range().unwrap();
-        assert!(
-            lo > 0.3 && hi < 3.0 && lo < hi,
-            "{}: depth {lo}..{hi}",
-            s.id
-        );
+        assert!(lo > 0.3 && hi < 3.0 && lo < hi, "{}: depth {lo}..{hi}", s.id);
         assert_eq!(d.holes(), 0, "perfect depth has no holes");
         assert!(!s.rects.is_empty());
         for r in &s.rects {
@@ -59,24 +46,16 @@ fn jacquard_samples_all_load() {
 
 #[test]
 fn jacquard_stereo_depth_has_holes_that_inpaint() {
-    let opts = ScanOptions {
-        jacquard_depth: JacquardDepth::Stereo,
-        ..Default::default()
-    };
+    let opts = ScanOptions { jacquard_depth: JacquardDepth::Stereo, ..Default::default() };
     let ds = Dataset::open(&shared("jacquard-samples"), opts).unwrap();
     let s = ds.load(0, &LoadOptions::default()).unwrap();
     let d = s.depth.as_ref().unwrap();
     assert!(d.holes() > 0, "stereo depth marks invalid pixels");
-    let cfg = PipelineConfig {
-        augment: None,
-        ..Default::default()
-    };
+    let cfg = PipelineConfig { augment: None, ..Default::default() };
     let ex = make_example(&ds, 0, &cfg, 0, false).unwrap();
     assert!(ex.input.iter().all(|v| v.is_finite()));
     assert_eq!(ex.input.len(), 4 * 224 * 224);
-    assert!(ex.input[..224 * 224]
-        .iter()
-        .all(|v| (-1.0..=1.0).contains(v)));
+    assert!(ex.input[..224 * 224].iter().all(|v| (-1.0..=1.0).contains(v)));
 }
 
 #[test]
@@ -84,21 +63,9 @@ fn jacquard_unlabeled_needs_optional_labels() {
     let ds = Dataset::open(&shared("jacquard-unlabeled"), ScanOptions::default()).unwrap();
     assert_eq!(ds.samples.len(), 10);
     let e = ds.load(0, &LoadOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            DataError::Missing {
-                what: "grasp label file",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, DataError::Missing { what: "grasp label file", .. }), "{e}");
     assert!(e.to_string().contains("_grasps.txt"), "{e}");
-    let opts = LoadOptions {
-        labels: Labels::Ignore,
-        ..Default::default()
-    };
+    let opts = LoadOptions { labels: Labels::Ignore, ..Default::default() };
     let (good, bad) = ds.load_all(&opts, BadSamples::Stop, |_, _| {}).unwrap();
     assert_eq!((good.len(), bad.len()), (10, 0));
     assert!(good.iter().all(|s| s.rects.is_empty() && s.depth.is_some()));
@@ -109,17 +76,10 @@ fn cornell_ivalab_crops_all_load() {
     let ds = Dataset::open(&shared("cornell-ivalab-rgb224"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Ivalab);
     assert_eq!(ds.samples.len(), 493);
-    let opts = LoadOptions {
-        depth: false,
-        ..Default::default()
-    };
+    let opts = LoadOptions { depth: false, ..Default::default() };
     let (good, bad) = ds.load_all(&opts, BadSamples::Skip, |_, _| {}).unwrap();
     assert_eq!(good.len() + bad.len(), 493);
-    assert!(
-        bad.is_empty(),
-        "{:?}",
-        bad.iter().map(|b| b.1.to_string()).collect::<Vec<_>>()
-    );
+    assert!(bad.is_empty(), "{:?}", bad.iter().map(|b| b.1.to_string()).collect::<Vec<_>>());
     let mut n = 0;
     for s in &good {
         assert_eq!(s.size(), Some((224, 224)));
@@ -136,16 +96,10 @@ fn cornell_ivalab_crops_all_load() {
 fn cornell_raw_frames_load_without_labels() {
     let ds = Dataset::open(&shared("cornell-raw-frames"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Cornell);
-    assert_eq!(
-        ds.samples.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(),
-        ["pcd0100", "pcd0101"]
-    );
+    assert_eq!(ds.samples.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(), ["pcd0100", "pcd0101"]);
     let e = ds.load(0, &LoadOptions::default()).unwrap_err();
     assert!(e.to_string().contains("pcd0100cpos.txt"), "{e}");
-    let opts = LoadOptions {
-        labels: Labels::Optional,
-        ..Default::default()
-    };
+    let opts = LoadOptions { labels: Labels::Optional, ..Default::default() };
     for i in 0..2 {
         let s = ds.load(i, &opts).unwrap();
         assert_eq!(s.size(), Some((640, 480)));

@@ -48,14 +48,7 @@ pub struct Grasp {
 impl Grasp {
     /// A grasp with quality 1 (a ground-truth label).
     pub fn new(x: f64, y: f64, angle: f64, opening: f64, jaw: f64) -> Self {
-        Grasp {
-            x,
-            y,
-            angle: normalize_angle(angle),
-            opening,
-            jaw,
-            quality: 1.0,
-        }
+        Grasp { x, y, angle: normalize_angle(angle), opening, jaw, quality: 1.0 }
     }
 
     /// Unit vector of the opening axis in image coordinates: `(cos θ, −sin θ)`.
@@ -84,10 +77,7 @@ impl Grasp {
     /// The same grasp with the opening scaled by `factor` (jaw size kept): the
     /// "compact" middle part that targets are drawn from uses `factor = 1/3`.
     pub fn with_opening_scaled(&self, factor: f64) -> Grasp {
-        Grasp {
-            opening: self.opening * factor,
-            ..*self
-        }
+        Grasp { opening: self.opening * factor, ..*self }
     }
 }
 
@@ -149,10 +139,7 @@ impl GraspRect {
     pub fn transformed(&self, a: [[f64; 2]; 2], b: Point) -> GraspRect {
         let mut corners = self.corners;
         for p in &mut corners {
-            *p = [
-                a[0][0] * p[0] + a[0][1] * p[1] + b[0],
-                a[1][0] * p[0] + a[1][1] * p[1] + b[1],
-            ];
+            *p = [a[0][0] * p[0] + a[0][1] * p[1] + b[0], a[1][0] * p[0] + a[1][1] * p[1] + b[1]];
         }
         GraspRect { corners }
     }
@@ -178,10 +165,7 @@ mod tests {
     fn axis_aligned_rectangle_by_hand() {
         // θ = 0: opening along +x, 40 px long, jaw 20 px, centred at (100, 50).
         let r = Grasp::new(100.0, 50.0, 0.0, 40.0, 20.0).to_rect();
-        assert_eq!(
-            r.corners,
-            [[80.0, 40.0], [120.0, 40.0], [120.0, 60.0], [80.0, 60.0]]
-        );
+        assert_eq!(r.corners, [[80.0, 40.0], [120.0, 40.0], [120.0, 60.0], [80.0, 60.0]]);
     }
 
     #[test]

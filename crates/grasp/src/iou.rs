@@ -85,10 +85,7 @@ pub fn iou_exact(a: &GraspRect, b: &GraspRect) -> f64 {
             }
             if (sc >= 0.0) != (sn >= 0.0) {
                 let t = sc / (sc - sn);
-                buf_out[m] = [
-                    cur[0] + t * (nxt[0] - cur[0]),
-                    cur[1] + t * (nxt[1] - cur[1]),
-                ];
+                buf_out[m] = [cur[0] + t * (nxt[0] - cur[0]), cur[1] + t * (nxt[1] - cur[1])];
                 m += 1;
             }
         }
@@ -203,13 +200,7 @@ mod tests {
     }
 
     fn arb_rect(min_side: f64) -> impl Strategy<Value = GraspRect> {
-        (
-            0.0..200.0f64,
-            0.0..200.0f64,
-            -90.0..90.0f64,
-            min_side..120.0,
-            min_side..80.0,
-        )
+        (0.0..200.0f64, 0.0..200.0f64, -90.0..90.0f64, min_side..120.0, min_side..80.0)
             .prop_map(|(x, y, t, l, w)| rect(x, y, t, l, w))
     }
 

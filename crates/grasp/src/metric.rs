@@ -23,22 +23,12 @@ pub struct MetricConfig {
 
 impl Default for MetricConfig {
     fn default() -> Self {
-        MetricConfig {
-            iou_threshold: 0.25,
-            angle_threshold_deg: 30.0,
-            iou_mode: IouMode::Exact,
-            top_k: 5,
-        }
+        MetricConfig { iou_threshold: 0.25, angle_threshold_deg: 30.0, iou_mode: IouMode::Exact, top_k: 5 }
     }
 }
 
 /// Whether one predicted grasp matches one ground-truth rectangle, and its IoU.
-pub fn grasp_match(
-    pred: &GraspRect,
-    pred_angle: f64,
-    gt: &GraspRect,
-    cfg: &MetricConfig,
-) -> (bool, f64) {
+pub fn grasp_match(pred: &GraspRect, pred_angle: f64, gt: &GraspRect, cfg: &MetricConfig) -> (bool, f64) {
     let dtheta = angle_difference(pred_angle, gt.angle());
     if dtheta >= cfg.angle_threshold_deg.to_radians() {
         return (false, 0.0);
@@ -124,11 +114,7 @@ impl MetricSummary {
                 }
             }
         }
-        MetricSummary {
-            images: results.len(),
-            correct_top1: correct_topk[0],
-            correct_topk,
-        }
+        MetricSummary { images: results.len(), correct_top1: correct_topk[0], correct_topk }
     }
 
     /// Top-1 accuracy in `[0, 1]` (0 for no images).
@@ -156,10 +142,7 @@ mod tests {
     use super::*;
 
     fn g(deg: f64) -> Grasp {
-        Grasp {
-            quality: 0.9,
-            ..Grasp::new(100.0, 100.0, deg.to_radians(), 60.0, 30.0)
-        }
+        Grasp { quality: 0.9, ..Grasp::new(100.0, 100.0, deg.to_radians(), 60.0, 30.0) }
     }
 
     #[test]

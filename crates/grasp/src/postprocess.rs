@@ -57,29 +57,12 @@ impl GraspMaps {
         sin: Vec<f32>,
         opening: Vec<f32>,
     ) -> Result<Self, MapError> {
-        for (map, v) in [
-            ("quality", &quality),
-            ("cos", &cos),
-            ("sin", &sin),
-            ("width", &opening),
-        ] {
+        for (map, v) in [("quality", &quality), ("cos", &cos), ("sin", &sin), ("width", &opening)] {
             if v.len() != width * height {
-                return Err(MapError::WrongLength {
-                    map,
-                    len: v.len(),
-                    width,
-                    height,
-                });
+                return Err(MapError::WrongLength { map, len: v.len(), width, height });
             }
         }
-        Ok(GraspMaps {
-            width,
-            height,
-            quality,
-            cos,
-            sin,
-            opening,
-        })
+        Ok(GraspMaps { width, height, quality, cos, sin, opening })
     }
 }
 
@@ -148,12 +131,7 @@ pub fn decode_maps(maps: &GraspMaps, cfg: &PostprocessConfig) -> DecodedMaps {
     gaussian_blur(&mut quality, w, h, cfg.quality_sigma, &mut scratch);
     let angle = match cfg.angle_smoothing {
         AngleSmoothing::Angle => {
-            let mut a: Vec<f32> = maps
-                .cos
-                .iter()
-                .zip(&maps.sin)
-                .map(|(&c, &s)| decode_angle(c, s))
-                .collect();
+            let mut a: Vec<f32> = maps.cos.iter().zip(&maps.sin).map(|(&c, &s)| decode_angle(c, s)).collect();
             gaussian_blur(&mut a, w, h, cfg.angle_sigma, &mut scratch);
             a
         }
@@ -161,21 +139,12 @@ pub fn decode_maps(maps: &GraspMaps, cfg: &PostprocessConfig) -> DecodedMaps {
             let (mut c, mut s) = (maps.cos.clone(), maps.sin.clone());
             gaussian_blur(&mut c, w, h, cfg.angle_sigma, &mut scratch);
             gaussian_blur(&mut s, w, h, cfg.angle_sigma, &mut scratch);
-            c.iter()
-                .zip(&s)
-                .map(|(&c, &s)| decode_angle(c, s))
-                .collect()
+            c.iter().zip(&s).map(|(&c, &s)| decode_angle(c, s)).collect()
         }
     };
     let mut opening: Vec<f32> = maps.opening.iter().map(|&v| decode_width(v)).collect();
     gaussian_blur(&mut opening, w, h, cfg.width_sigma, &mut scratch);
-    DecodedMaps {
-        width: w,
-        height: h,
-        quality,
-        angle,
-        opening,
-    }
+    DecodedMaps { width: w, height: h, quality, angle, opening }
 }
 
 /// The `max_grasps` best grasps of a set of maps, best first.
@@ -185,35 +154,18 @@ pub fn detect_grasps(maps: &GraspMaps, cfg: &PostprocessConfig, max_grasps: usiz
 }
 
 /// Peaks of already decoded maps, as grasps, best first.
-pub fn grasps_from_decoded(
-    d: &DecodedMaps,
-    cfg: &PostprocessConfig,
-    max_grasps: usize,
-) -> Vec<Grasp> {
-    peak_local_max(
-        &d.quality,
-        d.width,
-        d.height,
-        cfg.min_distance,
-        cfg.threshold,
-        max_grasps,
-    )
-    .into_iter()
-    .map(|(x, y)| {
-        let i = y * d.width + x;
-        let opening = d.opening[i] as f64;
-        Grasp {
-            quality: d.quality[i] as f64,
-            ..Grasp::new(
-                x as f64,
-                y as f64,
-                d.angle[i] as f64,
-                opening,
-                opening * PREDICTED_JAW_RATIO,
-            )
-        }
-    })
-    .collect()
+pub fn grasps_from_decoded(d: &DecodedMaps, cfg: &PostprocessConfig, max_grasps: usize) -> Vec<Grasp> {
+    peak_local_max(&d.quality, d.width, d.height, cfg.min_distance, cfg.threshold, max_grasps)
+        .into_iter()
+        .map(|(x, y)| {
+            let i = y * d.width + x;
+            let opening = d.opening[i] as f64;
+            Grasp {
+                quality: d.quality[i] as f64,
+                ..Grasp::new(x as f64, y as f64, d.angle[i] as f64, opening, opening * PREDICTED_JAW_RATIO)
+            }
+        })
+        .collect()
 }
 
 /// Local maxima `(col, row)` of `img`, best first: equal to the maximum of their
@@ -230,10 +182,7 @@ pub fn peak_local_max(
     if max_peaks == 0 || width <= 2 * d || height <= 2 * d {
         return Vec::new();
     }
-    let clean: Vec<f32> = img
-        .iter()
-        .map(|&v| if v.is_nan() { f32::NEG_INFINITY } else { v })
-        .collect();
+    let clean: Vec<f32> = img.iter().map(|&v| if v.is_nan() { f32::NEG_INFINITY } else { v }).collect();
     let maxed = max_filter(&clean, width, height, d);
     let mut cands: Vec<(f32, usize, usize)> = Vec::new();
     for y in d..height - d {
@@ -248,9 +197,7 @@ pub fn peak_local_max(
     cands.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.2, a.1).cmp(&(b.2, b.1))));
     let mut out: Vec<(usize, usize)> = Vec::new();
     for (_, x, y) in cands {
-        let far = out
-            .iter()
-            .all(|&(px, py)| px.abs_diff(x).max(py.abs_diff(y)) >= d);
+        let far = out.iter().all(|&(px, py)| px.abs_diff(x).max(py.abs_diff(y)) >= d);
         if far {
             out.push((x, y));
             if out.len() == max_peaks {
@@ -319,13 +266,7 @@ pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
 
 /// In-place separable Gaussian blur with nearest-edge extension; `sigma ≤ 0` is a no-op.
 /// Both passes run tap by tap over contiguous rows, so the inner loops vectorise.
-pub fn gaussian_blur(
-    img: &mut [f32],
-    width: usize,
-    height: usize,
-    sigma: f32,
-    scratch: &mut Vec<f32>,
-) {
+pub fn gaussian_blur(img: &mut [f32], width: usize, height: usize, sigma: f32, scratch: &mut Vec<f32>) {
     if sigma <= 0.0 || width == 0 || height == 0 {
         return;
     }
@@ -342,9 +283,7 @@ pub fn gaussian_blur(
         line[r + width..].fill(src[width - 1]);
         let dst = &mut scratch[y * width..(y + 1) * width];
         for (t, &kt) in k.iter().enumerate() {
-            dst.iter_mut()
-                .zip(&line[t..t + width])
-                .for_each(|(d, &s)| *d += kt * s);
+            dst.iter_mut().zip(&line[t..t + width]).for_each(|(d, &s)| *d += kt * s);
         }
     }
     // Columns: scratch → img, one output row at a time.
@@ -451,21 +390,7 @@ mod tests {
 
     #[test]
     fn wrong_map_length_is_an_error() {
-        let e = GraspMaps::new(
-            4,
-            4,
-            vec![0.0; 16],
-            vec![0.0; 16],
-            vec![0.0; 15],
-            vec![0.0; 16],
-        );
-        assert!(matches!(
-            e,
-            Err(MapError::WrongLength {
-                map: "sin",
-                len: 15,
-                ..
-            })
-        ));
+        let e = GraspMaps::new(4, 4, vec![0.0; 16], vec![0.0; 16], vec![0.0; 15], vec![0.0; 16]);
+        assert!(matches!(e, Err(MapError::WrongLength { map: "sin", len: 15, .. })));
     }
 }

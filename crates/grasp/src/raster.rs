@@ -15,11 +15,7 @@ pub fn convex_row_range(poly: &[Point], y: f64) -> Option<(f64, f64)> {
     let n = poly.len();
     for i in 0..n {
         let (a, b) = (poly[i], poly[(i + 1) % n]);
-        let (ymin, ymax) = if a[1] < b[1] {
-            (a[1], b[1])
-        } else {
-            (b[1], a[1])
-        };
+        let (ymin, ymax) = if a[1] < b[1] { (a[1], b[1]) } else { (b[1], a[1]) };
         if y < ymin || y > ymax {
             continue;
         }
@@ -64,11 +60,8 @@ pub fn convex_spans_unclipped(poly: &[Point]) -> impl Iterator<Item = (i64, i64,
         ymin = ymin.min(p[1]);
         ymax = ymax.max(p[1]);
     }
-    let (r0, r1) = if ymin.is_finite() && ymax.is_finite() {
-        (ymin.ceil() as i64, ymax.floor() as i64)
-    } else {
-        (1, 0)
-    };
+    let (r0, r1) =
+        if ymin.is_finite() && ymax.is_finite() { (ymin.ceil() as i64, ymax.floor() as i64) } else { (1, 0) };
     (r0..=r1).filter_map(move |row| {
         let (lo, hi) = convex_row_range(poly, row as f64)?;
         let (c0, c1) = (lo.ceil() as i64, hi.floor() as i64);
@@ -93,9 +86,6 @@ mod tests {
     fn diamond_rows() {
         let d = [[2.0, 0.0], [4.0, 2.0], [2.0, 4.0], [0.0, 2.0]];
         let spans: Vec<_> = convex_spans_unclipped(&d).collect();
-        assert_eq!(
-            spans,
-            vec![(0, 2, 2), (1, 1, 3), (2, 0, 4), (3, 1, 3), (4, 2, 2)]
-        );
+        assert_eq!(spans, vec![(0, 2, 2), (1, 1, 3), (2, 0, 4), (3, 1, 3), (4, 2, 2)]);
     }
 }

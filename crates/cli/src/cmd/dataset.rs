@@ -62,14 +62,11 @@ pub fn render(a: RenderArgs) -> Result<()> {
     validate_ratio(a.label_ratio)?;
     let ds = open_dataset(&a.dataset)?;
     let index = match (&a.id, a.index) {
-        (Some(id), _) => ds
-            .index_of(id)
-            .with_context(|| format!("no sample with id `{id}` in {}", ds.root.display()))?,
+        (Some(id), _) => {
+            ds.index_of(id).with_context(|| format!("no sample with id `{id}` in {}", ds.root.display()))?
+        }
         (None, Some(i)) if i < ds.samples.len() => i,
-        (None, Some(i)) => bail!(
-            "--index {i} is past the last of {} samples",
-            ds.samples.len()
-        ),
+        (None, Some(i)) => bail!("--index {i} is past the last of {} samples", ds.samples.len()),
         (None, None) => 0,
     };
     let r = &ds.samples[index];
@@ -95,9 +92,13 @@ pub fn render(a: RenderArgs) -> Result<()> {
         .map(|i| view.rects[i])
         .collect();
     let targets = make_targets(&kept, INPUT_SIZE);
-    let sheet = viz::render_view(&view, &targets);
-    io::save_rgb_png(&a.out, &sheet)
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    let mut sheet_view = viz::render_view(&view, &targets, a.max_rects);
+    let verdicts = match &a.grasps {
+        Some(p) => judge_grasps(p, r, &sample.id, &view, &mut sheet_view)?,
+        None => Vec::new(),
+    };
+    let sheet = sheet_view;
+    io::save_rgb_png(&a.out, &sheet).with_context(|| format!("cannot write {}", a.out.display()))?;
     let side = a.out.with_extension("json");
     let grasps: Vec<_> = view.rects.iter().map(|r| r.to_grasp()).collect();
     write_json(
@@ -111,6 +112,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
             "kept_rectangles": kept.len(),
             "grasps_in_view": grasps,
             "dropped": sample.dropped,
+            "trials": verdicts,
         }),
     )?;
     println!(
@@ -126,36 +128,48 @@ pub fn render(a: RenderArgs) -> Result<()> {
 pub fn split(a: SplitArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
     let kind = match a.kind {
-        SplitKindArg::ImageWise => SplitKind::ImageWise {
-            test_fraction: a.test_fraction,
-            seed: a.seed,
-        },
-        SplitKindArg::KFold => SplitKind::KFold {
-            folds: a.folds,
-            fold: a.fold,
-            seed: a.seed,
-        },
-        SplitKindArg::ObjectWise => SplitKind::ObjectWise {
-            test_fraction: a.test_fraction,
-            seed: a.seed,
-        },
-        SplitKindArg::Sorted => SplitKind::Sorted {
-            test_fraction: a.test_fraction,
-        },
+        SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: a.test_fraction, seed: a.seed },
+        SplitKindArg::KFold => SplitKind::KFold { folds: a.folds, fold: a.fold, seed: a.seed },
+        SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: a.test_fraction, seed: a.seed },
+        SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: a.test_fraction },
     };
-    let items: Vec<_> = ds
-        .samples
-        .iter()
-        .map(|s| (s.id.clone(), s.object_id.clone()))
-        .collect();
+    let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
     let s = make_split(&items, kind)?;
-    s.save(&a.out)
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
-    println!(
-        "wrote {}: {} train, {} test images",
-        a.out.display(),
-        s.train.len(),
-        s.test.len()
-    );
+    s.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
+    println!("wrote {}: {} train, {} test images", a.out.display(), s.train.len(), s.test.len());
     Ok(())
+}
+
+/// Draws the sample's grasps from a predictions file on the first panel, green when the
+/// simulated trial succeeds and orange when it fails, and returns the verdicts.
+fn judge_grasps(
+    path: &std::path::Path,
+    r: &gtpcl_data::SampleRef,
+    id: &str,
+    view: &gtpcl_data::transform::View,
+    sheet: &mut gtpcl_data::image::RgbImage,
+) -> Result<Vec<serde_json::Value>> {
+    use gtpcl_data::synth::trial::TrialGrasp;
+    use gtpcl_data::synth::{height_map, load_scene, trial_scene};
+    let preds = gtpcl_data::evaluate::load_predictions(path)?;
+    let grasps = preds.get(id).with_context(|| format!("{} has no grasps for `{id}`", path.display()))?;
+    let scene_path = r
+        .scene
+        .as_ref()
+        .with_context(|| format!("`{id}` has no _scene.json: trials need a synthetic scene"))?;
+    let scene = load_scene(scene_path)?;
+    let (heights, _) = height_map(&scene);
+    let ts = trial_scene(&scene, &heights);
+    let mut out = Vec::new();
+    for g in grasps {
+        let v = ts.trial(
+            &TrialGrasp { centre: [g.x, g.y], angle: g.angle, opening: g.opening, jaw: g.jaw },
+            &scene.gripper,
+        );
+        let colour = if v.success() { [40, 220, 60] } else { [255, 150, 0] };
+        let rect = g.to_rect().transformed(view.affine.a, view.affine.b);
+        viz::draw_rect(sheet, &rect, colour, colour);
+        out.push(json!({ "grasp": g, "verdict": v }));
+    }
+    Ok(out)
 }

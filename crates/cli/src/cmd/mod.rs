@@ -2,6 +2,8 @@
 //! library, print or write the result.
 
 mod dataset;
+mod eval;
+mod synth;
 
 use crate::args::{Cli, Command, DatasetArgs, DatasetCommand, FormatArg};
 use anyhow::{Context, Result};
@@ -13,6 +15,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(DatasetCommand::Inspect(a)) => dataset::inspect(a),
         Command::Dataset(DatasetCommand::Render(a)) => dataset::render(a),
         Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Bench(a) => crate::bench::run(a),
     }
 }
@@ -27,11 +31,7 @@ pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
     });
     let opts = ScanOptions {
         format,
-        jacquard_depth: if a.stereo {
-            JacquardDepth::Stereo
-        } else {
-            JacquardDepth::Perfect
-        },
+        jacquard_depth: if a.stereo { JacquardDepth::Stereo } else { JacquardDepth::Perfect },
     };
     Dataset::open(&a.dir, opts).with_context(|| format!("cannot open dataset {}", a.dir.display()))
 }

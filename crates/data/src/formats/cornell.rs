@@ -22,8 +22,7 @@ pub const FRAME_SIZE: (usize, usize) = (640, 480);
 /// `pcdNNNNr.png` → `NNNN`.
 pub fn parse_rgb_name(name: &str) -> Option<u32> {
     let digits = name.strip_prefix("pcd")?.strip_suffix("r.png")?;
-    (digits.len() == 4 && digits.bytes().all(|b| b.is_ascii_digit()))
-        .then(|| digits.parse().ok())?
+    (digits.len() == 4 && digits.bytes().all(|b| b.is_ascii_digit())).then(|| digits.parse().ok())?
 }
 
 /// Finds every `pcdNNNNr.png` under `root` (two folders down) and its companions.
@@ -63,12 +62,10 @@ pub fn parse_z(path: &Path, text: &str) -> Result<HashMap<u32, String>> {
     for (i, line) in text.lines().enumerate() {
         let mut f = line.split_whitespace();
         let Some(img) = f.next() else { continue };
-        let obj = f
-            .next()
-            .ok_or_else(|| DataError::parse(path, i + 1, "expected `image_id object_id`"))?;
-        let img: u32 = img.parse().map_err(|_| {
-            DataError::parse(path, i + 1, format!("image id `{img}` is not an integer"))
-        })?;
+        let obj = f.next().ok_or_else(|| DataError::parse(path, i + 1, "expected `image_id object_id`"))?;
+        let img: u32 = img
+            .parse()
+            .map_err(|_| DataError::parse(path, i + 1, format!("image id `{img}` is not an integer")))?;
         map.insert(img, obj.to_string());
     }
     Ok(map)
@@ -85,11 +82,7 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<ParsedLabels> {
         }
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != 2 {
-            return Err(DataError::parse(
-                path,
-                i + 1,
-                format!("expected `x y`, found {} fields", f.len()),
-            ));
+            return Err(DataError::parse(path, i + 1, format!("expected `x y`, found {} fields", f.len())));
         }
         let x = parse_f64(path, i + 1, "x", f[0])?;
         let y = parse_f64(path, i + 1, "y", f[1])?;
@@ -114,11 +107,7 @@ pub fn parse_cpos(path: &Path, text: &str) -> Result<ParsedLabels> {
         if r.is_finite() {
             rects.push((c[0].0, r));
         } else {
-            dropped.push(Dropped {
-                path: path.to_path_buf(),
-                line: c[0].0,
-                reason: "NaN coordinate".into(),
-            });
+            dropped.push(Dropped { path: path.to_path_buf(), line: c[0].0, reason: "NaN coordinate".into() });
         }
     }
     Ok((rects, dropped))
@@ -196,11 +185,7 @@ pub fn depth_from_pcd(path: &Path, text: &str, width: usize, height: usize) -> R
         ));
     }
     if points == 0 {
-        return Err(DataError::parse(
-            path,
-            text.lines().count().max(1),
-            "the point cloud has no points",
-        ));
+        return Err(DataError::parse(path, text.lines().count().max(1), "the point cloud has no points"));
     }
     Ok(DepthImage::from_raw(width, height, data))
 }
@@ -224,10 +209,7 @@ mod tests {
     #[test]
     fn cpos_errors_name_the_line() {
         let e = parse_cpos(Path::new("c.txt"), "1 2\n3 4\n5 6\n7 8\n9 10\n").unwrap_err();
-        assert_eq!(
-            e.to_string().split(':').take(2).collect::<Vec<_>>(),
-            ["c.txt", "5"]
-        );
+        assert_eq!(e.to_string().split(':').take(2).collect::<Vec<_>>(), ["c.txt", "5"]);
         let e = parse_cpos(Path::new("c.txt"), "1 2\n3 x\n").unwrap_err();
         assert!(e.to_string().starts_with("c.txt:2: y: `x`"), "{e}");
         let e = parse_cpos(Path::new("c.txt"), "1 2 3\n").unwrap_err();

@@ -59,23 +59,12 @@ pub fn parse_annotations(path: &Path, text: &str) -> Result<ParsedLabels> {
             return Err(DataError::parse(
                 path,
                 i + 1,
-                format!(
-                    "expected `cls xmin ymin xmax ymax`, found {} fields",
-                    f.len()
-                ),
+                format!("expected `cls xmin ymin xmax ymax`, found {} fields", f.len()),
             ));
         }
-        let cls: u32 = f[0]
-            .parse()
-            .ok()
-            .filter(|c| (1..=19).contains(c))
-            .ok_or_else(|| {
-                DataError::parse(
-                    path,
-                    i + 1,
-                    format!("cls `{}` is not an angle class 1..=19", f[0]),
-                )
-            })?;
+        let cls: u32 = f[0].parse().ok().filter(|c| (1..=19).contains(c)).ok_or_else(|| {
+            DataError::parse(path, i + 1, format!("cls `{}` is not an angle class 1..=19", f[0]))
+        })?;
         let mut b = [0.0; 4];
         for (k, name) in ["xmin", "ymin", "xmax", "ymax"].iter().enumerate() {
             b[k] = parse_f64(path, i + 1, name, f[k + 1])?;
@@ -88,13 +77,8 @@ pub fn parse_annotations(path: &Path, text: &str) -> Result<ParsedLabels> {
             });
             continue;
         }
-        let g = Grasp::new(
-            (b[0] + b[2]) / 2.0,
-            (b[1] + b[3]) / 2.0,
-            class_angle(cls),
-            b[2] - b[0],
-            b[3] - b[1],
-        );
+        let g =
+            Grasp::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0, class_angle(cls), b[2] - b[0], b[3] - b[1]);
         rects.push((i + 1, g.to_rect()));
     }
     Ok((rects, dropped))

@@ -61,10 +61,7 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
             return Err(DataError::parse(
                 path,
                 i + 1,
-                format!(
-                    "expected `x;y;theta;opening;jaws`, found {} fields",
-                    f.len()
-                ),
+                format!("expected `x;y;theta;opening;jaws`, found {} fields", f.len()),
             ));
         }
         let mut v = [0.0; 5];
@@ -96,14 +93,7 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
 /// Formats one grasp as a Jacquard line `x;y;theta_deg;opening;jaws` (the flipped sign
 /// undone), the format of the Jacquard benchmark's submissions.
 pub fn format_grasp(g: &Grasp) -> String {
-    format!(
-        "{:.2};{:.2};{:.2};{:.2};{:.2}",
-        g.x,
-        g.y,
-        -g.angle.to_degrees(),
-        g.opening,
-        g.jaw
-    )
+    format!("{:.2};{:.2};{:.2};{:.2};{:.2}", g.x, g.y, -g.angle.to_degrees(), g.opening, g.jaw)
 }
 
 #[cfg(test)]

@@ -69,12 +69,7 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions {
-            rgb: true,
-            depth: true,
-            mask: false,
-            labels: Labels::Required,
-        }
+        LoadOptions { rgb: true, depth: true, mask: false, labels: Labels::Required }
     }
 }
 
@@ -93,10 +88,7 @@ impl Dataset {
     /// Scans `root`, detecting its layout unless `opts.format` names one.
     pub fn open(root: &Path, opts: ScanOptions) -> Result<Dataset> {
         if !root.is_dir() {
-            return Err(DataError::Missing {
-                path: root.to_path_buf(),
-                what: "dataset folder",
-            });
+            return Err(DataError::Missing { path: root.to_path_buf(), what: "dataset folder" });
         }
         let format = match opts.format {
             Some(f) => f,
@@ -123,11 +115,7 @@ impl Dataset {
                 });
             }
         }
-        Ok(Dataset {
-            root: root.to_path_buf(),
-            format,
-            samples,
-        })
+        Ok(Dataset { root: root.to_path_buf(), format, samples })
     }
 
     /// Loads sample `i`.
@@ -137,9 +125,7 @@ impl Dataset {
 
     /// Index of the sample with this id.
     pub fn index_of(&self, id: &str) -> Option<usize> {
-        self.samples
-            .binary_search_by(|s| s.id.as_str().cmp(id))
-            .ok()
+        self.samples.binary_search_by(|s| s.id.as_str().cmp(id)).ok()
     }
 
     /// Loads every sample; bad ones are skipped (and returned beside) or stop the pass.
@@ -209,27 +195,15 @@ pub(crate) fn walk(dir: &Path, depth: usize, f: &mut dyn FnMut(&Path)) -> Result
 
 /// Loads the files of one sample.
 pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
-    let main = r
-        .rgb
-        .clone()
-        .or_else(|| r.depth.clone())
-        .unwrap_or_else(|| PathBuf::from(&r.id));
+    let main = r.rgb.clone().or_else(|| r.depth.clone()).unwrap_or_else(|| PathBuf::from(&r.id));
     let rgb = if opts.rgb {
-        let p = r.rgb.as_ref().ok_or_else(|| DataError::Missing {
-            path: main.clone(),
-            what: "RGB image",
-        })?;
+        let p = r.rgb.as_ref().ok_or_else(|| DataError::Missing { path: main.clone(), what: "RGB image" })?;
         Some(io::load_rgb_png(p)?)
     } else {
         None
     };
-    let depth = if opts.depth {
-        Some(load_depth(r, &main)?)
-    } else {
-        None
-    };
-    if let (Some(i), Some(d), Some(p)) = (&rgb, &depth, r.depth.as_ref().or(r.point_cloud.as_ref()))
-    {
+    let depth = if opts.depth { Some(load_depth(r, &main)?) } else { None };
+    if let (Some(i), Some(d), Some(p)) = (&rgb, &depth, r.depth.as_ref().or(r.point_cloud.as_ref())) {
         if (i.width, i.height) != (d.width, d.height) {
             return Err(DataError::Mismatch {
                 path: p.clone(),
@@ -259,10 +233,7 @@ pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
     }
     let Some(lp) = &r.labels else {
         if opts.labels == Labels::Required {
-            return Err(DataError::Missing {
-                path: label_path_guess(r, &main),
-                what: "grasp label file",
-            });
+            return Err(DataError::Missing { path: label_path_guess(r, &main), what: "grasp label file" });
         }
         return Ok(sample);
     };
@@ -276,10 +247,7 @@ pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
     let (kept, out) = drop_outside(lp, rects, sample.size());
     dropped.extend(out);
     if kept.is_empty() && opts.labels == Labels::Required {
-        return Err(DataError::NoLabels {
-            path: lp.clone(),
-            dropped: dropped.len(),
-        });
+        return Err(DataError::NoLabels { path: lp.clone(), dropped: dropped.len() });
     }
     sample.rects = kept.into_iter().map(|(_, r)| r).collect();
     sample.dropped = dropped;
@@ -328,21 +296,14 @@ fn drop_outside(
 fn load_depth(r: &SampleRef, main: &Path) -> Result<DepthImage> {
     if let Some(p) = &r.depth {
         let is_png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        return if is_png {
-            io::load_depth_png_mm(p, 1e-3)
-        } else {
-            io::load_depth_tiff(p)
-        };
+        return if is_png { io::load_depth_png_mm(p, 1e-3) } else { io::load_depth_tiff(p) };
     }
     if let Some(p) = &r.point_cloud {
         let text = io::read_text(p)?;
         let (w, h) = cornell::FRAME_SIZE;
         return cornell::depth_from_pcd(p, &text, w, h);
     }
-    Err(DataError::Missing {
-        path: main.to_path_buf(),
-        what: "depth image (no depth TIFF or point cloud)",
-    })
+    Err(DataError::Missing { path: main.to_path_buf(), what: "depth image (no depth TIFF or point cloud)" })
 }
 
 /// Parses a float field, naming the line and field on failure. `NaN` parses (as NaN).

@@ -51,9 +51,8 @@ pub fn scan(root: &Path) -> Result<Vec<SampleRef>> {
 pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
     let v: Value = serde_json::from_str(text)
         .map_err(|e| DataError::parse(path, e.line(), format!("invalid JSON: {e}")))?;
-    let entries = v
-        .as_array()
-        .ok_or_else(|| DataError::parse(path, 1, "expected a JSON array of grasp entries"))?;
+    let entries =
+        v.as_array().ok_or_else(|| DataError::parse(path, 1, "expected a JSON array of grasp entries"))?;
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
     for (i, e) in entries.iter().enumerate() {
@@ -61,30 +60,17 @@ pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
             field: format!("{}: entry {}", path.display(), i + 1),
             msg: format!("{msg}; expected [obj_id, [[cx, cy], [w, h], theta_deg], scores]"),
         };
-        let box_ = e
-            .get(1)
-            .and_then(Value::as_array)
-            .ok_or_else(|| bad("no rotated box"))?;
+        let box_ = e.get(1).and_then(Value::as_array).ok_or_else(|| bad("no rotated box"))?;
         let pair = |k: usize| -> Result<(f64, f64)> {
-            let a = box_
-                .get(k)
-                .and_then(Value::as_array)
-                .ok_or_else(|| bad("box part is not a pair"))?;
-            match (
-                a.first().and_then(Value::as_f64),
-                a.get(1).and_then(Value::as_f64),
-                a.len(),
-            ) {
+            let a = box_.get(k).and_then(Value::as_array).ok_or_else(|| bad("box part is not a pair"))?;
+            match (a.first().and_then(Value::as_f64), a.get(1).and_then(Value::as_f64), a.len()) {
                 (Some(x), Some(y), 2) => Ok((x, y)),
                 _ => Err(bad("box part is not a pair of numbers")),
             }
         };
         let (cx, cy) = pair(0)?;
         let (w, h) = pair(1)?;
-        let t = box_
-            .get(2)
-            .and_then(Value::as_f64)
-            .ok_or_else(|| bad("no angle"))?;
+        let t = box_.get(2).and_then(Value::as_f64).ok_or_else(|| bad("no angle"))?;
         if !(w > 0.0 && h > 0.0 && [cx, cy, t].iter().all(|v| v.is_finite())) {
             dropped.push(Dropped {
                 path: path.to_path_buf(),
@@ -104,8 +90,7 @@ mod tests {
 
     #[test]
     fn entries() {
-        let t =
-            r#"[[3, [[640.0, 480.0], [60.0, 20.0], 30.0], [0.9]], [4, [[10, 10], [0, 5], 0], 1]]"#;
+        let t = r#"[[3, [[640.0, 480.0], [60.0, 20.0], 30.0], [0.9]], [4, [[10, 10], [0, 5], 0], 1]]"#;
         let (r, d) = parse_grasps(Path::new("v.json"), t).unwrap();
         assert_eq!(r.len(), 1);
         assert_eq!(d.len(), 1);

@@ -88,38 +88,23 @@ impl SynthConfig {
             return bad("size", format!("{} is not in 64..=8192", self.size));
         }
         if !(self.field_of_view_mm > 50.0 && self.field_of_view_mm.is_finite()) {
-            return bad(
-                "field_of_view_mm",
-                format!("{} must exceed 50", self.field_of_view_mm),
-            );
+            return bad("field_of_view_mm", format!("{} must exceed 50", self.field_of_view_mm));
         }
         if self.max_objects == 0 || self.max_objects > 8 {
-            return bad(
-                "max_objects",
-                format!("{} is not in 1..=8", self.max_objects),
-            );
+            return bad("max_objects", format!("{} is not in 1..=8", self.max_objects));
         }
         let g = &self.gripper;
         if !(g.max_opening_mm > g.min_opening_mm && g.min_opening_mm > 0.0) {
             return bad(
                 "gripper",
-                format!(
-                    "opening range {}..{} mm is empty",
-                    g.min_opening_mm, g.max_opening_mm
-                ),
+                format!("opening range {}..{} mm is empty", g.min_opening_mm, g.max_opening_mm),
             );
         }
         if !(g.friction > 0.0 && g.friction.is_finite()) {
-            return bad(
-                "gripper.friction",
-                format!("{} must be positive", g.friction),
-            );
+            return bad("gripper.friction", format!("{} must be positive", g.friction));
         }
         if !(self.candidate_spacing_mm > 0.5 && self.candidate_angle_step_deg >= 1.0) {
-            return bad(
-                "candidates",
-                "spacing must exceed 0.5 mm and the angle step 1°".into(),
-            );
+            return bad("candidates", "spacing must exceed 0.5 mm and the angle step 1°".into());
         }
         Ok(())
     }
@@ -217,8 +202,7 @@ fn texture_factor(t: &Texture, x: f64, y: f64, seed: u64) -> f64 {
             }
         }
         Texture::Blotches { scale } => {
-            0.86 + 0.1 * value_noise(x, y, scale, seed)
-                + 0.06 * value_noise(x, y, scale / 3.0, seed ^ 1)
+            0.86 + 0.1 * value_noise(x, y, scale, seed) + 0.06 * value_noise(x, y, scale / 3.0, seed ^ 1)
         }
     }
 }
@@ -226,16 +210,9 @@ fn texture_factor(t: &Texture, x: f64, y: f64, seed: u64) -> f64 {
 fn random_texture(rng: &mut ChaCha8Rng) -> Texture {
     match rng.gen_range(0..4) {
         0 => Texture::Plain,
-        1 => Texture::Stripes {
-            period: rng.gen_range(6.0..30.0),
-            angle: rng.gen_range(0.0..PI),
-        },
-        2 => Texture::Checker {
-            cell: rng.gen_range(5.0..20.0),
-        },
-        _ => Texture::Blotches {
-            scale: rng.gen_range(8.0..40.0),
-        },
+        1 => Texture::Stripes { period: rng.gen_range(6.0..30.0), angle: rng.gen_range(0.0..PI) },
+        2 => Texture::Checker { cell: rng.gen_range(5.0..20.0) },
+        _ => Texture::Blotches { scale: rng.gen_range(8.0..40.0) },
     }
 }
 
@@ -260,77 +237,36 @@ fn random_colour(rng: &mut ChaCha8Rng) -> [f64; 3] {
 /// Builds an object of `kind` centred at `pose`, sizes drawn in mm and converted to px.
 fn make_object(id: usize, kind: ObjectKind, pose: Pose, mmpp: f64, rng: &mut ChaCha8Rng) -> Object {
     let px = |mm: f64| mm / mmpp;
-    let part = |primitive, local: Pose, height_mm| Part {
-        primitive,
-        pose: pose.compose(&local),
-        height_mm,
-    };
+    let part = |primitive, local: Pose, height_mm| Part { primitive, pose: pose.compose(&local), height_mm };
     let at = |x: f64, y: f64| Pose { x, y, angle: 0.0 };
     let h = rng.gen_range(20.0..110.0);
     let parts = match kind {
         ObjectKind::Box => {
             let (hx, hy) = (px(rng.gen_range(12.0..60.0)), px(rng.gen_range(10.0..35.0)));
-            vec![part(
-                Primitive::Rect {
-                    hx,
-                    hy,
-                    round: px(rng.gen_range(0.5..4.0)),
-                },
-                at(0.0, 0.0),
-                h,
-            )]
+            vec![part(Primitive::Rect { hx, hy, round: px(rng.gen_range(0.5..4.0)) }, at(0.0, 0.0), h)]
         }
-        ObjectKind::Cylinder => vec![part(
-            Primitive::Circle {
-                r: px(rng.gen_range(12.0..38.0)),
-            },
-            at(0.0, 0.0),
-            h,
-        )],
+        ObjectKind::Cylinder => {
+            vec![part(Primitive::Circle { r: px(rng.gen_range(12.0..38.0)) }, at(0.0, 0.0), h)]
+        }
         ObjectKind::Ellipse => {
             let a = px(rng.gen_range(18.0..55.0));
-            vec![part(
-                Primitive::Ellipse {
-                    a,
-                    b: a * rng.gen_range(0.35..0.8),
-                },
-                at(0.0, 0.0),
-                h * 0.6,
-            )]
+            vec![part(Primitive::Ellipse { a, b: a * rng.gen_range(0.35..0.8) }, at(0.0, 0.0), h * 0.6)]
         }
         ObjectKind::LShape | ObjectKind::TShape => {
             let len = px(rng.gen_range(30.0..65.0));
             let w = px(rng.gen_range(8.0..18.0));
             let hh = h * 0.5;
-            let bar = Primitive::Rect {
-                hx: len,
-                hy: w,
-                round: px(1.0),
-            };
+            let bar = Primitive::Rect { hx: len, hy: w, round: px(1.0) };
             let stem_len = px(rng.gen_range(20.0..50.0));
-            let stem = Primitive::Rect {
-                hx: w,
-                hy: stem_len,
-                round: px(1.0),
-            };
-            let x = if kind == ObjectKind::LShape {
-                -len + w
-            } else {
-                0.0
-            };
-            vec![
-                part(bar, at(0.0, 0.0), hh),
-                part(stem, at(x, stem_len - w), hh),
-            ]
+            let stem = Primitive::Rect { hx: w, hy: stem_len, round: px(1.0) };
+            let x = if kind == ObjectKind::LShape { -len + w } else { 0.0 };
+            vec![part(bar, at(0.0, 0.0), hh), part(stem, at(x, stem_len - w), hh)]
         }
         ObjectKind::Ring => {
             let r_out = px(rng.gen_range(20.0..42.0));
             let wall = px(rng.gen_range(4.0..12.0));
             vec![part(
-                Primitive::Annulus {
-                    r_out,
-                    r_in: r_out - wall,
-                },
+                Primitive::Annulus { r_out, r_in: r_out - wall },
                 at(0.0, 0.0),
                 rng.gen_range(15.0..50.0),
             )]
@@ -341,20 +277,10 @@ fn make_object(id: usize, kind: ObjectKind, pose: Pose, mmpp: f64, rng: &mut Cha
             let hr = px(rng.gen_range(9.0..15.0));
             let hw = px(rng.gen_range(2.5..4.0));
             vec![
-                part(
-                    Primitive::Annulus {
-                        r_out,
-                        r_in: r_out - wall,
-                    },
-                    at(0.0, 0.0),
-                    h.max(60.0),
-                ),
+                part(Primitive::Annulus { r_out, r_in: r_out - wall }, at(0.0, 0.0), h.max(60.0)),
                 part(Primitive::Circle { r: r_out - wall }, at(0.0, 0.0), 6.0),
                 part(
-                    Primitive::Annulus {
-                        r_out: hr,
-                        r_in: hr - hw,
-                    },
+                    Primitive::Annulus { r_out: hr, r_in: hr - hw },
                     at(r_out + hr - 1.5 * hw, 0.0),
                     h.max(60.0) * 0.75,
                 ),
@@ -368,33 +294,19 @@ fn make_object(id: usize, kind: ObjectKind, pose: Pose, mmpp: f64, rng: &mut Cha
             let hh = rng.gen_range(12.0..30.0);
             vec![
                 part(
-                    Primitive::Rect {
-                        hx: handle_len,
-                        hy: handle_w,
-                        round: handle_w * 0.8,
-                    },
+                    Primitive::Rect { hx: handle_len, hy: handle_w, round: handle_w * 0.8 },
                     at(0.0, 0.0),
                     hh,
                 ),
                 part(
-                    Primitive::Rect {
-                        hx: head_len,
-                        hy: head_w,
-                        round: px(2.0),
-                    },
+                    Primitive::Rect { hx: head_len, hy: head_w, round: px(2.0) },
                     at(handle_len + head_len * 0.8, 0.0),
                     hh * 0.6,
                 ),
             ]
         }
     };
-    Object {
-        id,
-        kind,
-        parts,
-        colour: random_colour(rng),
-        texture: random_texture(rng),
-    }
+    Object { id, kind, parts, colour: random_colour(rng), texture: random_texture(rng) }
 }
 
 /// Draws scene `index` of the configuration.
@@ -403,18 +315,13 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mmpp = cfg.mm_per_px();
     let s = cfg.size as f64;
-    let n = if rng.gen_bool(cfg.single_object_chance) {
-        1
-    } else {
-        rng.gen_range(2..=cfg.max_objects.max(2))
-    };
+    let n =
+        if rng.gen_bool(cfg.single_object_chance) { 1 } else { rng.gen_range(2..=cfg.max_objects.max(2)) };
     let mut objects: Vec<Object> = Vec::new();
     let mut tries = 0;
     while objects.len() < n && tries < 200 {
         tries += 1;
-        let kind = *ObjectKind::ALL
-            .choose(&mut rng)
-            .expect("kinds are not empty");
+        let kind = *ObjectKind::ALL.choose(&mut rng).expect("kinds are not empty");
         let spread = if n == 1 { 0.12 } else { 0.3 };
         let pose = Pose {
             x: s * rng.gen_range(0.5 - spread..0.5 + spread),
@@ -438,33 +345,20 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     let az = rng.gen_range(-PI..PI);
     let el: f64 = rng.gen_range(0.9..1.3);
     let grey = rng.gen_range(0.55..0.85);
-    let tint = [
-        rng.gen_range(0.95..1.05),
-        rng.gen_range(0.95..1.05),
-        rng.gen_range(0.9..1.05),
-    ];
+    let tint = [rng.gen_range(0.95..1.05), rng.gen_range(0.95..1.05), rng.gen_range(0.9..1.05)];
     Scene {
         name: format!("synth{index:05}"),
         size: cfg.size,
         mm_per_px: mmpp,
         table_depth_m: rng.gen_range(1.0..1.3),
-        tilt_m_per_px: [
-            rng.gen_range(-5e-5..5e-5) * 1024.0 / s,
-            rng.gen_range(-5e-5..5e-5) * 1024.0 / s,
-        ],
+        tilt_m_per_px: [rng.gen_range(-5e-5..5e-5) * 1024.0 / s, rng.gen_range(-5e-5..5e-5) * 1024.0 / s],
         table_colour: [grey * tint[0], grey * tint[1], grey * tint[2]],
         table_texture: if rng.gen_bool(0.5) {
-            Texture::Blotches {
-                scale: rng.gen_range(20.0..80.0),
-            }
+            Texture::Blotches { scale: rng.gen_range(20.0..80.0) }
         } else {
             Texture::Plain
         },
-        light: [
-            el.cos() * az.cos() * 0.6,
-            el.cos() * az.sin() * 0.6,
-            el.sin(),
-        ],
+        light: [el.cos() * az.cos() * 0.6, el.cos() * az.sin() * 0.6, el.sin()],
         objects,
         gripper: cfg.gripper,
         seed,
@@ -505,21 +399,16 @@ fn box_blur(v: &mut [f32], w: usize, h: usize, r: usize) {
     }
 }
 
-/// Renders a scene.
-pub fn render(scene: &Scene) -> Rendered {
+/// The height map (mm above the table) of a scene, and which object owns each pixel
+/// (`u8::MAX` for the table): what the trial needs, without the rest of rendering.
+pub fn height_map(scene: &Scene) -> (Vec<f32>, Vec<u8>) {
     let n = scene.size;
     let mut heights = vec![0.0f32; n * n];
     let mut owner = vec![u8::MAX; n * n];
     for o in &scene.objects {
         let b = o.bounds();
-        let (x0, y0) = (
-            b[0].floor().max(0.0) as usize,
-            b[1].floor().max(0.0) as usize,
-        );
-        let (x1, y1) = (
-            (b[2].ceil() as usize).min(n - 1),
-            (b[3].ceil() as usize).min(n - 1),
-        );
+        let (x0, y0) = (b[0].floor().max(0.0) as usize, b[1].floor().max(0.0) as usize);
+        let (x1, y1) = ((b[2].ceil() as usize).min(n - 1), (b[3].ceil() as usize).min(n - 1));
         for y in y0..=y1 {
             for x in x0..=x1 {
                 if let Some(h) = o.height_at([x as f64, y as f64]) {
@@ -532,6 +421,13 @@ pub fn render(scene: &Scene) -> Rendered {
             }
         }
     }
+    (heights, owner)
+}
+
+/// Renders a scene.
+pub fn render(scene: &Scene) -> Rendered {
+    let n = scene.size;
+    let (heights, owner) = height_map(scene);
     // Depth: table plane minus heights.
     let c = (n as f64 - 1.0) / 2.0;
     let table = |x: usize, y: usize| {
@@ -548,16 +444,10 @@ pub fn render(scene: &Scene) -> Rendered {
     // Shading from a bevelled (blurred) height map; soft shadows from a shifted blur.
     let mut bevel = heights.clone();
     box_blur(&mut bevel, n, n, (n / 340).max(1));
-    let mut shadow: Vec<f32> = owner
-        .iter()
-        .map(|&o| if o == u8::MAX { 0.0 } else { 1.0 })
-        .collect();
+    let mut shadow: Vec<f32> = owner.iter().map(|&o| if o == u8::MAX { 0.0 } else { 1.0 }).collect();
     box_blur(&mut shadow, n, n, (n / 80).max(1));
     let l = scene.light;
-    let (sx, sy) = (
-        (-l[0] * n as f64 / 60.0) as i64,
-        (l[1] * n as f64 / 60.0) as i64,
-    );
+    let (sx, sy) = ((-l[0] * n as f64 / 60.0) as i64, (l[1] * n as f64 / 60.0) as i64);
     let mmpp = scene.mm_per_px as f32;
     let mut rgb = RgbImage::new(n, n);
     let tex_seed = scene.seed ^ 0xA5A5;
@@ -574,25 +464,15 @@ pub fn render(scene: &Scene) -> Rendered {
             let lambert = ((nv[0] * l[0] + nv[1] * l[1] + nv[2] * l[2]) / nl).max(0.0);
             let (base, tex) = match owner[i] {
                 u8::MAX => (scene.table_colour, &scene.table_texture),
-                k => (
-                    scene.objects[k as usize].colour,
-                    &scene.objects[k as usize].texture,
-                ),
+                k => (scene.objects[k as usize].colour, &scene.objects[k as usize].texture),
             };
             let mut shade = 0.35 + 0.65 * lambert / l[2].max(0.3);
             if owner[i] == u8::MAX {
-                let (qx, qy) = (
-                    (x as i64 - sx).clamp(0, n as i64 - 1),
-                    (y as i64 - sy).clamp(0, n as i64 - 1),
-                );
+                let (qx, qy) =
+                    ((x as i64 - sx).clamp(0, n as i64 - 1), (y as i64 - sy).clamp(0, n as i64 - 1));
                 shade *= 1.0 - 0.45 * shadow[qy as usize * n + qx as usize] as f64;
             }
-            let f = texture_factor(
-                tex,
-                x as f64,
-                y as f64,
-                tex_seed.wrapping_add(owner[i] as u64),
-            ) * shade;
+            let f = texture_factor(tex, x as f64, y as f64, tex_seed.wrapping_add(owner[i] as u64)) * shade;
             let px = [0, 1, 2].map(|k| (255.0 * (base[k] * f).clamp(0.0, 1.0)).round() as u8);
             rgb.data[3 * i..3 * i + 3].copy_from_slice(&px);
         }
@@ -618,21 +498,15 @@ pub fn render(scene: &Scene) -> Rendered {
             };
             let noise = 0.0008 * (hash_unit(x as i64, y as i64, scene.seed ^ 3) - 0.5)
                 + 0.0015 * (value_noise(x as f64, y as f64, 24.0, scene.seed ^ 9) - 0.5);
-            let in_blob = blobs
-                .iter()
-                .any(|&(bx, by, r)| (x as f64 - bx).hypot(y as f64 - by) < r);
-            stereo[i] = if (edge && hash_unit(x as i64, y as i64, scene.seed ^ 11) < 0.7) || in_blob
-            {
+            let in_blob = blobs.iter().any(|&(bx, by, r)| (x as f64 - bx).hypot(y as f64 - by) < r);
+            stereo[i] = if (edge && hash_unit(x as i64, y as i64, scene.seed ^ 11) < 0.7) || in_blob {
                 f32::NAN
             } else {
                 depth[i] + noise as f32
             };
         }
     }
-    let mask = owner
-        .iter()
-        .map(|&o| if o == u8::MAX { 0 } else { 255 })
-        .collect();
+    let mask = owner.iter().map(|&o| if o == u8::MAX { 0 } else { 255 }).collect();
     Rendered {
         rgb,
         depth: DepthImage::from_raw(n, n, depth),
@@ -695,12 +569,7 @@ pub fn make_labels(scene: &Scene, heights: &[f32], cfg: &SynthConfig) -> Vec<Gra
                         let centre = [x + shift * u[0], y + shift * u[1]];
                         let opening = tp + tm + 2.0 * clearance;
                         for &jaw_mm in &cfg.jaw_sizes_mm {
-                            let tg = TrialGrasp {
-                                centre,
-                                angle: a,
-                                opening,
-                                jaw: jaw_mm / mmpp,
-                            };
+                            let tg = TrialGrasp { centre, angle: a, opening, jaw: jaw_mm / mmpp };
                             if let Verdict::Success { object } = ts.trial(&tg, g) {
                                 if object == o.id {
                                     out.push(Grasp::new(centre[0], centre[1], a, opening, tg.jaw));
@@ -742,18 +611,8 @@ pub fn write_scene(out: &Path, cfg: &SynthConfig, index: usize) -> Result<Writte
     std::fs::create_dir_all(&dir).map_err(|e| DataError::io(&dir, e))?;
     let f = |s: &str| dir.join(format!("0_{}_{s}", scene.name));
     io::save_rgb_png(&f("RGB.png"), &r.rgb)?;
-    io::save_depth_tiff(
-        &f("perfect_depth.tiff"),
-        &r.depth,
-        -1.0,
-        cfg.depth_compression,
-    )?;
-    io::save_depth_tiff(
-        &f("stereo_depth.tiff"),
-        &r.stereo,
-        -1.0,
-        cfg.depth_compression,
-    )?;
+    io::save_depth_tiff(&f("perfect_depth.tiff"), &r.depth, -1.0, cfg.depth_compression)?;
+    io::save_depth_tiff(&f("stereo_depth.tiff"), &r.stereo, -1.0, cfg.depth_compression)?;
     io::save_gray_png(&f("mask.png"), &r.mask)?;
     let mut text = String::new();
     for g in &labels {
@@ -761,13 +620,10 @@ pub fn write_scene(out: &Path, cfg: &SynthConfig, index: usize) -> Result<Writte
         text.push('\n');
     }
     io::write_atomic(&f("grasps.txt"), text.as_bytes())?;
-    let json = serde_json::to_string_pretty(&scene)
-        .map_err(|e| DataError::invalid("scene", e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&scene).map_err(|e| DataError::invalid("scene", e.to_string()))?;
     io::write_atomic(&f("scene.json"), json.as_bytes())?;
-    Ok(WrittenScene {
-        dir,
-        labels: labels.len(),
-    })
+    Ok(WrittenScene { dir, labels: labels.len() })
 }
 
 /// Reads a `_scene.json` side file.
@@ -779,18 +635,11 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
         return Err(DataError::parse(
             path,
             1,
-            format!(
-                "size {} / mm_per_px {} are not a valid scene",
-                s.size, s.mm_per_px
-            ),
+            format!("size {} / mm_per_px {} are not a valid scene", s.size, s.mm_per_px),
         ));
     }
     if s.objects.iter().enumerate().any(|(i, o)| o.id != i) {
-        return Err(DataError::parse(
-            path,
-            1,
-            "object ids must be 0, 1, 2, … in order",
-        ));
+        return Err(DataError::parse(path, 1, "object ids must be 0, 1, 2, … in order"));
     }
     Ok(s)
 }
@@ -805,16 +654,8 @@ mod tests {
     /// (256, 256) and lying along x, plus any extra parts as neighbours.
     fn box_scene(neighbours: &[Part]) -> (Scene, Vec<f32>) {
         let part = Part {
-            primitive: Primitive::Rect {
-                hx: 100.0,
-                hy: 30.0,
-                round: 0.0,
-            },
-            pose: Pose {
-                x: 256.0,
-                y: 256.0,
-                angle: 0.0,
-            },
+            primitive: Primitive::Rect { hx: 100.0, hy: 30.0, round: 0.0 },
+            pose: Pose { x: 256.0, y: 256.0, angle: 0.0 },
             height_mm: 40.0,
         };
         let mut objects = vec![Object {
@@ -850,14 +691,7 @@ mod tests {
         (scene, h)
     }
 
-    fn try_grasp(
-        scene: &Scene,
-        h: &[f32],
-        deg: f64,
-        opening_mm: f64,
-        jaw_mm: f64,
-        g: &Gripper,
-    ) -> Verdict {
+    fn try_grasp(scene: &Scene, h: &[f32], deg: f64, opening_mm: f64, jaw_mm: f64, g: &Gripper) -> Verdict {
         let tg = TrialGrasp {
             centre: [256.0, 256.0],
             angle: deg.to_radians(),
@@ -879,31 +713,17 @@ mod tests {
         let (s, h) = box_scene(&[]);
         let g = Gripper::default();
         // 100 mm + clearance is beyond the 85 mm gripper.
-        assert!(matches!(
-            try_grasp(&s, &h, 0.0, 110.0, 15.0, &g),
-            Verdict::OpeningOutOfRange { .. }
-        ));
+        assert!(matches!(try_grasp(&s, &h, 0.0, 110.0, 15.0, &g), Verdict::OpeningOutOfRange { .. }));
         // Within range, the fingers land on the box itself.
-        assert!(matches!(
-            try_grasp(&s, &h, 0.0, 80.0, 15.0, &g),
-            Verdict::FingerCollision { .. }
-        ));
+        assert!(matches!(try_grasp(&s, &h, 0.0, 80.0, 15.0, &g), Verdict::FingerCollision { .. }));
     }
 
     #[test]
     fn a_finger_landing_on_a_neighbour_fails() {
         // The upper pad spans y 200..216; a neighbour box covering y 195..215 is under it.
         let n = Part {
-            primitive: Primitive::Rect {
-                hx: 40.0,
-                hy: 10.0,
-                round: 0.0,
-            },
-            pose: Pose {
-                x: 256.0,
-                y: 205.0,
-                angle: 0.0,
-            },
+            primitive: Primitive::Rect { hx: 40.0, hy: 10.0, round: 0.0 },
+            pose: Pose { x: 256.0, y: 205.0, angle: 0.0 },
             height_mm: 30.0,
         };
         let (s, h) = box_scene(&[n]);
@@ -913,31 +733,17 @@ mod tests {
         ));
         // A thin plate between the pad and the box is touched first.
         let plate = Part {
-            primitive: Primitive::Rect {
-                hx: 40.0,
-                hy: 2.0,
-                round: 0.0,
-            },
-            pose: Pose {
-                x: 256.0,
-                y: 221.0,
-                angle: 0.0,
-            },
+            primitive: Primitive::Rect { hx: 40.0, hy: 2.0, round: 0.0 },
+            pose: Pose { x: 256.0, y: 221.0, angle: 0.0 },
             height_mm: 30.0,
         };
         let (s, h) = box_scene(&[plate]);
         assert_eq!(
             try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default()),
-            Verdict::NeighbourContact {
-                finger: 2,
-                object: 1
-            }
+            Verdict::NeighbourContact { finger: 2, object: 1 }
         );
         // A low neighbour below the approach height (40 − 15 = 25 mm) is no obstacle.
-        let low = Part {
-            height_mm: 10.0,
-            ..n
-        };
+        let low = Part { height_mm: 10.0, ..n };
         let (s, h) = box_scene(&[low]);
         assert!(try_grasp(&s, &h, 90.0, 40.0, 15.0, &Gripper::default()).success());
     }
@@ -957,24 +763,12 @@ mod tests {
     #[test]
     fn empty_table_is_no_object() {
         let (s, h) = box_scene(&[]);
-        let tg = TrialGrasp {
-            centre: [60.0, 60.0],
-            angle: 0.0,
-            opening: 60.0,
-            jaw: 20.0,
-        };
-        assert_eq!(
-            trial_scene(&s, &h).trial(&tg, &Gripper::default()),
-            Verdict::NoObject
-        );
+        let tg = TrialGrasp { centre: [60.0, 60.0], angle: 0.0, opening: 60.0, jaw: 20.0 };
+        assert_eq!(trial_scene(&s, &h).trial(&tg, &Gripper::default()), Verdict::NoObject);
     }
 
     fn small() -> SynthConfig {
-        SynthConfig {
-            size: 256,
-            seed: 5,
-            ..Default::default()
-        }
+        SynthConfig { size: 256, seed: 5, ..Default::default() }
     }
 
     #[test]
@@ -984,10 +778,8 @@ mod tests {
         for i in 0..2 {
             let wa = write_scene(a.path(), &cfg, i).unwrap();
             let wb = write_scene(b.path(), &cfg, i).unwrap();
-            let mut names: Vec<_> = std::fs::read_dir(&wa.dir)
-                .unwrap()
-                .map(|e| e.unwrap().file_name())
-                .collect();
+            let mut names: Vec<_> =
+                std::fs::read_dir(&wa.dir).unwrap().map(|e| e.unwrap().file_name()).collect();
             names.sort();
             assert_eq!(names.len(), 6);
             for n in names {
@@ -1022,36 +814,18 @@ mod tests {
             let scene = load_scene(r.scene.as_ref().unwrap()).unwrap();
             let heights = render(&scene).heights;
             let ts = trial_scene(&scene, &heights);
-            let Ok(sample) = ds.load(
-                i,
-                &LoadOptions {
-                    mask: true,
-                    ..Default::default()
-                },
-            ) else {
+            let Ok(sample) = ds.load(i, &LoadOptions { mask: true, ..Default::default() }) else {
                 // A scene where no grasp passed has an empty label file: it must say so.
-                assert_eq!(
-                    std::fs::read_to_string(r.labels.as_ref().unwrap()).unwrap(),
-                    ""
-                );
+                assert_eq!(std::fs::read_to_string(r.labels.as_ref().unwrap()).unwrap(), "");
                 continue;
             };
             assert!(sample.depth.as_ref().unwrap().range().unwrap().0 > 0.5);
             assert!(sample.mask.unwrap().data.contains(&255));
             for rect in &sample.rects {
                 let g = rect.to_grasp();
-                let tg = TrialGrasp {
-                    centre: [g.x, g.y],
-                    angle: g.angle,
-                    opening: g.opening,
-                    jaw: g.jaw,
-                };
+                let tg = TrialGrasp { centre: [g.x, g.y], angle: g.angle, opening: g.opening, jaw: g.jaw };
                 let v = ts.trial(&tg, &scene.gripper);
-                assert!(
-                    v.success(),
-                    "{}: label {g:?} fails its trial: {v:?}",
-                    sample.id
-                );
+                assert!(v.success(), "{}: label {g:?} fails its trial: {v:?}", sample.id);
             }
         }
     }
@@ -1069,24 +843,13 @@ mod tests {
 
     #[test]
     fn bad_configs_are_refused() {
-        assert!(SynthConfig {
-            size: 10,
-            ..Default::default()
-        }
-        .validate()
-        .is_err());
-        let g = Gripper {
-            friction: -1.0,
-            ..Default::default()
-        };
-        assert!(SynthConfig {
-            gripper: g,
-            ..Default::default()
-        }
-        .validate()
-        .unwrap_err()
-        .to_string()
-        .contains("friction"));
+        assert!(SynthConfig { size: 10, ..Default::default() }.validate().is_err());
+        let g = Gripper { friction: -1.0, ..Default::default() };
+        assert!(SynthConfig { gripper: g, ..Default::default() }
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("friction"));
         assert!(SynthConfig::default().validate().is_ok());
     }
 }

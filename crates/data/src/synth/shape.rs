@@ -114,11 +114,7 @@ impl Pose {
     /// This pose applied after `inner` (for parts placed in an object's frame).
     pub fn compose(&self, inner: &Pose) -> Pose {
         let o = self.to_scene([inner.x, inner.y]);
-        Pose {
-            x: o[0],
-            y: o[1],
-            angle: self.angle + inner.angle,
-        }
+        Pose { x: o[0], y: o[1], angle: self.angle + inner.angle }
     }
 }
 
@@ -230,11 +226,7 @@ impl Object {
 
     /// Signed distance to the union of the parts taller than `z_mm`.
     pub fn sdf_above(&self, p: [f64; 2], z_mm: f64) -> f64 {
-        self.parts
-            .iter()
-            .filter(|q| q.height_mm > z_mm)
-            .map(|q| q.sdf(p))
-            .fold(f64::INFINITY, f64::min)
+        self.parts.iter().filter(|q| q.height_mm > z_mm).map(|q| q.sdf(p)).fold(f64::INFINITY, f64::min)
     }
 
     /// Tallest part, mm.
@@ -244,12 +236,7 @@ impl Object {
 
     /// Axis-aligned bounds `[xmin, ymin, xmax, ymax]` in scene pixels.
     pub fn bounds(&self) -> [f64; 4] {
-        let mut b = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
+        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
         for p in &self.parts {
             let r = p.primitive.bound();
             b[0] = b[0].min(p.pose.x - r);
@@ -270,11 +257,7 @@ mod tests {
         let c = Primitive::Circle { r: 10.0 };
         assert!((c.sdf([13.0, 4.0]) - (13f64.hypot(4.0) - 10.0)).abs() < 1e-12);
         assert!((c.sdf([0.0, 0.0]) + 10.0).abs() < 1e-12);
-        let r = Primitive::Rect {
-            hx: 10.0,
-            hy: 5.0,
-            round: 0.0,
-        };
+        let r = Primitive::Rect { hx: 10.0, hy: 5.0, round: 0.0 };
         assert_eq!(r.sdf([15.0, 0.0]), 5.0);
         assert_eq!(r.sdf([0.0, 0.0]), -5.0);
         assert!((r.sdf([13.0, 9.0]) - 5.0).abs() < 1e-12);
@@ -282,29 +265,17 @@ mod tests {
         assert!(e.sdf([19.9, 0.0]) < 0.0 && e.sdf([20.1, 0.0]) > 0.0);
         assert!(e.sdf([0.0, 9.9]) < 0.0 && e.sdf([0.0, 10.1]) > 0.0);
         assert!((e.sdf([25.0, 0.0]) - 5.0).abs() < 1e-9);
-        let a = Primitive::Annulus {
-            r_out: 10.0,
-            r_in: 6.0,
-        };
+        let a = Primitive::Annulus { r_out: 10.0, r_in: 6.0 };
         assert!(a.sdf([0.0, 0.0]) > 0.0 && a.sdf([8.0, 0.0]) < 0.0);
     }
 
     #[test]
     fn pose_round_trip_and_direction() {
-        let p = Pose {
-            x: 100.0,
-            y: 50.0,
-            angle: 0.7,
-        };
+        let p = Pose { x: 100.0, y: 50.0, angle: 0.7 };
         let q = p.to_scene(p.to_local([130.0, 20.0]));
         assert!((q[0] - 130.0).abs() < 1e-9 && (q[1] - 20.0).abs() < 1e-9);
         // Local +x of a 90° pose points up on screen.
-        let up = Pose {
-            x: 0.0,
-            y: 0.0,
-            angle: std::f64::consts::FRAC_PI_2,
-        }
-        .to_scene([1.0, 0.0]);
+        let up = Pose { x: 0.0, y: 0.0, angle: std::f64::consts::FRAC_PI_2 }.to_scene([1.0, 0.0]);
         assert!(up[0].abs() < 1e-12 && (up[1] + 1.0).abs() < 1e-12);
     }
 }

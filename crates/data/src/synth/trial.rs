@@ -187,8 +187,7 @@ impl TrialScene<'_> {
     /// Runs the trial.
     pub fn trial(&self, grasp: &TrialGrasp, g: &Gripper) -> Verdict {
         let opening_mm = grasp.opening * self.mm_per_px;
-        if !(opening_mm >= g.min_opening_mm && opening_mm <= g.max_opening_mm) || !(grasp.jaw > 0.0)
-        {
+        if !(opening_mm >= g.min_opening_mm && opening_mm <= g.max_opening_mm) || !(grasp.jaw > 0.0) {
             return Verdict::OpeningOutOfRange { opening_mm };
         }
         let (sin, cos) = grasp.angle.sin_cos();
@@ -208,10 +207,7 @@ impl TrialScene<'_> {
             while a <= half + thick + 1e-9 {
                 let mut b = -grasp.jaw / 2.0;
                 while b <= grasp.jaw / 2.0 + 1e-9 {
-                    let p = [
-                        c[0] + s * a * u[0] + b * nrm[0],
-                        c[1] + s * a * u[1] + b * nrm[1],
-                    ];
+                    let p = [c[0] + s * a * u[0] + b * nrm[0], c[1] + s * a * u[1] + b * nrm[1]];
                     match self.height(p[0], p[1]) {
                         Some(h) if h <= z => {}
                         _ => return Verdict::FingerCollision { finger },
@@ -230,10 +226,7 @@ impl TrialScene<'_> {
                 let b = (lane as f64 / (lanes - 1) as f64 - 0.5) * grasp.jaw * 0.9;
                 let mut a = half;
                 while a > 0.0 {
-                    let p = [
-                        c[0] + s * a * u[0] + b * nrm[0],
-                        c[1] + s * a * u[1] + b * nrm[1],
-                    ];
+                    let p = [c[0] + s * a * u[0] + b * nrm[0], c[1] + s * a * u[1] + b * nrm[1]];
                     let (d, obj) = self.sdf_above(p, z);
                     if d <= 0.05 {
                         if first.is_none_or(|f| a > f.0) {
@@ -247,24 +240,15 @@ impl TrialScene<'_> {
             match first {
                 None => return Verdict::NoContact { finger },
                 Some((_, _, obj)) if obj != target => {
-                    return Verdict::NeighbourContact {
-                        finger,
-                        object: obj,
-                    }
+                    return Verdict::NeighbourContact { finger, object: obj }
                 }
                 Some((_, p, _)) => {
                     // 5. Friction cone: the outward normal should face the finger.
                     let h = 0.5;
-                    let gx =
-                        tobj.sdf_above([p[0] + h, p[1]], z) - tobj.sdf_above([p[0] - h, p[1]], z);
-                    let gy =
-                        tobj.sdf_above([p[0], p[1] + h], z) - tobj.sdf_above([p[0], p[1] - h], z);
+                    let gx = tobj.sdf_above([p[0] + h, p[1]], z) - tobj.sdf_above([p[0] - h, p[1]], z);
+                    let gy = tobj.sdf_above([p[0], p[1] + h], z) - tobj.sdf_above([p[0], p[1] - h], z);
                     let gl = gx.hypot(gy);
-                    let cosang = if gl > 0.0 {
-                        (gx * s * u[0] + gy * s * u[1]) / gl
-                    } else {
-                        0.0
-                    };
+                    let cosang = if gl > 0.0 { (gx * s * u[0] + gy * s * u[1]) / gl } else { 0.0 };
                     let angle_deg = cosang.clamp(-1.0, 1.0).acos().to_degrees();
                     if angle_deg > g.friction.atan().to_degrees() {
                         return Verdict::Slip { finger, angle_deg };
