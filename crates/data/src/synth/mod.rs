@@ -631,7 +631,7 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
     let text = io::read_text(path)?;
     let s: Scene =
         serde_json::from_str(&text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
-    if s.size == 0 || s.size > io::MAX_IMAGE_SIDE as usize || !(s.mm_per_px > 0.0) {
+    if s.size == 0 || s.size > io::MAX_IMAGE_SIDE as usize || s.mm_per_px.is_nan() || s.mm_per_px <= 0.0 {
         return Err(DataError::parse(
             path,
             1,

@@ -187,7 +187,8 @@ impl TrialScene<'_> {
     /// Runs the trial.
     pub fn trial(&self, grasp: &TrialGrasp, g: &Gripper) -> Verdict {
         let opening_mm = grasp.opening * self.mm_per_px;
-        if !(opening_mm >= g.min_opening_mm && opening_mm <= g.max_opening_mm) || !(grasp.jaw > 0.0) {
+        let in_range = (g.min_opening_mm..=g.max_opening_mm).contains(&opening_mm);
+        if !in_range || grasp.jaw.is_nan() || grasp.jaw <= 0.0 {
             return Verdict::OpeningOutOfRange { opening_mm };
         }
         let (sin, cos) = grasp.angle.sin_cos();
