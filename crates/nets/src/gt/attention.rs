@@ -1,0 +1,123 @@
+//! Token mixers of the Multi-scale Attention Block (SPEC §4).
+//!
+//! - **GSA** (grouped-query shunted attention, the paper's): two granularity groups,
+//!   each with h/2 heads, its own query projector (C → C/2) and its own K-V source on a
+//!   grid reduced by r_g: `GELU(LN(conv r×r stride r (x)))`, a linear C → C giving K and V
+//!   (C/2 each), and a depthwise 3×3 conv added to V on the reduced grid.
+//! - **SSA** (single-query): the same with one query projector shared by both groups.
+//! - **ViT**: plain multi-head self-attention over all tokens, no reduction.
+//!
+//! Parameter names are those of `shared/bench/torch_reference.py` (`q.0`, `sr.1`, …).
+
+use tch::nn::{self, Module};
+use tch::Tensor;
+
+/// Which attention a block uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Attention {
+    /// Grouped-query shunted attention (GT-PCL).
+    Gsa,
+    /// Single-query shunted attention (ablation).
+    Ssa,
+    /// Standard multi-head self-attention (component ablation).
+    Vit,
+}
+
+/// Shunted attention with two granularities, or plain MHSA.
+#[derive(Debug)]
+pub struct TokenAttention {
+    kind: Attention,
+    heads: i64,
+    dim: i64,
+    q: Vec<nn::Linear>,
+    sr: Vec<nn::Conv2D>,
+    norm: Vec<nn::LayerNorm>,
+    kv: Vec<nn::Linear>,
+    local: Vec<nn::Conv2D>,
+    qkv: Option<nn::Linear>,
+    proj: nn::Linear,
+}
+
+fn ln(p: nn::Path, dim: i64) -> nn::LayerNorm {
+    nn::layer_norm(p, vec![dim], nn::LayerNormConfig { eps: 1e-6, ..Default::default() })
+}
+
+impl TokenAttention {
+    /// Builds the mixer for `dim` channels, `heads` heads and the two reduction ratios.
+    pub fn new(p: nn::Path, kind: Attention, dim: i64, heads: i64, ratios: [i64; 2]) -> Self {
+        let half = dim / 2;
+        let mut t = TokenAttention {
+            kind,
+            heads,
+            dim,
+            q: Vec::new(),
+            sr: Vec::new(),
+            norm: Vec::new(),
+            kv: Vec::new(),
+            local: Vec::new(),
+            qkv: None,
+            proj: nn::linear(&p / "proj", dim, dim, Default::default()),
+        };
+        match kind {
+            Attention::Vit => t.qkv = Some(nn::linear(&p / "qkv", dim, 3 * dim, Default::default())),
+            Attention::Gsa | Attention::Ssa => {
+                let nq = if kind == Attention::Gsa { 2 } else { 1 };
+                for g in 0..nq {
+                    t.q.push(nn::linear(&p / "q" / g, dim, half, Default::default()));
+                }
+                for (g, &r) in ratios.iter().enumerate() {
+                    let cfg = nn::ConvConfig { stride: r, ..Default::default() };
+                    t.sr.push(nn::conv2d(&p / "sr" / g, dim, dim, r, cfg));
+                    t.norm.push(ln(&p / "norm" / g, dim));
+                    t.kv.push(nn::linear(&p / "kv" / g, dim, dim, Default::default()));
+                    let dw = nn::ConvConfig { padding: 1, groups: half, ..Default::default() };
+                    t.local.push(nn::conv2d(&p / "local" / g, half, half, 3, dw));
+                }
+            }
+        }
+        t
+    }
+
+    /// Mixes tokens.
+    ///
+    /// # Shapes
+    /// `x`: `(B, N = H·W, C)` → `(B, N, C)`.
+    pub fn forward(&self, x: &Tensor, h: i64, w: i64) -> Tensor {
+        let (b, n, c) = x.size3().expect("tokens are (B, N, C)");
+        let hd = self.dim / self.heads;
+        if let Some(qkv) = &self.qkv {
+            let t = qkv.forward(x).reshape([b, n, 3, self.heads, hd]).permute([2, 0, 3, 1, 4]);
+            // (3, B, heads, N, hd)
+            let (q, k, v) = (t.get(0), t.get(1), t.get(2));
+            let o = attend(&q, &k, &v, hd); // (B, heads, N, hd)
+            return self.proj.forward(&o.transpose(1, 2).reshape([b, n, c]));
+        }
+        let gh = self.heads / 2;
+        let img = x.transpose(1, 2).reshape([b, c, h, w]); // (B, C, H, W)
+        let mut outs = Vec::with_capacity(2);
+        for g in 0..2 {
+            let qp = &self.q[if self.kind == Attention::Gsa { g } else { 0 }];
+            let q = qp.forward(x).reshape([b, n, gh, hd]).transpose(1, 2); // (B, gh, N, hd)
+            let red = self.sr[g].forward(&img); // (B, C, h', w')
+            let (rh, rw) = (red.size()[2], red.size()[3]);
+            let red = self.norm[g].forward(&red.flatten(2, -1).transpose(1, 2)).gelu("none"); // (B, M, C)
+            let kv = self.kv[g].forward(&red).chunk(2, -1);
+            let (k, v) = (&kv[0], &kv[1]); // (B, M, C/2) each
+            let vimg = v.transpose(1, 2).reshape([b, c / 2, rh, rw]); // (B, C/2, h', w')
+            let v = v + self.local[g].forward(&vimg).flatten(2, -1).transpose(1, 2);
+            let m = rh * rw;
+            let k = k.reshape([b, m, gh, hd]).transpose(1, 2); // (B, gh, M, hd)
+            let v = v.reshape([b, m, gh, hd]).transpose(1, 2); // (B, gh, M, hd)
+            let o = attend(&q, &k, &v, hd); // (B, gh, N, hd)
+            outs.push(o.transpose(1, 2).reshape([b, n, c / 2]));
+        }
+        self.proj.forward(&Tensor::cat(&outs, -1))
+    }
+}
+
+/// `softmax(q kᵀ / √d) v` over the last two dimensions.
+fn attend(q: &Tensor, k: &Tensor, v: &Tensor, hd: i64) -> Tensor {
+    let scale = 1.0 / (hd as f64).sqrt();
+    (q.matmul(&k.transpose(-2, -1)) * scale).softmax(-1, q.kind()).matmul(v)
+}

@@ -1,0 +1,231 @@
+//! GT: the grasp transformer of GT-PCL (SPEC §4) — a Multi-scale-Attention-Block
+//! encoder and a transposed-convolution decoder with four 1×1 heads.
+//!
+//! Paper: "GT-PCL" (grasp transformer pre-trained by pixel-wise contrastive learning,
+//! for sparse grasp annotations). Reference code: `shared/bench/torch_reference.py`,
+//! whose state-dict names these modules keep, so weights move without a remap table.
+//!
+//! Input `(B, C_in, 224, 224)` (RGB, D or D+RGB, normalised as SPEC §3); output the four
+//! maps quality, cos 2θ, sin 2θ, width/150, each `(B, 1, 224, 224)`. The encoder alone
+//! gives the `(B, 128, 28, 28)` feature map that PCL trains.
+
+pub mod attention;
+pub mod block;
+pub mod ffl;
+
+pub use attention::Attention;
+pub use ffl::FeedForward;
+
+use crate::{GraspOutput, NetError};
+use block::Mab;
+use serde::{Deserialize, Serialize};
+use tch::nn::{self, Module};
+use tch::Tensor;
+
+/// Every knob of GT; the defaults are the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GtConfig {
+    /// Input channels (3 RGB, 1 depth, 4 RGB-D).
+    pub in_channels: i64,
+    /// Channels of stage 1 and stage 2 (64, 128).
+    pub dims: [i64; 2],
+    /// Blocks per stage (2, 2).
+    pub depths: [usize; 2],
+    /// Heads per stage (4, 8); even, half per granularity group.
+    pub heads: [i64; 2],
+    /// K-V reduction ratios of the two groups, per stage ((4, 8), (2, 4)).
+    pub ratios: [[i64; 2]; 2],
+    /// Hidden width of the feed-forward layer as a multiple of C (4).
+    pub mlp_ratio: i64,
+    /// Attention of every block.
+    pub attention: Attention,
+    /// Feed-forward layer of every block.
+    pub ffl: FeedForward,
+    /// Dropout before the heads (0 or 0.1).
+    pub dropout: f64,
+}
+
+impl Default for GtConfig {
+    fn default() -> Self {
+        GtConfig {
+            in_channels: 4,
+            dims: [64, 128],
+            depths: [2, 2],
+            heads: [4, 8],
+            ratios: [[4, 8], [2, 4]],
+            mlp_ratio: 4,
+            attention: Attention::Gsa,
+            ffl: FeedForward::CrossToken,
+            dropout: 0.0,
+        }
+    }
+}
+
+impl GtConfig {
+    /// Rejects impossible settings with a message naming the field.
+    pub fn validate(&self) -> Result<(), NetError> {
+        let bad = |field: &str, msg: String| Err(NetError::Config { field: field.into(), msg });
+        if !(1..=16).contains(&self.in_channels) {
+            return bad("in_channels", format!("{} is not in 1..=16", self.in_channels));
+        }
+        for s in 0..2 {
+            let (d, h) = (self.dims[s], self.heads[s]);
+            if d <= 0 || h <= 0 || d % h != 0 {
+                return bad(&format!("dims[{s}]"), format!("{d} channels do not divide into {h} heads"));
+            }
+            if self.attention != Attention::Vit && (h % 2 != 0 || d % 2 != 0) {
+                return bad(
+                    &format!("heads[{s}]"),
+                    format!("{h} heads cannot split into two granularity groups"),
+                );
+            }
+            if self.ratios[s].iter().any(|&r| r < 1) {
+                return bad(&format!("ratios[{s}]"), format!("{:?} must be ≥ 1", self.ratios[s]));
+            }
+        }
+        if self.mlp_ratio < 1 {
+            return bad("mlp_ratio", format!("{} must be ≥ 1", self.mlp_ratio));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
+        }
+        Ok(())
+    }
+}
+
+/// The encoder: stem, stage 1, patch merge, stage 2.
+#[derive(Debug)]
+pub struct GtEncoder {
+    stem_conv: nn::Conv2D,
+    stem_bn: nn::BatchNorm,
+    stem_patch: nn::Conv2D,
+    stem_norm: nn::LayerNorm,
+    stage1: Vec<Mab>,
+    norm1: nn::LayerNorm,
+    embed2: nn::Conv2D,
+    embed2_norm: nn::LayerNorm,
+    stage2: Vec<Mab>,
+    norm2: nn::LayerNorm,
+}
+
+fn ln(p: nn::Path, dim: i64) -> nn::LayerNorm {
+    nn::layer_norm(p, vec![dim], nn::LayerNormConfig { eps: 1e-6, ..Default::default() })
+}
+
+impl GtEncoder {
+    /// Builds the encoder under `p` (names `stem.0`, `stage1.0.attn.q.0`, …).
+    pub fn new(p: &nn::Path, c: &GtConfig) -> Self {
+        let [d1, d2] = c.dims;
+        let stem = p / "stem";
+        let block = |q: nn::Path, s: usize| {
+            Mab::new(q, c.attention, c.ffl, c.dims[s], c.heads[s], c.ratios[s], c.mlp_ratio)
+        };
+        GtEncoder {
+            stem_conv: nn::conv2d(
+                &stem / 0,
+                c.in_channels,
+                d1,
+                7,
+                nn::ConvConfig { stride: 2, padding: 3, bias: false, ..Default::default() },
+            ),
+            stem_bn: nn::batch_norm2d(&stem / 1, d1, Default::default()),
+            stem_patch: nn::conv2d(&stem / 3, d1, d1, 2, nn::ConvConfig { stride: 2, ..Default::default() }),
+            stem_norm: ln(p / "stem_norm", d1),
+            stage1: (0..c.depths[0]).map(|i| block(p / "stage1" / i, 0)).collect(),
+            norm1: ln(p / "norm1", d1),
+            embed2: nn::conv2d(
+                p / "embed2",
+                d1,
+                d2,
+                3,
+                nn::ConvConfig { stride: 2, padding: 1, ..Default::default() },
+            ),
+            embed2_norm: ln(p / "embed2_norm", d2),
+            stage2: (0..c.depths[1]).map(|i| block(p / "stage2" / i, 1)).collect(),
+            norm2: ln(p / "norm2", d2),
+        }
+    }
+
+    /// The feature map PCL trains.
+    ///
+    /// # Shapes
+    /// `x`: `(B, C_in, H, W)` → `(B, 128, H/8, W/8)`.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
+        let t = self.stem_conv.forward(x).apply_t(&self.stem_bn, train).relu();
+        let t = self.stem_patch.forward(&t); // (B, 64, H/4, W/4)
+        let (b, c, h, w) = t.size4().expect("(B, C, H, W)");
+        let mut t = self.stem_norm.forward(&t.flatten(2, -1).transpose(1, 2)); // (B, HW/16, 64)
+        for blk in &self.stage1 {
+            t = blk.forward(&t, h, w);
+        }
+        let t = self.norm1.forward(&t).transpose(1, 2).reshape([b, c, h, w]); // (B, 64, H/4, W/4)
+        let t = self.embed2.forward(&t); // (B, 128, H/8, W/8)
+        let (b, c, h, w) = t.size4().expect("(B, C, H, W)");
+        let mut t = self.embed2_norm.forward(&t.flatten(2, -1).transpose(1, 2)); // (B, HW/64, 128)
+        for blk in &self.stage2 {
+            t = blk.forward(&t, h, w);
+        }
+        self.norm2.forward(&t).transpose(1, 2).reshape([b, c, h, w]) // (B, 128, H/8, W/8)
+    }
+}
+
+/// The decoder and heads: transposed convs k4 s4 and k2 s2 with BN and ReLU, then four
+/// 1×1 convs.
+#[derive(Debug)]
+pub struct GtDecoder {
+    up3: nn::ConvTranspose2D,
+    up3_bn: nn::BatchNorm,
+    up4: nn::ConvTranspose2D,
+    up4_bn: nn::BatchNorm,
+    heads: Vec<nn::Conv2D>,
+    dropout: f64,
+}
+
+impl GtDecoder {
+    /// Builds the decoder under `p` (names `up3.0`, `up4.1`, `heads.2`, …).
+    pub fn new(p: &nn::Path, c: &GtConfig) -> Self {
+        let d2 = c.dims[1];
+        let d1 = c.dims[0];
+        let tcfg = |k| nn::ConvTransposeConfig { stride: k, ..Default::default() };
+        GtDecoder {
+            up3: nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4)),
+            up3_bn: nn::batch_norm2d(p / "up3" / 1, d2, Default::default()),
+            up4: nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2)),
+            up4_bn: nn::batch_norm2d(p / "up4" / 1, d1, Default::default()),
+            heads: (0..4).map(|i| nn::conv2d(p / "heads" / i, d1, 1, 1, Default::default())).collect(),
+            dropout: c.dropout,
+        }
+    }
+
+    /// # Shapes
+    /// `f`: `(B, 128, h, w)` → four maps `(B, 1, 8h, 8w)`.
+    pub fn forward_t(&self, f: &Tensor, train: bool) -> GraspOutput {
+        let y = self.up3.forward(f).apply_t(&self.up3_bn, train).relu(); // (B, 128, 4h, 4w)
+        let y = self.up4.forward(&y).apply_t(&self.up4_bn, train).relu(); // (B, 64, 8h, 8w)
+        let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
+        GraspOutput::from_heads(&self.heads, &y)
+    }
+}
+
+/// The whole GT network.
+#[derive(Debug)]
+pub struct Gt {
+    /// The encoder (frozen by the GT-PCL strategy).
+    pub encoder: GtEncoder,
+    /// The decoder and heads.
+    pub decoder: GtDecoder,
+}
+
+impl Gt {
+    /// Builds GT with its variables under `p` after checking the configuration.
+    pub fn new(p: &nn::Path, c: &GtConfig) -> Result<Self, NetError> {
+        c.validate()?;
+        Ok(Gt { encoder: GtEncoder::new(p, c), decoder: GtDecoder::new(p, c) })
+    }
+
+    /// # Shapes
+    /// `x`: `(B, C_in, H, W)`, H and W multiples of 32 → four maps `(B, 1, H, W)`.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> GraspOutput {
+        self.decoder.forward_t(&self.encoder.forward_t(x, train), train)
+    }
+}

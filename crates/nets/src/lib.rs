@@ -1,0 +1,204 @@
+//! GT-PCL's networks on libtorch through `tch` (SPEC §4): GT with GSA / SSA / ViT
+//! attention and cross-token FFL / plain FFN, and the baselines GR-ConvNet and GG-CNN.
+//! All three take `(B, C_in, H, W)` and give the same four maps at input resolution, so
+//! every strategy, metric and tool works for each. Parameter names follow the PyTorch
+//! reference (`shared/bench/torch_reference.py`): they are the checkpoint format.
+#![deny(missing_docs)]
+
+pub mod baselines;
+pub mod gt;
+pub mod weights;
+
+use serde::{Deserialize, Serialize};
+use tch::nn::{self, Module};
+use tch::Tensor;
+use thiserror::Error;
+
+/// Errors of network construction and loading.
+#[derive(Debug, Error)]
+pub enum NetError {
+    /// An impossible configuration.
+    #[error("network config `{field}`: {msg}")]
+    Config {
+        /// The field.
+        field: String,
+        /// Why.
+        msg: String,
+    },
+    /// Weights could not be loaded.
+    #[error("{path}: {msg}")]
+    Weights {
+        /// The file.
+        path: String,
+        /// Why.
+        msg: String,
+    },
+}
+
+/// The four output maps, each `(B, 1, H, W)`.
+#[derive(Debug)]
+pub struct GraspOutput {
+    /// Grasp quality.
+    pub quality: Tensor,
+    /// cos 2θ.
+    pub cos: Tensor,
+    /// sin 2θ.
+    pub sin: Tensor,
+    /// Width / 150.
+    pub width: Tensor,
+}
+
+impl GraspOutput {
+    /// Applies four heads (quality, cos, sin, width) to a feature map.
+    pub fn from_heads(heads: &[nn::Conv2D], y: &Tensor) -> Self {
+        GraspOutput {
+            quality: heads[0].forward(y),
+            cos: heads[1].forward(y),
+            sin: heads[2].forward(y),
+            width: heads[3].forward(y),
+        }
+    }
+
+    /// The maps in head order.
+    pub fn maps(&self) -> [&Tensor; 4] {
+        [&self.quality, &self.cos, &self.sin, &self.width]
+    }
+}
+
+/// Which network, with its settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "network", rename_all = "kebab-case")]
+pub enum NetworkConfig {
+    /// GT.
+    Gt(gt::GtConfig),
+    /// GR-ConvNet.
+    GrConvNet {
+        /// Input channels.
+        in_channels: i64,
+        /// Base width (32).
+        channels: i64,
+    },
+    /// GG-CNN.
+    GgCnn {
+        /// Input channels.
+        in_channels: i64,
+    },
+}
+
+/// A built network.
+#[derive(Debug)]
+pub enum Network {
+    /// GT.
+    Gt(Box<gt::Gt>),
+    /// GR-ConvNet.
+    GrConvNet(baselines::GrConvNet),
+    /// GG-CNN.
+    GgCnn(baselines::GgCnn),
+}
+
+impl Network {
+    /// Builds the network with its variables at the root of `p`.
+    pub fn new(p: &nn::Path, cfg: &NetworkConfig) -> Result<Self, NetError> {
+        Ok(match cfg {
+            NetworkConfig::Gt(c) => Network::Gt(Box::new(gt::Gt::new(p, c)?)),
+            NetworkConfig::GrConvNet { in_channels, channels } => {
+                Network::GrConvNet(baselines::GrConvNet::new(p, *in_channels, *channels)?)
+            }
+            NetworkConfig::GgCnn { in_channels } => Network::GgCnn(baselines::GgCnn::new(p, *in_channels)?),
+        })
+    }
+
+    /// # Shapes
+    /// `x`: `(B, C_in, H, W)` → four maps `(B, 1, H, W)`.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> GraspOutput {
+        match self {
+            Network::Gt(n) => n.forward_t(x, train),
+            Network::GrConvNet(n) => n.forward_t(x, train),
+            Network::GgCnn(n) => n.forward_t(x, train),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gt::{Attention, FeedForward, GtConfig};
+    use super::*;
+    use tch::{Device, Kind};
+
+    fn run(cfg: &NetworkConfig, c: i64, s: i64) -> GraspOutput {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = Network::new(&vs.root(), cfg).unwrap();
+        tch::no_grad(|| net.forward_t(&Tensor::randn([2, c, s, s], (Kind::Float, Device::Cpu)), false))
+    }
+
+    #[test]
+    fn every_variant_keeps_the_input_size() {
+        for (attention, ffl) in [
+            (Attention::Gsa, FeedForward::CrossToken),
+            (Attention::Ssa, FeedForward::Plain),
+            (Attention::Vit, FeedForward::CrossToken),
+            (Attention::Vit, FeedForward::Plain),
+        ] {
+            let cfg = NetworkConfig::Gt(GtConfig {
+                in_channels: 1,
+                attention,
+                ffl,
+                dropout: 0.1,
+                ..Default::default()
+            });
+            for m in run(&cfg, 1, 96).maps() {
+                assert_eq!(m.size(), [2, 1, 96, 96], "{attention:?} {ffl:?}");
+            }
+        }
+        for cfg in [
+            NetworkConfig::GrConvNet { in_channels: 3, channels: 8 },
+            NetworkConfig::GgCnn { in_channels: 3 },
+        ] {
+            for m in run(&cfg, 3, 224).maps() {
+                assert_eq!(m.size(), [2, 1, 224, 224]);
+            }
+        }
+    }
+
+    #[test]
+    fn encoder_gives_the_pcl_feature_map() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let gt = gt::Gt::new(&vs.root(), &GtConfig::default()).unwrap();
+        let f = tch::no_grad(|| {
+            gt.encoder.forward_t(&Tensor::zeros([1, 4, 224, 224], (Kind::Float, Device::Cpu)), false)
+        });
+        assert_eq!(f.size(), [1, 128, 28, 28]);
+    }
+
+    #[test]
+    fn parameter_names_are_the_references() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _ = Network::new(&vs.root(), &NetworkConfig::Gt(GtConfig::default())).unwrap();
+        let names = vs.variables();
+        for n in [
+            "stem.0.weight",
+            "stem.1.running_var",
+            "stage1.0.attn.q.1.weight",
+            "stage2.1.attn.local.0.weight",
+            "stage2.1.ffl.dw.weight",
+            "up3.0.weight",
+            "heads.3.bias",
+        ] {
+            assert!(names.contains_key(n), "{n} missing");
+        }
+        assert!(!names.contains_key("stem.0.bias"), "the stem conv has no bias");
+        let params: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
+        assert!((1_000_000..3_000_000).contains(&params), "{params} parameters");
+    }
+
+    #[test]
+    fn impossible_configs_are_refused() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let bad = GtConfig { dims: [64, 100], heads: [4, 8], ..Default::default() };
+        let e = gt::Gt::new(&vs.root(), &bad).unwrap_err().to_string();
+        assert!(e.contains("dims[1]") && e.contains("100 channels do not divide into 8 heads"), "{e}");
+        let odd = GtConfig { dims: [63, 128], heads: [3, 8], ..Default::default() };
+        assert!(gt::Gt::new(&vs.root(), &odd).unwrap_err().to_string().contains("granularity"));
+        assert!(baselines::GgCnn::new(&vs.root(), 0).is_err());
+    }
+}

@@ -1,0 +1,36 @@
+//! Moving weights in and out of a `VarStore` by name, strictly: every variable must be
+//! found with its exact shape, and no unknown tensor may be left over, so a checkpoint of
+//! another network or version is an error, never a silently half-loaded model.
+
+use crate::NetError;
+use std::collections::HashMap;
+use std::path::Path;
+use tch::{nn, Tensor};
+
+/// Loads safetensors `path` into `vs`. Tensors named `__…__` (the reference's fixed
+/// input and outputs) are ignored; any other name must be a variable of `vs`.
+pub fn load_strict(vs: &mut nn::VarStore, path: &Path) -> Result<(), NetError> {
+    let err = |msg: String| NetError::Weights { path: path.display().to_string(), msg };
+    let tensors = Tensor::read_safetensors(path).map_err(|e| err(e.to_string()))?;
+    let mut map: HashMap<String, Tensor> =
+        tensors.into_iter().filter(|(k, _)| !k.starts_with("__")).collect();
+    let vars = vs.variables();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &vars[name];
+        let t = map.remove(name).ok_or_else(|| err(format!("no tensor `{name}`")))?;
+        if t.size() != var.size() {
+            return Err(err(format!(
+                "`{name}` has shape {:?}, the network expects {:?}",
+                t.size(),
+                var.size()
+            )));
+        }
+        tch::no_grad(|| var.shallow_clone().copy_(&t.to_kind(var.kind()).to_device(var.device())));
+    }
+    if let Some(extra) = map.keys().min() {
+        return Err(err(format!("`{extra}` (and {} more) is not a variable of this network", map.len() - 1)));
+    }
+    Ok(())
+}

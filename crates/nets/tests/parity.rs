@@ -1,0 +1,84 @@
+//! Numerical parity with the PyTorch reference: weights exported by
+//! `shared/bench/torch_reference.py --export` (PyTorch names, non-trivial batch-norm
+//! statistics) load into our networks by name, and the four output maps on the
+//! reference's fixed input agree to 1e-4. Needs the project's .venv (scripts/setup.sh).
+
+use gtpcl_nets::gt::{Attention, GtConfig};
+use gtpcl_nets::{weights, Network, NetworkConfig};
+use std::path::{Path, PathBuf};
+use tch::{nn, Device, Tensor};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn export(model: &str, channels: i64, size: i64, dir: &Path) -> PathBuf {
+    let out = dir.join(format!("{model}.safetensors"));
+    let reference = std::env::var_os("GTPCL_SHARED_DATA")
+        .map(|d| PathBuf::from(d).join("../bench/torch_reference.py"))
+        .unwrap_or_else(|| root().join("../shared/bench/torch_reference.py"));
+    let py = root().join(".venv/bin/python");
+    assert!(py.is_file(), "{} is missing: run scripts/setup.sh", py.display());
+    let o = std::process::Command::new(py)
+        .arg(&reference)
+        .args([
+            "--model",
+            model,
+            "--channels",
+            &channels.to_string(),
+            "--size",
+            &size.to_string(),
+            "--threads",
+            "2",
+            "--export",
+        ])
+        .arg(&out)
+        .output()
+        .expect("python runs");
+    assert!(o.status.success(), "export failed: {}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+fn parity(model: &str, cfg: NetworkConfig, channels: i64, size: i64) {
+    tch::set_num_threads(2);
+    let dir = tempfile::tempdir().unwrap();
+    let file = export(model, channels, size, dir.path());
+    let mut vs = nn::VarStore::new(Device::Cpu);
+    let net = Network::new(&vs.root(), &cfg).unwrap();
+    weights::load_strict(&mut vs, &file).unwrap();
+    let all: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(&file).unwrap().into_iter().collect();
+    let out = tch::no_grad(|| net.forward_t(&all["__input__"], false));
+    for (name, got) in ["quality", "cos", "sin", "width"].iter().zip(out.maps()) {
+        let want = &all[&format!("__out_{name}__")];
+        assert_eq!(got.size(), vec![1, 1, size, size], "{model} {name} shape");
+        assert_eq!(got.size(), want.size());
+        let diff = (got - want).abs().max().double_value(&[]);
+        assert!(diff <= 1e-4, "{model} {name}: max abs diff {diff}");
+    }
+}
+
+#[test]
+fn gt_gsa_matches_pytorch() {
+    parity("gt", NetworkConfig::Gt(GtConfig::default()), 4, 224);
+}
+
+#[test]
+fn gt_ssa_matches_pytorch() {
+    parity("gt-ssa", NetworkConfig::Gt(GtConfig { attention: Attention::Ssa, ..Default::default() }), 4, 224);
+}
+
+#[test]
+fn grconvnet_matches_pytorch() {
+    parity("grconvnet", NetworkConfig::GrConvNet { in_channels: 4, channels: 32 }, 4, 224);
+}
+
+#[test]
+fn ggcnn_matches_pytorch() {
+    parity("ggcnn", NetworkConfig::GgCnn { in_channels: 4 }, 4, 224);
+}
+
+#[test]
+fn gt_matches_pytorch_at_another_size_and_rgb() {
+    parity("gt", NetworkConfig::Gt(GtConfig { in_channels: 3, ..Default::default() }), 3, 160);
+}
