@@ -260,29 +260,32 @@ pub fn make_view(sample: &Sample, framing: Framing, aug: &Augmentation, size: us
     Ok(View { size, rgb, depth, rects, affine })
 }
 
-fn sample_coords(inv: &Affine, x: usize, y: usize) -> (f64, f64) {
+/// The four source pixels (flat indices) and bilinear weights that view pixel `(x, y)`
+/// samples from a `w × h` source, edges extended.
+fn bilinear_taps(inv: &Affine, x: usize, y: usize, w: usize, h: usize) -> [(usize, f32); 4] {
     let p = inv.apply([x as f64, y as f64]);
-    (p[0], p[1])
+    let sx = p[0].clamp(0.0, w as f64 - 1.0);
+    let sy = p[1].clamp(0.0, h as f64 - 1.0);
+    let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((sx - x0 as f64) as f32, (sy - y0 as f64) as f32);
+    [
+        (y0 * w + x0, (1.0 - fx) * (1.0 - fy)),
+        (y0 * w + x1, fx * (1.0 - fy)),
+        (y1 * w + x0, (1.0 - fx) * fy),
+        (y1 * w + x1, fx * fy),
+    ]
 }
 
 /// Bilinear RGB warp (edges extended), planar output in `[0, 1]`.
 fn warp_rgb(img: &RgbImage, inv: &Affine, size: usize) -> Vec<f32> {
     let n = size * size;
     let mut out = vec![0.0f32; 3 * n];
-    let (w, h) = (img.width as f64, img.height as f64);
     for y in 0..size {
         for x in 0..size {
-            let (sx, sy) = sample_coords(inv, x, y);
-            let sx = sx.clamp(0.0, w - 1.0);
-            let sy = sy.clamp(0.0, h - 1.0);
-            let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(img.width - 1), (y0 + 1).min(img.height - 1));
-            let (fx, fy) = ((sx - x0 as f64) as f32, (sy - y0 as f64) as f32);
-            let px = |xx: usize, yy: usize| 3 * (yy * img.width + xx);
-            let (i00, i10, i01, i11) = (px(x0, y0), px(x1, y0), px(x0, y1), px(x1, y1));
+            let taps = bilinear_taps(inv, x, y, img.width, img.height);
             for c in 0..3 {
-                let v = (1.0 - fy) * ((1.0 - fx) * img.data[i00 + c] as f32 + fx * img.data[i10 + c] as f32)
-                    + fy * ((1.0 - fx) * img.data[i01 + c] as f32 + fx * img.data[i11 + c] as f32);
+                let v: f32 = taps.iter().map(|&(i, k)| k * img.data[3 * i + c] as f32).sum();
                 out[c * n + y * size + x] = v / 255.0;
             }
         }
@@ -294,24 +297,11 @@ fn warp_rgb(img: &RgbImage, inv: &Affine, size: usize) -> Vec<f32> {
 /// neighbours); a pixel with no valid neighbour stays a hole.
 fn warp_depth(d: &DepthImage, inv: &Affine, size: usize) -> DepthImage {
     let mut out = vec![f32::NAN; size * size];
-    let (w, h) = (d.width as f64, d.height as f64);
     for y in 0..size {
         for x in 0..size {
-            let (sx, sy) = sample_coords(inv, x, y);
-            let sx = sx.clamp(0.0, w - 1.0);
-            let sy = sy.clamp(0.0, h - 1.0);
-            let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(d.width - 1), (y0 + 1).min(d.height - 1));
-            let (fx, fy) = ((sx - x0 as f64) as f32, (sy - y0 as f64) as f32);
-            let taps = [
-                (x0, y0, (1.0 - fx) * (1.0 - fy)),
-                (x1, y0, fx * (1.0 - fy)),
-                (x0, y1, (1.0 - fx) * fy),
-                (x1, y1, fx * fy),
-            ];
             let (mut s, mut wt) = (0.0f32, 0.0f32);
-            for (xx, yy, k) in taps {
-                let v = d.data[yy * d.width + xx];
+            for (i, k) in bilinear_taps(inv, x, y, d.width, d.height) {
+                let v = d.data[i];
                 if !v.is_nan() && k > 0.0 {
                     s += k * v;
                     wt += k;
