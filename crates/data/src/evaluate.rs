@@ -7,7 +7,7 @@ use crate::error::{DataError, Result};
 use crate::formats::{Dataset, Labels, LoadOptions};
 use crate::synth::trial::{TrialGrasp, Verdict};
 use crate::synth::{height_map, load_scene, trial_scene};
-use gtpcl_grasp::metric::{evaluate_image, MetricConfig, MetricSummary};
+use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricConfig, MetricSummary};
 use gtpcl_grasp::Grasp;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -17,14 +17,9 @@ use std::collections::HashMap;
 pub struct ImageEval {
     /// Image id.
     pub id: String,
-    /// 0-based rank of the first matching grasp within top-k.
-    pub first_match_rank: Option<usize>,
-    /// Best IoU of the top-1 grasp with a ground truth within the angle limit.
-    pub top1_best_iou: f64,
-    /// Predictions given.
-    pub predictions: usize,
-    /// Ground-truth rectangles.
-    pub ground_truth: usize,
+    /// What the rectangle metric found.
+    #[serde(flatten)]
+    pub result: ImageResult,
     /// The trial of the top-1 grasp (synthetic scenes only).
     pub trial: Option<Verdict>,
 }
@@ -88,25 +83,10 @@ pub fn evaluate(
             }
             _ => None,
         };
-        images.push(ImageEval {
-            id: id.clone(),
-            first_match_rank: res.first_match_rank,
-            top1_best_iou: res.top1_best_iou,
-            predictions: res.predictions,
-            ground_truth: res.ground_truth,
-            trial,
-        });
+        images.push(ImageEval { id: id.clone(), result: res, trial });
         progress(k + 1, ids.len());
     }
-    let results: Vec<_> = images
-        .iter()
-        .map(|e| gtpcl_grasp::metric::ImageResult {
-            first_match_rank: e.first_match_rank,
-            top1_best_iou: e.top1_best_iou,
-            predictions: e.predictions,
-            ground_truth: e.ground_truth,
-        })
-        .collect();
+    let results: Vec<ImageResult> = images.iter().map(|e| e.result.clone()).collect();
     let summary = MetricSummary::from_results(&results, metric.top_k);
     Ok(EvalReport {
         metric: *metric,

@@ -92,12 +92,11 @@ pub fn render(a: RenderArgs) -> Result<()> {
         .map(|i| view.rects[i])
         .collect();
     let targets = make_targets(&kept, INPUT_SIZE);
-    let mut sheet_view = viz::render_view(&view, &targets, a.max_rects);
+    let mut sheet = viz::render_view(&view, &targets, a.max_rects);
     let verdicts = match &a.grasps {
-        Some(p) => judge_grasps(p, r, &sample.id, &view, &mut sheet_view)?,
+        Some(p) => judge_grasps(p, r, &sample.id, &view, &mut sheet)?,
         None => Vec::new(),
     };
-    let sheet = sheet_view;
     io::save_rgb_png(&a.out, &sheet).with_context(|| format!("cannot write {}", a.out.display()))?;
     let side = a.out.with_extension("json");
     let grasps: Vec<_> = view.rects.iter().map(|r| r.to_grasp()).collect();

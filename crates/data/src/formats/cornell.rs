@@ -6,7 +6,7 @@
 //! A rectangle with a `NaN` coordinate is dropped whole and reported. Object ids come
 //! from a `z.txt` at the root (`image_id object_id ...` per line) when present.
 
-use super::ParsedLabels;
+use super::{data_lines, ParsedLabels};
 use super::{parse_f64, walk};
 use crate::error::{DataError, Result};
 use crate::image::DepthImage;
@@ -75,18 +75,14 @@ pub fn parse_z(path: &Path, text: &str) -> Result<HashMap<u32, String>> {
 /// of their first corner, and the ones dropped for a `NaN`.
 pub fn parse_cpos(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut pts: Vec<(usize, [f64; 2])> = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let l = line.trim();
-        if l.is_empty() {
-            continue;
-        }
+    for (line, l) in data_lines(text) {
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != 2 {
-            return Err(DataError::parse(path, i + 1, format!("expected `x y`, found {} fields", f.len())));
+            return Err(DataError::parse(path, line, format!("expected `x y`, found {} fields", f.len())));
         }
-        let x = parse_f64(path, i + 1, "x", f[0])?;
-        let y = parse_f64(path, i + 1, "y", f[1])?;
-        pts.push((i + 1, [x, y]));
+        let x = parse_f64(path, line, "x", f[0])?;
+        let y = parse_f64(path, line, "y", f[1])?;
+        pts.push((line, [x, y]));
     }
     if !pts.len().is_multiple_of(4) {
         let (line, _) = pts[pts.len() - pts.len() % 4];

@@ -5,7 +5,7 @@
 //! so it is SPEC §1's angle directly.
 
 use super::parse_f64;
-use super::ParsedLabels;
+use super::{data_lines, ParsedLabels};
 use crate::error::{DataError, Result};
 use crate::sample::{Dropped, Format, SampleRef};
 use gtpcl_grasp::Grasp;
@@ -49,37 +49,33 @@ pub fn class_angle(cls: u32) -> f64 {
 pub fn parse_annotations(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let l = line.trim();
-        if l.is_empty() {
-            continue;
-        }
+    for (line, l) in data_lines(text) {
         let f: Vec<&str> = l.split_whitespace().collect();
         if f.len() != 5 {
             return Err(DataError::parse(
                 path,
-                i + 1,
+                line,
                 format!("expected `cls xmin ymin xmax ymax`, found {} fields", f.len()),
             ));
         }
         let cls: u32 = f[0].parse().ok().filter(|c| (1..=19).contains(c)).ok_or_else(|| {
-            DataError::parse(path, i + 1, format!("cls `{}` is not an angle class 1..=19", f[0]))
+            DataError::parse(path, line, format!("cls `{}` is not an angle class 1..=19", f[0]))
         })?;
         let mut b = [0.0; 4];
         for (k, name) in ["xmin", "ymin", "xmax", "ymax"].iter().enumerate() {
-            b[k] = parse_f64(path, i + 1, name, f[k + 1])?;
+            b[k] = parse_f64(path, line, name, f[k + 1])?;
         }
         if b.iter().any(|v| !v.is_finite()) || b[2] <= b[0] || b[3] <= b[1] {
             dropped.push(Dropped {
                 path: path.to_path_buf(),
-                line: i + 1,
+                line,
                 reason: format!("box {b:?} is empty or not finite"),
             });
             continue;
         }
         let g =
             Grasp::new((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0, class_angle(cls), b[2] - b[0], b[3] - b[1]);
-        rects.push((i + 1, g.to_rect()));
+        rects.push((line, g.to_rect()));
     }
     Ok((rects, dropped))
 }

@@ -4,7 +4,7 @@
 //! flipped relative to SPEC §1, so θ = −theta_deg·π/180. The synthetic scenes add a
 //! `_scene.json` side file.
 
-use super::ParsedLabels;
+use super::{data_lines, ParsedLabels};
 use super::{parse_f64, walk};
 use crate::error::{DataError, Result};
 use crate::sample::{Dropped, Format, JacquardDepth, SampleRef};
@@ -51,41 +51,33 @@ pub fn scan(root: &Path, depth: JacquardDepth) -> Result<Vec<SampleRef>> {
 pub fn parse_grasps(path: &Path, text: &str) -> Result<ParsedLabels> {
     let mut rects = Vec::new();
     let mut dropped = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let l = line.trim();
-        if l.is_empty() {
-            continue;
-        }
+    for (line, l) in data_lines(text) {
         let f: Vec<&str> = l.split(';').collect();
         if f.len() != 5 {
             return Err(DataError::parse(
                 path,
-                i + 1,
+                line,
                 format!("expected `x;y;theta;opening;jaws`, found {} fields", f.len()),
             ));
         }
         let mut v = [0.0; 5];
         for (k, name) in ["x", "y", "theta", "opening", "jaws"].iter().enumerate() {
-            v[k] = parse_f64(path, i + 1, name, f[k])?;
+            v[k] = parse_f64(path, line, name, f[k])?;
         }
         if v.iter().any(|x| !x.is_finite()) {
-            dropped.push(Dropped {
-                path: path.to_path_buf(),
-                line: i + 1,
-                reason: "non-finite value".into(),
-            });
+            dropped.push(Dropped { path: path.to_path_buf(), line, reason: "non-finite value".into() });
             continue;
         }
         if v[3] <= 0.0 || v[4] <= 0.0 {
             dropped.push(Dropped {
                 path: path.to_path_buf(),
-                line: i + 1,
+                line,
                 reason: format!("opening {} and jaws {} must be positive", v[3], v[4]),
             });
             continue;
         }
         let g = Grasp::new(v[0], v[1], -v[2].to_radians(), v[3], v[4]);
-        rects.push((i + 1, g.to_rect()));
+        rects.push((line, g.to_rect()));
     }
     Ok((rects, dropped))
 }

@@ -306,6 +306,11 @@ fn load_depth(r: &SampleRef, main: &Path) -> Result<DepthImage> {
     Err(DataError::Missing { path: main.to_path_buf(), what: "depth image (no depth TIFF or point cloud)" })
 }
 
+/// The non-blank lines of a text file, trimmed, with their 1-based line numbers.
+pub(crate) fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty())
+}
+
 /// Parses a float field, naming the line and field on failure. `NaN` parses (as NaN).
 pub(crate) fn parse_f64(path: &Path, line: usize, field: &str, s: &str) -> Result<f64> {
     s.trim()
