@@ -4,7 +4,8 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
-/// Grasp detection with GT-PCL: datasets, synthetic scenes, benchmarks.
+/// Grasp detection with GT-PCL: datasets, synthetic scenes, training, evaluation,
+/// prediction, benchmarks.
 #[derive(Debug, Parser)]
 #[command(name = "gtpcl", version, about, long_about = None)]
 pub struct Cli {
@@ -21,9 +22,14 @@ pub enum Command {
     Dataset(DatasetCommand),
     /// Render synthetic RGB-D grasp scenes in the Jacquard layout.
     Synth(SynthArgs),
-    /// Score predicted grasps against a dataset: rectangle metric (and simulated grasp
-    /// trials on synthetic scenes).
+    /// Train a grasp detector (GT, GR-ConvNet, GG-CNN) with the rectangle metric as
+    /// validation; checkpoints, metrics and curves go into the run folder.
+    Train(TrainArgs),
+    /// Score a checkpoint (or a predictions file) on a dataset: rectangle metric (and
+    /// simulated grasp trials on synthetic scenes).
     Eval(EvalArgs),
+    /// Detect grasps in one image with a checkpoint: JSON and an overlay PNG.
+    Predict(PredictArgs),
     /// Print speed figures (medians) of the data pipeline, IoU, post-processing and
     /// scene synthesis.
     Bench(BenchArgs),
@@ -196,17 +202,24 @@ pub struct SynthArgs {
 
 /// `gtpcl eval`
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("what").required(true).args(["predictions", "checkpoint"])))]
 pub struct EvalArgs {
     /// The dataset.
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// Predicted grasps: a JSON object mapping image id → list of grasps
+    /// A checkpoint (`best.safetensors` of a run): its network predicts every image.
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Predicted grasps instead: a JSON object mapping image id → list of grasps
     /// ({x, y, angle, opening, jaw, quality}, source pixels, best first).
     #[arg(long)]
-    pub predictions: PathBuf,
+    pub predictions: Option<PathBuf>,
     /// Split file: score only its test images.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "run_split")]
     pub split: Option<PathBuf>,
+    /// With --checkpoint: score the validation images of the checkpoint's own run.
+    #[arg(long)]
+    pub run_split: bool,
     /// IoU computation.
     #[arg(long, value_enum, default_value = "exact")]
     pub iou: IouArg,
@@ -216,6 +229,165 @@ pub struct EvalArgs {
     /// Write per-image results and the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// With --checkpoint: write the predicted grasps (source pixels) as JSON here.
+    #[arg(long)]
+    pub save_predictions: Option<PathBuf>,
+    /// With --checkpoint: write Jacquard submission files here, one
+    /// `<id>_grasps.txt` per image holding its top-1 grasp as `x;y;theta_deg;L;W`.
+    #[arg(long)]
+    pub jacquard_submission: Option<PathBuf>,
+    /// With --checkpoint: write a PNG grid of the worst and best images here.
+    #[arg(long)]
+    pub cases: Option<PathBuf>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+/// Compute devices.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum DeviceArg {
+    /// The CPU.
+    Cpu,
+    /// The first CUDA GPU (an error when libtorch sees none).
+    Cuda,
+}
+
+/// Network presets.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum NetworkArg {
+    /// GT as the paper sizes it.
+    Gt,
+    /// A smaller GT (C 32/64, 1+1 blocks) for CPU demos.
+    GtSmall,
+    /// GT with single-query shunted attention.
+    GtSsa,
+    /// GR-ConvNet.
+    GrConvNet,
+    /// GG-CNN.
+    GgCnn,
+}
+
+/// Input modalities.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ModalityArg {
+    /// RGB.
+    Rgb,
+    /// Depth.
+    Depth,
+    /// Depth + RGB.
+    Rgbd,
+}
+
+/// `gtpcl train`
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Dataset folder (overrides the config file's data.dir).
+    pub dir: Option<PathBuf>,
+    /// Run folder: config, metrics, checkpoints, curves.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// A TOML config file; flags given here override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run in --out from its last checkpoint (its own config is used).
+    #[arg(long)]
+    pub resume: bool,
+    /// Replace an existing run in --out.
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
+    /// Network preset.
+    #[arg(long, value_enum)]
+    pub network: Option<NetworkArg>,
+    /// Input channels.
+    #[arg(long, value_enum)]
+    pub modality: Option<ModalityArg>,
+    /// Share of each training image's rectangles kept (0.3 = the paper's sparse setting).
+    #[arg(long)]
+    pub label_ratio: Option<f64>,
+    /// View side in pixels (a multiple of 32).
+    #[arg(long)]
+    pub size: Option<usize>,
+    /// Split kind (object-wise holds out whole objects).
+    #[arg(long, value_enum)]
+    pub split: Option<SplitKindArg>,
+    /// Held-out share of the split.
+    #[arg(long)]
+    pub test_fraction: Option<f64>,
+    /// A split file from `gtpcl dataset split` instead of --split.
+    #[arg(long)]
+    pub split_file: Option<PathBuf>,
+    /// Epochs.
+    #[arg(long)]
+    pub epochs: Option<u64>,
+    /// Stop after this many optimiser steps.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Also save `last` every this many steps (resume points within an epoch).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Batch size.
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Strategy: start the encoder from this safetensors file and train jointly (GT-PCL[J]).
+    #[arg(long, conflicts_with = "frozen_encoder")]
+    pub init_encoder: Option<PathBuf>,
+    /// Strategy: load the encoder from this file and freeze it (GT-PCL).
+    #[arg(long)]
+    pub frozen_encoder: Option<PathBuf>,
+    /// Train without augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Use at most this many training images.
+    #[arg(long)]
+    pub max_train_images: Option<usize>,
+    /// libtorch threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Data-loading worker threads.
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Compute device.
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceArg>,
+    /// Read Jacquard's stereo depth.
+    #[arg(long)]
+    pub stereo: bool,
+}
+
+/// `gtpcl predict`
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// The checkpoint.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// RGB image (PNG).
+    #[arg(long)]
+    pub rgb: Option<PathBuf>,
+    /// Depth image: float32 TIFF in metres, or 16-bit PNG in millimetres.
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
+    /// Metres per unit of a 16-bit depth PNG.
+    #[arg(long, default_value_t = 0.001)]
+    pub depth_scale: f32,
+    /// Grasps to report.
+    #[arg(long, default_value_t = 5)]
+    pub grasps: usize,
+    /// Output JSON (grasps in source pixels, best first); stdout when absent.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Output PNG: the image with the grasps, and the quality, angle and width maps.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
 }
 
 /// IoU modes.

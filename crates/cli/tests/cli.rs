@@ -185,3 +185,215 @@ fn bench_prints_figures() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
     assert_eq!(v.as_array().unwrap().len(), 4);
 }
+
+/// A small synthetic dataset for training tests (Jacquard layout), made once per test.
+fn tiny_scenes(dir: &Path, n: usize) -> String {
+    let out = dir.join("scenes");
+    ok(&["synth", "--out", s(&out), "--scenes", &n.to_string(), "--size", "192", "--seed", "5"]);
+    out.to_string_lossy().into_owned()
+}
+
+/// Training flags of a quick deterministic run.
+fn quick_train<'a>(data: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "train",
+        data,
+        "--out",
+        out,
+        "--network",
+        "gt-small",
+        "--size",
+        "64",
+        "--batch-size",
+        "4",
+        "--epochs",
+        "6",
+        "--seed",
+        "3",
+        "--threads",
+        "2",
+        "--label-ratio",
+        "0.3",
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+/// The reproducible fields of a metrics log (wall-clock rates removed).
+fn metrics_without_timing(run: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("images_per_s");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 12);
+    let a = t.path().join("a");
+    let t0 = std::time::Instant::now();
+    let out = ok(&quick_train(&data, s(&a), &["--checkpoint-every", "1"]));
+    let uninterrupted = t0.elapsed();
+    assert!(out.contains("best val top-1"), "{out}");
+    for f in [
+        "config.json",
+        "metrics.jsonl",
+        "last.safetensors",
+        "best.safetensors",
+        "model_card.json",
+        "report.json",
+    ] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    assert!(png_size(&a.join("curves.png")).1 > 600);
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("model_card.json")).unwrap()).unwrap();
+    assert_eq!(card["modality"], "rgbd");
+    assert_eq!(card["input_size"], 64);
+    assert_eq!(card["data"]["label_ratio"], 0.3);
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["optim"]["lr"], 1e-4);
+
+    // The same run, killed with SIGKILL several times and resumed each time.
+    let b = t.path().join("b");
+    let args = quick_train(&data, s(&b), &["--checkpoint-every", "1"]);
+    let spawn = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gtpcl"))
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut child = spawn(&args);
+    let mut kills = 0;
+    // Kill points spread over the run (its start-up included), different each time.
+    for frac in [0.45, 0.3, 0.4, 0.35] {
+        std::thread::sleep(uninterrupted.mul_f64(frac));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        kills += 1;
+        // A reader never sees part of a checkpoint: it is either absent or whole.
+        let resume_args: Vec<&str> = if b.join("last.safetensors").exists() {
+            ok(&["eval", &data, "--checkpoint", s(&b.join("last.safetensors")), "--top-k", "1"]);
+            vec!["train", "--out", s(&b), "--resume", "--threads", "2"]
+        } else {
+            let mut v = args.clone();
+            v.push("--force");
+            v
+        };
+        child = spawn(&resume_args);
+    }
+    assert!(child.wait().unwrap().success());
+    assert!(kills >= 1, "the run finished before it could be killed; make it longer");
+    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b), "after {kills} kills");
+    let rows = metrics_without_timing(&a);
+    assert_eq!(rows.iter().filter(|r| r["kind"] == "epoch").count(), 6);
+
+    // An existing run is not overwritten without --force.
+    let e = fails(&quick_train(&data, s(&a), &[]));
+    assert!(e.contains("already holds a run") && e.contains("--force"), "{e}");
+
+    // Eval and predict with the checkpoint.
+    let best = a.join("best.safetensors");
+    let json = t.path().join("eval.json");
+    let cases = t.path().join("cases.png");
+    let sub = t.path().join("submission");
+    let out = ok(&[
+        "eval",
+        &data,
+        "--checkpoint",
+        s(&best),
+        "--run-split",
+        "--json",
+        s(&json),
+        "--cases",
+        s(&cases),
+        "--jacquard-submission",
+        s(&sub),
+    ]);
+    assert!(out.contains("top-1 accuracy") && out.contains("trial success"), "{out}");
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let split: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("split.json")).unwrap()).unwrap();
+    assert_eq!(report["summary"]["images"], split["test"].as_array().unwrap().len());
+    assert!(png_size(&cases).0 >= 64);
+    assert_eq!(std::fs::read_dir(&sub).unwrap().count(), split["test"].as_array().unwrap().len());
+
+    let id = split["test"][0].as_str().unwrap();
+    let scene = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|d| d.unwrap().path())
+        .filter(|d| d.is_dir())
+        .flat_map(|d| std::fs::read_dir(d).unwrap())
+        .map(|f| f.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(&format!("{id}_RGB.png")))
+        .unwrap();
+    let depth = PathBuf::from(scene.to_string_lossy().replace("_RGB.png", "_perfect_depth.tiff"));
+    let (pj, pp) = (t.path().join("p.json"), t.path().join("p.png"));
+    ok(&[
+        "predict",
+        "--checkpoint",
+        s(&best),
+        "--rgb",
+        s(&scene),
+        "--depth",
+        s(&depth),
+        "--json",
+        s(&pj),
+        "--png",
+        s(&pp),
+    ]);
+    let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&pj).unwrap()).unwrap();
+    assert!(p["grasps"].is_array());
+    assert_eq!(png_size(&pp).1, 64);
+    let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
+    assert!(e.contains("give --depth"), "{e}");
+}
+
+#[test]
+fn a_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 6);
+    let run = t.path().join("nan");
+    let e = fails(&quick_train(&data, s(&run), &["--lr", "1e30", "--checkpoint-every", "1"]));
+    assert!(e.contains("the loss is") && e.contains("last good checkpoint is kept"), "{e}");
+    let last = run.join("last.safetensors");
+    assert!(last.is_file());
+    ok(&["eval", &data, "--checkpoint", s(&last), "--top-k", "1"]);
+}
+
+#[test]
+fn bad_training_configs_name_the_field_or_line() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("run");
+    let e = fails(&["train", "nowhere", "--out", s(&out), "--lr=-1"]);
+    assert!(e.contains("optim.lr"), "{e}");
+    let toml = t.path().join("c.toml");
+    std::fs::write(&toml, "[data]\ndir = \"x\"\n[network]\nnetwork = \"gt\"\nin_channels = 4\nwidht = 3\n")
+        .unwrap();
+    let e = fails(&["train", "--config", s(&toml), "--out", s(&out)]);
+    // The network table is one tagged value: the parser points at its header line.
+    assert!(e.contains("c.toml") && e.contains("widht") && e.contains("line 3"), "{e}");
+    std::fs::write(
+        &toml,
+        "[data]\ndir = \"x\"\nmodality = \"rgb\"\n[network]\nnetwork = \"gg-cnn\"\nin_channels = 4\n",
+    )
+    .unwrap();
+    let e = fails(&["train", "--config", s(&toml), "--out", s(&out)]);
+    assert!(e.contains("network.in_channels") && e.contains("rgb"), "{e}");
+    let e = fails(&["train", "--out", s(&t.path().join("none")), "--resume"]);
+    assert!(e.contains("nothing to resume"), "{e}");
+    let e = fails(&["eval", "x", "--checkpoint", s(&toml)]);
+    assert!(e.contains("cannot open dataset") || e.contains("c.toml"), "{e}");
+}

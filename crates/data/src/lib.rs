@@ -11,6 +11,7 @@
 
 pub mod error;
 pub mod evaluate;
+pub mod font;
 pub mod formats;
 pub mod image;
 pub mod inpaint;

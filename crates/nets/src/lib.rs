@@ -76,6 +76,7 @@ pub enum NetworkConfig {
         /// Input channels.
         in_channels: i64,
         /// Base width (32).
+        #[serde(default = "grconvnet_width")]
         channels: i64,
     },
     /// GG-CNN.
@@ -83,6 +84,10 @@ pub enum NetworkConfig {
         /// Input channels.
         in_channels: i64,
     },
+}
+
+fn grconvnet_width() -> i64 {
+    32
 }
 
 /// A built network.
@@ -115,6 +120,14 @@ impl Network {
             Network::Gt(n) => n.forward_t(x, train),
             Network::GrConvNet(n) => n.forward_t(x, train),
             Network::GgCnn(n) => n.forward_t(x, train),
+        }
+    }
+
+    /// The GT network, if this is one.
+    pub fn as_gt(&self) -> Option<&gt::Gt> {
+        match self {
+            Network::Gt(n) => Some(n),
+            _ => None,
         }
     }
 }

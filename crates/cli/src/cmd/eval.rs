@@ -1,23 +1,37 @@
-//! `gtpcl eval`: rectangle metric (and trials on synthetic scenes) of predicted grasps.
+//! `gtpcl eval`: rectangle metric (and trials on synthetic scenes) of a checkpoint's
+//! predictions or of a predictions file.
 
 use super::{open_dataset, write_json};
 use crate::args::{EvalArgs, IouArg};
 use crate::progress::bar;
-use anyhow::{Context, Result};
-use gtpcl_data::evaluate::{evaluate, load_predictions};
+use anyhow::{bail, Context, Result};
+use gtpcl_data::evaluate::{evaluate, load_predictions, EvalReport};
+use gtpcl_data::pipeline::{make_example, PipelineConfig};
 use gtpcl_data::split::Split;
-use gtpcl_grasp::{IouMode, MetricConfig};
-use std::collections::HashSet;
+use gtpcl_data::Dataset;
+use gtpcl_grasp::{Grasp, IouMode, MetricConfig};
+use gtpcl_learn::config::EvalConfig;
+use gtpcl_learn::infer::{validate, Predictor, ValReport};
+use gtpcl_learn::pictures::{case_grid, Case};
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+use std::sync::Arc;
+
+fn split_ids(ds: &Dataset, path: &Path) -> Result<Vec<String>> {
+    let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+    Ok(Split::load(path, &known).with_context(|| format!("cannot read the split {}", path.display()))?.test)
+}
 
 pub fn run(a: EvalArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
-    let preds = load_predictions(&a.predictions).context("cannot read the predictions")?;
-    let ids: Vec<String> = match &a.split {
-        Some(p) => {
-            let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
-            Split::load(p, &known).context("cannot read the split")?.test
+    let ids: Vec<String> = match (&a.split, a.run_split, &a.checkpoint) {
+        (Some(p), _, _) => split_ids(&ds, p)?,
+        (None, true, Some(c)) => {
+            let p = c.parent().unwrap_or(Path::new(".")).join(gtpcl_learn::train::files::SPLIT);
+            split_ids(&ds, &p)?
         }
-        None => ds.samples.iter().map(|s| s.id.clone()).collect(),
+        (None, true, None) => bail!("--run-split needs --checkpoint"),
+        (None, false, _) => ds.samples.iter().map(|s| s.id.clone()).collect(),
     };
     let metric = MetricConfig {
         iou_mode: match a.iou {
@@ -27,9 +41,51 @@ pub fn run(a: EvalArgs) -> Result<()> {
         top_k: a.top_k.max(1),
         ..MetricConfig::default()
     };
-    let pb = bar(ids.len(), "images");
+    let ds = Arc::new(ds);
+    let preds: HashMap<String, Vec<Grasp>> = match (&a.checkpoint, &a.predictions) {
+        (Some(c), _) => {
+            let device = super::train::device(a.device).resolve()?;
+            let p = Predictor::load(c, device).context("cannot load the checkpoint")?;
+            let pcfg = PipelineConfig {
+                size: p.card.input_size,
+                modality: p.card.modality,
+                augment: None,
+                label_ratio: 1.0,
+                seed: 0,
+            };
+            let positions = gtpcl_learn::train::positions(&ds, &ids)?;
+            let eval = EvalConfig { metric, ..Default::default() };
+            let pb = bar(ids.len(), "predicting");
+            let forward = |x: &tch::Tensor| p.forward(x);
+            let v = validate(&forward, &ds, &positions, &pcfg, &eval, device, 2, &mut |n| {
+                pb.set_position(n as u64)
+            })?;
+            pb.finish_and_clear();
+            if let Some(dir) = &a.jacquard_submission {
+                write_submission(dir, &v)?;
+            }
+            if let Some(png) = &a.cases {
+                write_cases(png, &ds, &positions, &pcfg, &v)?;
+            }
+            v.images.into_iter().map(|i| (i.id, i.grasps)).collect()
+        }
+        (None, Some(p)) => load_predictions(p).context("cannot read the predictions")?,
+        (None, None) => bail!("give --checkpoint or --predictions"),
+    };
+    if let Some(p) = &a.save_predictions {
+        write_json(p, &preds)?;
+    }
+    let pb = bar(ids.len(), "scoring");
     let r = evaluate(&ds, &ids, &preds, &metric, |i, _| pb.set_position(i as u64))?;
     pb.finish_and_clear();
+    print_report(&r, &metric);
+    if let Some(p) = &a.json {
+        write_json(p, &r)?;
+    }
+    Ok(())
+}
+
+fn print_report(r: &EvalReport, metric: &MetricConfig) {
     println!("images          {}", r.summary.images);
     println!("top-1 accuracy  {:.1}% ({} correct)", 100.0 * r.top1_accuracy, r.summary.correct_top1);
     for k in 2..=metric.top_k {
@@ -41,8 +97,56 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if r.missing_predictions > 0 {
         println!("no prediction   {} images (counted as wrong)", r.missing_predictions);
     }
-    if let Some(p) = &a.json {
-        write_json(p, &r)?;
+}
+
+/// One `<id>_grasps.txt` per image with its top-1 grasp in Jacquard's line format.
+fn write_submission(dir: &Path, v: &ValReport) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for i in &v.images {
+        let text = match i.grasps.first() {
+            Some(g) => format!("{}\n", gtpcl_data::formats::jacquard::format_grasp(g)),
+            None => String::new(),
+        };
+        let path = dir.join(format!("{}_grasps.txt", i.id));
+        gtpcl_data::io::write_atomic(&path, text.as_bytes())?;
     }
+    println!("wrote {} submission files to {}", v.images.len(), dir.display());
+    Ok(())
+}
+
+/// The four worst and four best images by top-1 IoU, in two rows.
+fn write_cases(
+    png: &Path,
+    ds: &Dataset,
+    positions: &[usize],
+    pcfg: &PipelineConfig,
+    v: &ValReport,
+) -> Result<()> {
+    let mut order: Vec<usize> = (0..v.images.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (x, y) = (&v.images[a].result, &v.images[b].result);
+        (x.top1(), x.top1_best_iou).partial_cmp(&(y.top1(), y.top1_best_iou)).expect("finite IoU")
+    });
+    let n = order.len().min(4);
+    let worst = &order[..n];
+    let best = order[order.len() - n..].iter().filter(|i| !worst.contains(i));
+    let pick: Vec<usize> = worst.iter().chain(best).copied().collect();
+    let mut cases = Vec::new();
+    for &k in &pick {
+        let img = &v.images[k];
+        let view = make_example(ds, positions[k], pcfg, 0, false)?.view;
+        cases.push(Case {
+            caption: format!(
+                "{} IOU {:.2}",
+                img.id.chars().take(14).collect::<String>(),
+                img.result.top1_best_iou
+            ),
+            view,
+            grasps: img.view_grasps.clone(),
+            correct: img.result.top1(),
+        });
+    }
+    gtpcl_data::io::save_rgb_png(png, &case_grid(&cases, 4))?;
+    println!("wrote {} (top row: worst, bottom row: best)", png.display());
     Ok(())
 }

@@ -3,7 +3,9 @@
 
 mod dataset;
 mod eval;
+mod predict;
 mod synth;
+mod train;
 
 use crate::args::{Cli, Command, DatasetArgs, DatasetCommand, FormatArg};
 use anyhow::{Context, Result};
@@ -16,7 +18,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(DatasetCommand::Render(a)) => dataset::render(a),
         Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
         Command::Synth(a) => synth::run(a),
+        Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Predict(a) => predict::run(a),
         Command::Bench(a) => crate::bench::run(a),
     }
 }

@@ -22,8 +22,10 @@ use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
 
-/// Every knob of GT; the defaults are the paper's.
+/// Every knob of GT; the defaults are the paper's (fields left out of a config file
+/// take them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct GtConfig {
     /// Input channels (3 RGB, 1 depth, 4 RGB-D).
     pub in_channels: i64,
@@ -207,6 +209,15 @@ impl GtDecoder {
     }
 }
 
+/// Name prefixes of the decoder's variables; every other variable of GT is the
+/// encoder's (the part PCL pre-trains and the GT-PCL strategy freezes).
+pub const DECODER_PREFIXES: [&str; 3] = ["up3.", "up4.", "heads."];
+
+/// Whether variable `name` of GT belongs to the encoder.
+pub fn is_encoder_var(name: &str) -> bool {
+    !DECODER_PREFIXES.iter().any(|p| name.starts_with(p))
+}
+
 /// The whole GT network.
 #[derive(Debug)]
 pub struct Gt {
@@ -227,5 +238,15 @@ impl Gt {
     /// `x`: `(B, C_in, H, W)`, H and W multiples of 32 → four maps `(B, 1, H, W)`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> GraspOutput {
         self.decoder.forward_t(&self.encoder.forward_t(x, train), train)
+    }
+
+    /// The GT-PCL forward: the encoder in evaluation mode without gradients (batch-norm
+    /// statistics fixed, nothing recorded for backward), the decoder as `train` says.
+    ///
+    /// # Shapes
+    /// As [`Gt::forward_t`].
+    pub fn forward_frozen_encoder(&self, x: &Tensor, train: bool) -> GraspOutput {
+        let f = tch::no_grad(|| self.encoder.forward_t(x, false));
+        self.decoder.forward_t(&f, train)
     }
 }

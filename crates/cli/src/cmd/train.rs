@@ -1,0 +1,227 @@
+//! `gtpcl train`: flags and an optional TOML file resolve into a `TrainConfig`; the
+//! library trains; a progress bar shows loss, images/s and ETA.
+
+use crate::args::{DeviceArg, ModalityArg, NetworkArg, SplitKindArg, TrainArgs};
+use anyhow::{bail, Context, Result};
+use gtpcl_data::split::SplitKind;
+use gtpcl_data::{JacquardDepth, Modality};
+use gtpcl_learn::config::{DeviceKind, Preset, Strategy, TrainConfig};
+use gtpcl_learn::train::{train, EpochRow, Progress, Start};
+use indicatif::{ProgressBar, ProgressStyle};
+
+pub fn modality(m: ModalityArg) -> Modality {
+    match m {
+        ModalityArg::Rgb => Modality::Rgb,
+        ModalityArg::Depth => Modality::Depth,
+        ModalityArg::Rgbd => Modality::Rgbd,
+    }
+}
+
+pub fn preset(n: NetworkArg) -> Preset {
+    match n {
+        NetworkArg::Gt => Preset::Gt,
+        NetworkArg::GtSmall => Preset::GtSmall,
+        NetworkArg::GtSsa => Preset::GtSsa,
+        NetworkArg::GrConvNet => Preset::GrConvNet,
+        NetworkArg::GgCnn => Preset::GgCnn,
+    }
+}
+
+pub fn device(d: DeviceArg) -> DeviceKind {
+    match d {
+        DeviceArg::Cpu => DeviceKind::Cpu,
+        DeviceArg::Cuda => DeviceKind::Cuda,
+    }
+}
+
+/// Defaults ← TOML file ← flags.
+pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
+    let mut c = match &a.config {
+        Some(p) => TrainConfig::from_toml_file(p)?,
+        None => match &a.dir {
+            Some(d) => TrainConfig::new(d.clone()),
+            None if a.resume => TrainConfig::new(Default::default()),
+            None => bail!("name a dataset folder (or a --config file with data.dir)"),
+        },
+    };
+    if let Some(d) = &a.dir {
+        c.data.dir = d.clone();
+    }
+    if let Some(m) = a.modality {
+        c.data.modality = modality(m);
+        if a.network.is_none() && a.config.is_none() {
+            c.network = Preset::Gt.config(c.data.modality.channels() as i64);
+        }
+    }
+    if let Some(n) = a.network {
+        c.network = preset(n).config(c.data.modality.channels() as i64);
+    }
+    if let Some(r) = a.label_ratio {
+        c.data.label_ratio = r;
+    }
+    if let Some(s) = a.size {
+        c.data.size = s;
+    }
+    let frac = a.test_fraction.unwrap_or(0.1);
+    if let Some(k) = a.split {
+        c.data.split = match k {
+            SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: frac, seed: 0 },
+            SplitKindArg::KFold => SplitKind::KFold { folds: 5, fold: 0, seed: 0 },
+            SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: frac, seed: 0 },
+            SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: frac },
+        };
+    } else if let Some(f) = a.test_fraction {
+        match &mut c.data.split {
+            SplitKind::ImageWise { test_fraction, .. }
+            | SplitKind::ObjectWise { test_fraction, .. }
+            | SplitKind::Sorted { test_fraction } => *test_fraction = f,
+            SplitKind::KFold { .. } => bail!("--test-fraction does not apply to a k-fold split"),
+        }
+    }
+    if let Some(p) = &a.split_file {
+        c.data.split_file = Some(p.clone());
+    }
+    if a.stereo {
+        c.data.jacquard_depth = JacquardDepth::Stereo;
+    }
+    if a.no_augment {
+        c.data.augment = None;
+    }
+    if let Some(m) = a.max_train_images {
+        c.data.max_train_images = Some(m);
+    }
+    if let Some(e) = a.epochs {
+        c.schedule.epochs = e;
+    }
+    if let Some(m) = a.max_steps {
+        c.schedule.max_steps = Some(m);
+    }
+    if let Some(k) = a.checkpoint_every {
+        c.schedule.checkpoint_every = Some(k);
+    }
+    if let Some(b) = a.batch_size {
+        c.optim.batch_size = b;
+    }
+    if let Some(lr) = a.lr {
+        c.optim.lr = lr;
+    }
+    if let Some(s) = a.seed {
+        c.seed = s;
+    }
+    if let Some(p) = &a.init_encoder {
+        c.strategy = Strategy::Joint { encoder: p.clone() };
+    }
+    if let Some(p) = &a.frozen_encoder {
+        c.strategy = Strategy::Frozen { encoder: p.clone() };
+    }
+    if let Some(t) = a.threads {
+        c.runtime.threads = Some(t);
+    }
+    if let Some(w) = a.workers {
+        c.runtime.workers = w;
+    }
+    if let Some(d) = a.device {
+        c.runtime.device = device(d);
+    }
+    Ok(c)
+}
+
+/// A bar per epoch: step count, loss, images/s and ETA.
+struct Bars {
+    bar: Option<ProgressBar>,
+    batch: usize,
+    loss: f64,
+    n: u64,
+}
+
+impl Progress for Bars {
+    fn epoch_start(&mut self, epoch: u64, epochs: u64, steps: u64, done: u64, batch: usize) {
+        let pb = ProgressBar::new(steps);
+        pb.set_style(
+            ProgressStyle::with_template(
+                "epoch {prefix} [{bar:25}] {pos}/{len} steps  loss {msg}  {per_sec} eta {eta}",
+            )
+            .expect("static template is valid")
+            .progress_chars("=> "),
+        );
+        pb.set_prefix(format!("{}/{epochs}", epoch + 1));
+        pb.set_position(done);
+        pb.reset_eta();
+        self.bar = Some(pb);
+        self.batch = batch;
+        (self.loss, self.n) = (0.0, 0);
+    }
+
+    fn step(&mut self, loss: f64) {
+        self.loss += loss;
+        self.n += 1;
+        if let Some(pb) = &self.bar {
+            pb.set_message(format!("{:.4} ({} img/step)", self.loss / self.n as f64, self.batch));
+            pb.inc(1);
+        }
+    }
+
+    fn validating(&mut self, done: usize, total: usize) {
+        if let Some(pb) = &self.bar {
+            pb.set_message(format!("{:.4}  validating {done}/{total}", self.loss / self.n.max(1) as f64));
+        }
+    }
+
+    fn epoch_end(&mut self, row: &EpochRow) {
+        if let Some(pb) = self.bar.take() {
+            pb.finish_and_clear();
+        }
+        let val = match row.val_top1 {
+            Some(a) => format!("val top-1 {:.1}%", 100.0 * a),
+            None => "not validated".into(),
+        };
+        println!(
+            "epoch {:>3}  step {:>6}  loss {:.4}  {val}  {:.1} img/s",
+            row.epoch + 1,
+            row.step,
+            row.train_loss,
+            row.images_per_s
+        );
+    }
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    let cfg = resolve(&a)?;
+    let start = if a.resume { Start::Resume } else { Start::Fresh { force: a.force } };
+    if !a.resume {
+        println!(
+            "training {} ({}) on {} · {} · labels {:.0}% · run folder {}",
+            match &cfg.network {
+                gtpcl_nets::NetworkConfig::Gt(_) => "GT",
+                gtpcl_nets::NetworkConfig::GrConvNet { .. } => "GR-ConvNet",
+                gtpcl_nets::NetworkConfig::GgCnn { .. } => "GG-CNN",
+            },
+            cfg.strategy.name(),
+            cfg.data.dir.display(),
+            cfg.data.modality.name(),
+            100.0 * cfg.data.label_ratio,
+            a.out.display()
+        );
+    }
+    let mut bars = Bars { bar: None, batch: 0, loss: 0.0, n: 0 };
+    let r = train(&cfg, &a.out, start, &mut bars)
+        .with_context(|| format!("training in {} failed", a.out.display()))?;
+    match r.best {
+        Some((acc, epoch)) => println!(
+            "done: {} epochs, {} steps, {:.0} s; best val top-1 {:.1}% at epoch {} ({} train / {} val images)",
+            r.epochs,
+            r.steps,
+            r.seconds,
+            100.0 * acc,
+            epoch + 1,
+            r.images.0,
+            r.images.1
+        ),
+        None => println!("done: {} epochs, {} steps, not validated", r.epochs, r.steps),
+    }
+    println!(
+        "wrote {}/{{best,last}}.safetensors, metrics.jsonl, curves.png, model_card.json",
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,299 @@
+//! Checkpoints: one standard safetensors file holding the network's tensors under the
+//! reference names (so `safetensors.torch.load_file` + `load_state_dict(strict=False)`
+//! reads it in PyTorch), the optimizer's moments under `optimizer.…`, and three JSON
+//! strings in the header's metadata: `gtpcl.config` (the resolved [`TrainConfig`]),
+//! `gtpcl.model_card` ([`ModelCard`]) and `gtpcl.state` ([`TrainState`]).
+//!
+//! Files are written to a temporary file and renamed, so a reader sees either the old
+//! or the new checkpoint, never part of one. Reading checks the header, every tensor's
+//! dtype, shape and byte length, and the metadata, and names what is wrong.
+
+use crate::config::TrainConfig;
+use crate::error::{LearnError, Result};
+use gtpcl_data::{Format, Framing, Modality};
+use gtpcl_grasp::metric::MetricConfig;
+use gtpcl_nets::NetworkConfig;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use tch::{Kind, Tensor};
+
+/// Metadata key of the training config.
+pub const CONFIG_KEY: &str = "gtpcl.config";
+/// Metadata key of the model card.
+pub const CARD_KEY: &str = "gtpcl.model_card";
+/// Metadata key of the training state.
+pub const STATE_KEY: &str = "gtpcl.state";
+
+/// What a user of a checkpoint needs to know to feed it and trust it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelCard {
+    /// gtpcl version that wrote it.
+    pub gtpcl_version: String,
+    /// The network, as built.
+    pub network: NetworkConfig,
+    /// Trainable parameters.
+    pub parameters: i64,
+    /// Training strategy (GT, GT-PCL[J], GT-PCL).
+    pub strategy: String,
+    /// Input channels and their order.
+    pub modality: Modality,
+    /// View side the network saw, pixels.
+    pub input_size: usize,
+    /// How an image becomes the network's input.
+    pub framing: Framing,
+    /// The normalisation, in words (SPEC §3).
+    pub normalisation: String,
+    /// The data it learned from.
+    pub data: CardData,
+    /// How it was scored, and its score.
+    pub metric: CardMetric,
+}
+
+/// Training data of a model card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardData {
+    /// Dataset folder as given.
+    pub dir: PathBuf,
+    /// Layout.
+    pub format: Format,
+    /// Training images.
+    pub train_images: usize,
+    /// Validation images.
+    pub val_images: usize,
+    /// Share of rectangles kept per training image.
+    pub label_ratio: f64,
+    /// The split, as JSON.
+    pub split: serde_json::Value,
+}
+
+/// Validation result of a model card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardMetric {
+    /// Rectangle-metric settings.
+    pub config: MetricConfig,
+    /// Top-1 validation accuracy of these weights, if validated.
+    pub val_top1: Option<f64>,
+    /// Epochs trained when these weights were saved.
+    pub epoch: u64,
+}
+
+/// Where a run stands: enough to resume it exactly.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainState {
+    /// Epochs fully done.
+    pub epoch: u64,
+    /// Batches done within epoch `epoch` (0 at an epoch boundary).
+    pub batch: u64,
+    /// Optimiser steps in all.
+    pub step: u64,
+    /// Best validation top-1 so far and its epoch.
+    pub best: Option<(f64, u64)>,
+    /// Sum and count of the losses of epoch `epoch` so far (for its mean on resume).
+    pub epoch_loss: (f64, u64),
+}
+
+/// A checkpoint read from disk.
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// The file.
+    pub path: PathBuf,
+    /// The run's config.
+    pub config: TrainConfig,
+    /// The model card.
+    pub card: ModelCard,
+    /// Where the run stood.
+    pub state: TrainState,
+    /// Every tensor (network and optimizer) by name, on the CPU.
+    pub tensors: HashMap<String, Tensor>,
+}
+
+impl Checkpoint {
+    /// The network's tensors (everything but the optimizer state).
+    pub fn weights(&self) -> HashMap<String, Tensor> {
+        self.tensors
+            .iter()
+            .filter(|(k, _)| !k.starts_with("optimizer."))
+            .map(|(k, v)| (k.clone(), v.shallow_clone()))
+            .collect()
+    }
+}
+
+fn dtype_of(kind: Kind) -> Option<(Dtype, Kind)> {
+    match kind {
+        Kind::Float | Kind::Half | Kind::BFloat16 => Some((Dtype::F32, Kind::Float)),
+        Kind::Double => Some((Dtype::F64, Kind::Double)),
+        Kind::Int64 => Some((Dtype::I64, Kind::Int64)),
+        _ => None,
+    }
+}
+
+fn kind_of(d: Dtype) -> Option<Kind> {
+    match d {
+        Dtype::F32 => Some(Kind::Float),
+        Dtype::F64 => Some(Kind::Double),
+        Dtype::I64 => Some(Kind::Int64),
+        _ => None,
+    }
+}
+
+/// Serialises tensors and metadata into safetensors bytes.
+pub fn to_bytes(tensors: &[(String, Tensor)], metadata: HashMap<String, String>) -> Result<Vec<u8>> {
+    let mut raw: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::with_capacity(tensors.len());
+    for (name, t) in tensors {
+        let (dtype, kind) = dtype_of(t.kind()).ok_or_else(|| {
+            LearnError::checkpoint(
+                Path::new("<memory>"),
+                format!("`{name}` has unsupported kind {:?}", t.kind()),
+            )
+        })?;
+        let t = t.to_device(tch::Device::Cpu).to_kind(kind).contiguous();
+        let numel = t.numel();
+        let mut bytes = vec![0u8; numel * dtype.size()];
+        t.copy_data_u8(&mut bytes, numel);
+        let shape = t.size().iter().map(|&d| d as usize).collect();
+        raw.push((name.clone(), dtype, shape, bytes));
+    }
+    let views: Vec<(String, TensorView)> = raw
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).expect("consistent sizes")))
+        .collect();
+    safetensors::tensor::serialize(views, &Some(metadata))
+        .map_err(|e| LearnError::checkpoint(Path::new("<memory>"), format!("{e:?}")))
+}
+
+/// Writes a checkpoint atomically.
+pub fn save(
+    path: &Path,
+    config: &TrainConfig,
+    card: &ModelCard,
+    state: &TrainState,
+    tensors: &[(String, Tensor)],
+) -> Result<()> {
+    let mut meta = HashMap::new();
+    meta.insert(CONFIG_KEY.to_string(), serde_json::to_string(config).expect("serialises"));
+    meta.insert(CARD_KEY.to_string(), serde_json::to_string(card).expect("serialises"));
+    meta.insert(STATE_KEY.to_string(), serde_json::to_string(state).expect("serialises"));
+    let bytes = to_bytes(tensors, meta).map_err(|e| match e {
+        LearnError::Checkpoint { msg, .. } => LearnError::checkpoint(path, msg),
+        e => e,
+    })?;
+    gtpcl_data::io::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// The parsed parts of a checkpoint file without libtorch: metadata strings and tensors
+/// as (dtype, shape, bytes). Every check of the format lives here.
+#[derive(Debug)]
+pub struct RawCheckpoint {
+    /// Header metadata.
+    pub metadata: HashMap<String, String>,
+    /// Tensors: name → (dtype, shape, little-endian bytes).
+    pub tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+}
+
+/// Parses safetensors bytes, naming `path` in errors.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<RawCheckpoint> {
+    let err = |m: String| LearnError::checkpoint(path, m);
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a safetensors file: {e:?}")))?;
+    let metadata = meta.metadata().clone().unwrap_or_default();
+    let st = SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a safetensors file: {e:?}")))?;
+    let mut tensors = Vec::new();
+    for (name, view) in st.tensors() {
+        let dtype = view.dtype();
+        if kind_of(dtype).is_none() {
+            return Err(err(format!("`{name}` has dtype {dtype:?}; only F32, F64 and I64 are read")));
+        }
+        let shape = view.shape().to_vec();
+        let numel = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if numel.and_then(|n| n.checked_mul(dtype.size())) != Some(view.data().len()) {
+            return Err(err(format!("`{name}` has {} bytes for shape {shape:?}", view.data().len())));
+        }
+        tensors.push((name, dtype, shape, view.data().to_vec()));
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(RawCheckpoint { metadata, tensors })
+}
+
+fn meta_json<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    m: &HashMap<String, String>,
+    key: &str,
+) -> Result<T> {
+    let s = m.get(key).ok_or_else(|| {
+        LearnError::checkpoint(path, format!("no `{key}` in the metadata: not a gtpcl checkpoint"))
+    })?;
+    serde_json::from_str(s).map_err(|e| LearnError::checkpoint(path, format!("`{key}`: {e}")))
+}
+
+impl RawCheckpoint {
+    /// The model card.
+    pub fn card(&self, path: &Path) -> Result<ModelCard> {
+        meta_json(path, &self.metadata, CARD_KEY)
+    }
+}
+
+/// Reads a checkpoint written by [`save`].
+pub fn load(path: &Path) -> Result<Checkpoint> {
+    let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+    let raw = parse(path, &bytes)?;
+    let config: TrainConfig = meta_json(path, &raw.metadata, CONFIG_KEY)?;
+    let card = raw.card(path)?;
+    let state: TrainState = meta_json(path, &raw.metadata, STATE_KEY)?;
+    let tensors = raw_tensors(raw.tensors);
+    Ok(Checkpoint { path: path.to_path_buf(), config, card, state, tensors })
+}
+
+/// The tensors of a parsed file as libtorch tensors on the CPU.
+pub fn load_tensors_from(raw: RawCheckpoint) -> HashMap<String, Tensor> {
+    raw_tensors(raw.tensors)
+}
+
+fn raw_tensors(raw: Vec<(String, Dtype, Vec<usize>, Vec<u8>)>) -> HashMap<String, Tensor> {
+    raw.into_iter()
+        .map(|(n, d, s, b)| {
+            let shape: Vec<i64> = s.iter().map(|&x| x as i64).collect();
+            let t = Tensor::from_data_size(&b, &shape, kind_of(d).expect("checked in parse"));
+            (n, t)
+        })
+        .collect()
+}
+
+/// Reads every tensor of any safetensors file (a checkpoint, a PCL encoder, weights
+/// exported from PyTorch), ignoring metadata.
+pub fn load_tensors(path: &Path) -> Result<HashMap<String, Tensor>> {
+    let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+    Ok(raw_tensors(parse(path, &bytes)?.tensors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bytes_round_trip_and_damage_is_named() {
+        let t = Tensor::from_slice(&[1.0f32, 2.0, 3.0, 4.0]).reshape([2, 2]);
+        let i = Tensor::from_slice(&[7i64]);
+        let mut meta = HashMap::new();
+        meta.insert("k".to_string(), "v".to_string());
+        let bytes = to_bytes(&[("a.weight".into(), t.shallow_clone()), ("n".into(), i)], meta).unwrap();
+        let raw = parse(Path::new("x.safetensors"), &bytes).unwrap();
+        assert_eq!(raw.metadata["k"], "v");
+        let m = raw_tensors(raw.tensors);
+        assert!(m["a.weight"].equal(&t));
+        assert_eq!(m["n"].int64_value(&[0]), 7);
+
+        for cut in [0, 7, 8, 20, bytes.len() - 1] {
+            let e = parse(Path::new("x.safetensors"), &bytes[..cut]).unwrap_err().to_string();
+            assert!(e.contains("x.safetensors") && e.contains("not a safetensors file"), "{cut}: {e}");
+        }
+        let e = meta_json::<TrainState>(Path::new("y"), &HashMap::new(), STATE_KEY).unwrap_err().to_string();
+        assert!(e.contains("gtpcl.state") && e.contains("not a gtpcl checkpoint"), "{e}");
+    }
+}

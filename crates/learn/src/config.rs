@@ -1,0 +1,512 @@
+//! Training settings: one struct with the paper's defaults (SPEC §5), read from TOML,
+//! overridden by flags, validated with messages that name the field, and written
+//! beside every run as `config.json` (and inside every checkpoint).
+//!
+//! Choices the SPEC leaves open, taken as the field does: the default split is Cornell's
+//! image-wise 90/10 (seed 0); the last incomplete batch of an epoch is kept (PyTorch's
+//! `DataLoader` default, as the reference baselines train; batch norm here normalises
+//! over the spatial positions too, so a short batch is harmless); validation uses the
+//! un-augmented view and every rectangle.
+
+use crate::error::{LearnError, Result};
+use gtpcl_data::pipeline::PipelineConfig;
+use gtpcl_data::split::SplitKind;
+use gtpcl_data::transform::AugmentConfig;
+use gtpcl_data::{Format, JacquardDepth, Modality};
+use gtpcl_grasp::metric::MetricConfig;
+use gtpcl_grasp::postprocess::PostprocessConfig;
+use gtpcl_nets::gt::GtConfig;
+use gtpcl_nets::NetworkConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Everything that decides a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Data, split, modality, labels and augmentation.
+    pub data: DataConfig,
+    /// The network (`network = "gt" | "gr-conv-net" | "gg-cnn"` and its settings).
+    pub network: NetworkConfig,
+    /// Loss and optimiser.
+    #[serde(default)]
+    pub optim: OptimConfig,
+    /// How the encoder starts and whether it learns.
+    #[serde(default)]
+    pub strategy: Strategy,
+    /// Epochs, step budget, checkpoints.
+    #[serde(default)]
+    pub schedule: Schedule,
+    /// Validation.
+    #[serde(default)]
+    pub eval: EvalConfig,
+    /// Seed of initialisation, data order, augmentation, sparse subsets and dropout.
+    #[serde(default)]
+    pub seed: u64,
+    /// Where and how fast; does not change the numbers on CPU for a fixed thread count.
+    #[serde(default)]
+    pub runtime: Runtime,
+}
+
+/// Which data and how it is prepared.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// Dataset folder.
+    pub dir: PathBuf,
+    /// Layout; detected when absent.
+    #[serde(default)]
+    pub format: Option<Format>,
+    /// Jacquard depth file.
+    #[serde(default)]
+    pub jacquard_depth: JacquardDepth,
+    /// How to split into training and validation images.
+    #[serde(default = "default_split")]
+    pub split: SplitKind,
+    /// A split file (`gtpcl dataset split`) used instead of `split`.
+    #[serde(default)]
+    pub split_file: Option<PathBuf>,
+    /// Input channels.
+    #[serde(default)]
+    pub modality: Modality,
+    /// View side in pixels (224; a multiple of 32).
+    #[serde(default = "default_size")]
+    pub size: usize,
+    /// Share of each training image's rectangles kept (SPEC: 0.3 for sparse).
+    #[serde(default = "one")]
+    pub label_ratio: f64,
+    /// Training augmentation; `None` trains on the plain view.
+    #[serde(default = "default_augment")]
+    pub augment: Option<AugmentConfig>,
+    /// Use at most this many training images (the first of the split), for quick runs.
+    #[serde(default)]
+    pub max_train_images: Option<usize>,
+}
+
+fn default_split() -> SplitKind {
+    SplitKind::ImageWise { test_fraction: 0.1, seed: 0 }
+}
+fn default_size() -> usize {
+    gtpcl_grasp::encoding::INPUT_SIZE
+}
+fn one() -> f64 {
+    1.0
+}
+fn default_augment() -> Option<AugmentConfig> {
+    Some(AugmentConfig::default())
+}
+
+impl DataConfig {
+    /// Defaults for a dataset folder.
+    pub fn new(dir: PathBuf) -> Self {
+        DataConfig {
+            dir,
+            format: None,
+            jacquard_depth: JacquardDepth::default(),
+            split: default_split(),
+            split_file: None,
+            modality: Modality::Rgbd,
+            size: default_size(),
+            label_ratio: 1.0,
+            augment: default_augment(),
+            max_train_images: None,
+        }
+    }
+
+    /// The pipeline settings for training (`training`) or validation views.
+    pub fn pipeline(&self, seed: u64, training: bool) -> PipelineConfig {
+        PipelineConfig {
+            size: self.size,
+            modality: self.modality,
+            augment: if training { self.augment } else { None },
+            label_ratio: if training { self.label_ratio } else { 1.0 },
+            seed,
+        }
+    }
+}
+
+/// Loss and Adam (SPEC §5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// Learning rate (1e-4).
+    pub lr: f64,
+    /// Batch size (16).
+    pub batch_size: usize,
+    /// Adam β1 (0.9).
+    pub beta1: f64,
+    /// Adam β2 (0.999).
+    pub beta2: f64,
+    /// Adam ε (1e-8).
+    pub eps: f64,
+    /// L2 weight decay added to the gradient (0).
+    pub weight_decay: f64,
+    /// δ of the Huber loss (1: smooth-L1).
+    pub huber_delta: f64,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        OptimConfig {
+            lr: 1e-4,
+            batch_size: 16,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            huber_delta: 1.0,
+        }
+    }
+}
+
+/// How the encoder starts and whether it learns (SPEC §5).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Strategy {
+    /// GT: one stage from random initialisation.
+    #[default]
+    Scratch,
+    /// GT-PCL[J]: the encoder starts from `encoder` (a PCL or training checkpoint) and
+    /// trains jointly with the decoder.
+    Joint {
+        /// Safetensors file holding the encoder's tensors under their names.
+        encoder: PathBuf,
+    },
+    /// GT-PCL: the encoder is loaded from `encoder` and frozen: no gradients, no
+    /// optimizer state, batch-norm statistics fixed; only the decoder trains.
+    Frozen {
+        /// Safetensors file holding the encoder's tensors under their names.
+        encoder: PathBuf,
+    },
+}
+
+impl Strategy {
+    /// The encoder weights to start from, if any.
+    pub fn encoder(&self) -> Option<&Path> {
+        match self {
+            Strategy::Scratch => None,
+            Strategy::Joint { encoder } | Strategy::Frozen { encoder } => Some(encoder),
+        }
+    }
+
+    /// The paper's name of the strategy.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Strategy::Scratch => "GT",
+            Strategy::Joint { .. } => "GT-PCL[J]",
+            Strategy::Frozen { .. } => "GT-PCL",
+        }
+    }
+}
+
+/// How long to train and when to save.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Schedule {
+    /// Epochs (passes over the training images).
+    pub epochs: u64,
+    /// Stop after this many optimiser steps in all, if sooner.
+    pub max_steps: Option<u64>,
+    /// Also save `last` every this many steps within an epoch (resume points).
+    pub checkpoint_every: Option<u64>,
+    /// Log the training loss every this many steps.
+    pub log_every: u64,
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule { epochs: 30, max_steps: None, checkpoint_every: None, log_every: 10 }
+    }
+}
+
+/// Validation by the rectangle metric.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Thresholds, IoU mode and top-k.
+    pub metric: MetricConfig,
+    /// Map smoothing and peak picking.
+    pub postprocess: PostprocessConfig,
+    /// Validate every this many epochs (and after the last).
+    pub every: u64,
+    /// Batch size of inference.
+    pub batch_size: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            metric: MetricConfig::default(),
+            postprocess: PostprocessConfig::default(),
+            every: 1,
+            batch_size: 8,
+        }
+    }
+}
+
+/// Compute device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceKind {
+    /// The CPU (default).
+    #[default]
+    Cpu,
+    /// The first CUDA GPU.
+    Cuda,
+}
+
+impl DeviceKind {
+    /// The libtorch device, or an error saying why CUDA is not available.
+    pub fn resolve(self) -> Result<tch::Device> {
+        match self {
+            DeviceKind::Cpu => Ok(tch::Device::Cpu),
+            DeviceKind::Cuda if tch::Cuda::is_available() => Ok(tch::Device::Cuda(0)),
+            DeviceKind::Cuda => Err(LearnError::Device(format!(
+                "cuda was asked for, but libtorch sees no CUDA GPU (devices: {}; this build's libtorch \
+                 CUDA support: {})",
+                tch::Cuda::device_count(),
+                if tch::utils::has_cuda() { "yes" } else { "no — install a CUDA wheel of torch" }
+            ))),
+        }
+    }
+}
+
+/// Where and how fast.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Runtime {
+    /// Compute device.
+    pub device: DeviceKind,
+    /// libtorch intra-op threads (default: all cores).
+    pub threads: Option<usize>,
+    /// Data-loading worker threads (2).
+    pub workers: usize,
+    /// Batches prepared ahead (2).
+    pub prefetch: usize,
+}
+
+impl Default for Runtime {
+    fn default() -> Self {
+        Runtime { device: DeviceKind::Cpu, threads: None, workers: 2, prefetch: 2 }
+    }
+}
+
+/// Network presets by name, with the input channels of a modality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// GT as the paper sizes it (C 64/128, 2+2 blocks).
+    Gt,
+    /// A smaller GT for CPU demos: C 32/64, 1+1 blocks, heads 2/4.
+    GtSmall,
+    /// GT with single-query shunted attention (the SSA row of Table 2).
+    GtSsa,
+    /// GR-ConvNet (32 channels).
+    GrConvNet,
+    /// GG-CNN.
+    GgCnn,
+}
+
+impl Preset {
+    /// The network config for `channels` input channels.
+    pub fn config(self, channels: i64) -> NetworkConfig {
+        match self {
+            Preset::Gt => NetworkConfig::Gt(GtConfig { in_channels: channels, ..Default::default() }),
+            Preset::GtSmall => NetworkConfig::Gt(GtConfig {
+                in_channels: channels,
+                dims: [32, 64],
+                depths: [1, 1],
+                heads: [2, 4],
+                ..Default::default()
+            }),
+            Preset::GtSsa => NetworkConfig::Gt(GtConfig {
+                in_channels: channels,
+                attention: gtpcl_nets::gt::Attention::Ssa,
+                ..Default::default()
+            }),
+            Preset::GrConvNet => NetworkConfig::GrConvNet { in_channels: channels, channels: 32 },
+            Preset::GgCnn => NetworkConfig::GgCnn { in_channels: channels },
+        }
+    }
+}
+
+/// The input channels a network config expects.
+pub fn network_channels(n: &NetworkConfig) -> i64 {
+    match n {
+        NetworkConfig::Gt(c) => c.in_channels,
+        NetworkConfig::GrConvNet { in_channels, .. } | NetworkConfig::GgCnn { in_channels } => *in_channels,
+    }
+}
+
+impl TrainConfig {
+    /// Defaults (GT, RGB-D, dense labels) for a dataset folder.
+    pub fn new(dir: PathBuf) -> Self {
+        TrainConfig {
+            data: DataConfig::new(dir),
+            network: Preset::Gt.config(4),
+            optim: OptimConfig::default(),
+            strategy: Strategy::Scratch,
+            schedule: Schedule::default(),
+            eval: EvalConfig::default(),
+            seed: 0,
+            runtime: Runtime::default(),
+        }
+    }
+
+    /// Reads a TOML file (unknown keys are errors).
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
+        Self::from_toml_str(&text).map_err(|msg| LearnError::ConfigFile { path: path.to_path_buf(), msg })
+    }
+
+    /// Parses TOML text; the error is the parser's message with line and column.
+    pub fn from_toml_str(text: &str) -> std::result::Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Rejects impossible settings, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, m: String| Err(LearnError::config(f, m));
+        let o = &self.optim;
+        if !(o.lr.is_finite() && o.lr > 0.0) {
+            return bad("optim.lr", format!("{} must be a positive number", o.lr));
+        }
+        if o.batch_size == 0 {
+            return bad("optim.batch_size", "must be at least 1".into());
+        }
+        for (f, v) in [("optim.beta1", o.beta1), ("optim.beta2", o.beta2)] {
+            if !(0.0..1.0).contains(&v) {
+                return bad(f, format!("{v} is not in [0, 1)"));
+            }
+        }
+        if !(o.eps.is_finite() && o.eps > 0.0) {
+            return bad("optim.eps", format!("{} must be positive", o.eps));
+        }
+        if !(o.weight_decay.is_finite() && o.weight_decay >= 0.0) {
+            return bad("optim.weight_decay", format!("{} must be ≥ 0", o.weight_decay));
+        }
+        if !(o.huber_delta.is_finite() && o.huber_delta > 0.0) {
+            return bad("optim.huber_delta", format!("{} must be positive", o.huber_delta));
+        }
+        let d = &self.data;
+        if d.size < 64 || !d.size.is_multiple_of(32) {
+            return bad("data.size", format!("{} must be a multiple of 32, at least 64", d.size));
+        }
+        gtpcl_data::sparse::validate_ratio(d.label_ratio)
+            .map_err(|e| LearnError::config("data.label_ratio", e.to_string()))?;
+        if let Some(a) = &d.augment {
+            a.validate().map_err(|e| LearnError::config("data.augment", e.to_string()))?;
+        }
+        if d.max_train_images == Some(0) {
+            return bad("data.max_train_images", "must be at least 1".into());
+        }
+        let want = d.modality.channels() as i64;
+        let have = network_channels(&self.network);
+        if want != have {
+            return bad(
+                "network.in_channels",
+                format!("{have} does not match modality {} ({want} channels)", d.modality.name()),
+            );
+        }
+        if let NetworkConfig::Gt(g) = &self.network {
+            g.validate()?;
+        }
+        if self.strategy.encoder().is_some() && !matches!(self.network, NetworkConfig::Gt(_)) {
+            return bad(
+                "strategy",
+                format!("{} needs the GT network (it has an encoder)", self.strategy.name()),
+            );
+        }
+        if self.schedule.epochs == 0 {
+            return bad("schedule.epochs", "must be at least 1".into());
+        }
+        if self.schedule.max_steps == Some(0) || self.schedule.checkpoint_every == Some(0) {
+            return bad("schedule", "max_steps and checkpoint_every must be at least 1".into());
+        }
+        if self.schedule.log_every == 0 {
+            return bad("schedule.log_every", "must be at least 1".into());
+        }
+        if self.eval.every == 0 || self.eval.batch_size == 0 {
+            return bad("eval", "every and batch_size must be at least 1".into());
+        }
+        if self.runtime.workers == 0 || self.runtime.prefetch == 0 || self.runtime.threads == Some(0) {
+            return bad("runtime", "workers, prefetch and threads must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The config as pretty JSON (the run's `config.json`).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("configs serialise")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_fills_defaults_and_names_bad_fields() {
+        let c = TrainConfig::from_toml_str(
+            "seed = 3\n[data]\ndir = \"d\"\nmodality = \"depth\"\nlabel_ratio = 0.3\n\
+             [network]\nnetwork = \"gg-cnn\"\nin_channels = 1\n[optim]\nlr = 0.001\n",
+        )
+        .unwrap();
+        assert_eq!(c.seed, 3);
+        assert_eq!(c.optim.batch_size, 16);
+        assert_eq!(c.optim.lr, 0.001);
+        assert_eq!(c.data.size, 224);
+        c.validate().unwrap();
+
+        let e =
+            TrainConfig::from_toml_str("[data]\ndir = \"d\"\nbogus = 1\n[network]\nnetwork = \"gg-cnn\"\n")
+                .unwrap_err();
+        assert!(e.contains("bogus") && e.contains("line 3"), "{e}");
+
+        let gt = TrainConfig::from_toml_str(
+            "[data]\ndir = \"d\"\n[network]\nnetwork = \"gt\"\nin_channels = 4\ndims = [32, 64]\n",
+        )
+        .unwrap();
+        assert!(matches!(&gt.network, NetworkConfig::Gt(g) if g.dims == [32, 64] && g.heads == [4, 8]));
+    }
+
+    #[test]
+    fn impossible_values_are_refused_by_field() {
+        let base = TrainConfig::new("d".into());
+        base.validate().unwrap();
+        type Edit = Box<dyn Fn(&mut TrainConfig)>;
+        let cases: Vec<(Edit, &str)> = vec![
+            (Box::new(|c| c.optim.lr = -1.0), "optim.lr"),
+            (Box::new(|c| c.optim.lr = f64::NAN), "optim.lr"),
+            (Box::new(|c| c.optim.batch_size = 0), "optim.batch_size"),
+            (Box::new(|c| c.data.size = 100), "data.size"),
+            (Box::new(|c| c.data.label_ratio = 0.0), "data.label_ratio"),
+            (Box::new(|c| c.data.modality = Modality::Rgb), "network.in_channels"),
+            (Box::new(|c| c.schedule.epochs = 0), "schedule.epochs"),
+            (
+                Box::new(|c| {
+                    c.network = Preset::GgCnn.config(4);
+                    c.strategy = Strategy::Frozen { encoder: "e".into() };
+                }),
+                "strategy",
+            ),
+        ];
+        for (edit, field) in cases {
+            let mut c = base.clone();
+            edit(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_json_and_toml() {
+        let mut c = TrainConfig::new("data/x".into());
+        c.strategy = Strategy::Frozen { encoder: "pcl.safetensors".into() };
+        c.schedule.max_steps = Some(5);
+        let back: TrainConfig = serde_json::from_str(&c.to_json()).unwrap();
+        assert_eq!(back, c);
+        let t = toml::to_string(&c).unwrap();
+        assert_eq!(TrainConfig::from_toml_str(&t).unwrap(), c);
+    }
+}

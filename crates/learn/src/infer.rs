@@ -1,0 +1,213 @@
+//! From a checkpoint to grasps: rebuild the network from the model card, load the
+//! weights strictly, and turn views or whole images into maps and grasps. `eval`,
+//! `predict` and the service all go through here, and training's validation uses
+//! [`validate`] with its live network.
+//!
+//! The metric is computed in view coordinates (the 224² frame the network sees), as the
+//! reference code does; IoU and angle are unchanged by the view's uniform scale and
+//! translation, and grasps are mapped back to source pixels for output.
+
+use crate::checkpoint::{self, ModelCard};
+use crate::config::EvalConfig;
+use crate::error::{LearnError, Result};
+use crate::loader::{BatchData, Loader};
+use gtpcl_data::pipeline::PipelineConfig;
+use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
+use gtpcl_data::{Dataset, Sample};
+use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricSummary};
+use gtpcl_grasp::postprocess::{detect_grasps, GraspMaps, PostprocessConfig};
+use gtpcl_grasp::Grasp;
+use gtpcl_nets::{GraspOutput, Network};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+use tch::{nn, Device, Kind, Tensor};
+
+/// Copies a network's four output maps to the CPU, one [`GraspMaps`] per image.
+pub fn output_maps(out: &GraspOutput) -> Vec<GraspMaps> {
+    let (b, _, h, w) = out.quality.size4().expect("(B, 1, H, W)");
+    let to_vec = |t: &Tensor| -> Vec<f32> {
+        let t = t.to_device(Device::Cpu).to_kind(Kind::Float).contiguous().view([-1]);
+        Vec::<f32>::try_from(&t).expect("float tensor")
+    };
+    let [q, c, s, wd] = out.maps().map(to_vec);
+    let n = (h * w) as usize;
+    (0..b as usize)
+        .map(|i| {
+            let r = i * n..(i + 1) * n;
+            GraspMaps::new(
+                w as usize,
+                h as usize,
+                q[r.clone()].to_vec(),
+                c[r.clone()].to_vec(),
+                s[r.clone()].to_vec(),
+                wd[r].to_vec(),
+            )
+            .expect("maps of one size")
+        })
+        .collect()
+}
+
+/// A batch's inputs as a `(B, C, S, S)` tensor on `device`.
+pub fn input_tensor(b: &BatchData, channels: usize, size: usize, device: Device) -> Tensor {
+    Tensor::from_slice(&b.input)
+        .view([b.len as i64, channels as i64, size as i64, size as i64])
+        .to_device(device)
+}
+
+/// Maps a grasp through an affine map (centre, angle and lengths alike).
+pub fn map_grasp(g: &Grasp, a: &Affine) -> Grasp {
+    let mut out = g.to_rect().transformed(a.a, a.b).to_grasp();
+    out.quality = g.quality;
+    out
+}
+
+/// One validated image.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ImagePrediction {
+    /// Image id.
+    pub id: String,
+    /// Metric result.
+    pub result: ImageResult,
+    /// Predicted grasps, best first, in source pixels.
+    pub grasps: Vec<Grasp>,
+    /// Predicted grasps in view pixels.
+    pub view_grasps: Vec<Grasp>,
+}
+
+/// Validation or evaluation over images.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ValReport {
+    /// Accuracy.
+    pub summary: MetricSummary,
+    /// Per image, in the order given.
+    pub images: Vec<ImagePrediction>,
+}
+
+/// Runs `forward` over dataset positions `indices` (un-augmented views, every
+/// rectangle), detects grasps and scores them. `on_batch(images_done)` reports progress.
+#[allow(clippy::too_many_arguments)]
+pub fn validate(
+    forward: &dyn Fn(&Tensor) -> GraspOutput,
+    ds: &Arc<Dataset>,
+    indices: &[usize],
+    pipeline: &PipelineConfig,
+    eval: &EvalConfig,
+    device: Device,
+    workers: usize,
+    on_batch: &mut dyn FnMut(usize),
+) -> Result<ValReport> {
+    let batches: Vec<Vec<usize>> = indices.chunks(eval.batch_size).map(|c| c.to_vec()).collect();
+    let pcfg = PipelineConfig { augment: None, label_ratio: 1.0, ..*pipeline };
+    let loader = Loader::spawn(ds.clone(), batches, pcfg, 0, false, workers, 2);
+    let channels = pcfg.modality.channels();
+    let mut images = Vec::with_capacity(indices.len());
+    for b in loader {
+        let b = b?;
+        let out = tch::no_grad(|| forward(&input_tensor(&b, channels, pcfg.size, device)));
+        for ((maps, view), id) in output_maps(&out).iter().zip(&b.views).zip(&b.ids) {
+            images.push(score_view(id, maps, view, eval));
+        }
+        on_batch(images.len());
+    }
+    let results: Vec<ImageResult> = images.iter().map(|i| i.result.clone()).collect();
+    Ok(ValReport { summary: MetricSummary::from_results(&results, eval.metric.top_k), images })
+}
+
+fn score_view(id: &str, maps: &GraspMaps, view: &View, eval: &EvalConfig) -> ImagePrediction {
+    let view_grasps = detect_grasps(maps, &eval.postprocess, eval.metric.top_k.max(1));
+    let result = evaluate_image(&view_grasps, &view.rects, &eval.metric);
+    let inv = view.affine.inverse();
+    let grasps = view_grasps.iter().map(|g| map_grasp(g, &inv)).collect();
+    ImagePrediction { id: id.to_string(), result, grasps, view_grasps }
+}
+
+/// A network rebuilt from a checkpoint, ready for inference.
+#[derive(Debug)]
+pub struct Predictor {
+    /// Holds the weights.
+    pub vs: nn::VarStore,
+    /// The network.
+    pub net: Network,
+    /// Its model card.
+    pub card: ModelCard,
+    /// Where it runs.
+    pub device: Device,
+}
+
+/// What [`Predictor::predict`] gives for one image.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    /// The view the network saw.
+    pub view: View,
+    /// The four maps.
+    pub maps: GraspMaps,
+    /// Grasps in view pixels, best first.
+    pub view_grasps: Vec<Grasp>,
+    /// The same grasps in source pixels.
+    pub grasps: Vec<Grasp>,
+}
+
+impl Predictor {
+    /// Loads `path`: the network named by its model card, then its weights (every
+    /// variable must be present with its shape; optimizer state is ignored).
+    pub fn load(path: &Path, device: Device) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
+        let raw = checkpoint::parse(path, &bytes)?;
+        let card = raw.card(path)?;
+        let mut vs = nn::VarStore::new(device);
+        let net = Network::new(&vs.root(), &card.network)?;
+        let weights: std::collections::HashMap<String, Tensor> = checkpoint::load_tensors_from(raw)
+            .into_iter()
+            .filter(|(k, _)| !k.starts_with("optimizer."))
+            .collect();
+        gtpcl_nets::weights::load_map(&mut vs, weights, &path.display().to_string())?;
+        Ok(Predictor { vs, net, card, device })
+    }
+
+    /// Runs the network in evaluation mode on `(B, C, S, S)` inputs.
+    pub fn forward(&self, x: &Tensor) -> GraspOutput {
+        tch::no_grad(|| self.net.forward_t(&x.to_device(self.device), false))
+    }
+
+    /// Frames and normalises one image as the model was trained (its card's framing,
+    /// modality and input size), runs the network and detects up to `max_grasps`.
+    pub fn predict(
+        &self,
+        sample: &Sample,
+        post: &PostprocessConfig,
+        max_grasps: usize,
+    ) -> Result<Prediction> {
+        let c = &self.card;
+        let view = make_view(sample, c.framing, &Augmentation::NONE, c.input_size)?;
+        let input = view.input(c.modality)?;
+        let s = c.input_size as i64;
+        let x = Tensor::from_slice(&input).view([1, c.modality.channels() as i64, s, s]);
+        let maps = output_maps(&self.forward(&x)).remove(0);
+        let view_grasps = detect_grasps(&maps, post, max_grasps);
+        let inv = view.affine.inverse();
+        let grasps = view_grasps.iter().map(|g| map_grasp(g, &inv)).collect();
+        Ok(Prediction { view, maps, view_grasps, grasps })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grasps_map_back_through_the_inverse_view() {
+        let a = Affine { a: [[0.5, 0.0], [0.0, 0.5]], b: [10.0, -4.0] };
+        let g = Grasp { quality: 0.7, ..Grasp::new(100.0, 60.0, 0.3, 40.0, 20.0) };
+        let v = map_grasp(&g, &a);
+        assert!((v.x - 60.0).abs() < 1e-9 && (v.y - 26.0).abs() < 1e-9);
+        assert!((v.opening - 20.0).abs() < 1e-9 && (v.jaw - 10.0).abs() < 1e-9);
+        assert!((v.angle - 0.3).abs() < 1e-9 && v.quality == 0.7);
+        let back = map_grasp(&v, &a.inverse());
+        assert!((back.x - 100.0).abs() < 1e-9 && (back.opening - 40.0).abs() < 1e-9);
+        // A 90° turn of the view turns the grasp by 90°.
+        let turn = Affine { a: [[0.0, -1.0], [1.0, 0.0]], b: [0.0, 0.0] };
+        let t = map_grasp(&Grasp::new(0.0, 0.0, 0.0, 10.0, 5.0), &turn);
+        assert!((gtpcl_grasp::angle_difference(t.angle, std::f64::consts::FRAC_PI_2)).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,23 @@
+//! Training and inference of GT-PCL's networks on libtorch (SPEC §5, §7).
+//!
+//! Data flow: a [`config::TrainConfig`] (TOML or flags, validated, written beside the
+//! run) names the data, split, network, strategy and schedule; [`train::train`] feeds
+//! batches made by worker threads ([`loader`]) from `gtpcl_data::pipeline` into the
+//! network, steps [`adam::Adam`], validates each epoch by the rectangle metric and writes
+//! [`checkpoint`]s (one safetensors file: weights, optimizer state, config, model card)
+//! atomically. [`infer::Predictor`] rebuilds a network from a checkpoint and turns images
+//! into grasps for `eval`, `predict` and the service. Nothing here prints: progress goes
+//! through [`train::Progress`].
+#![deny(missing_docs)]
+
+pub mod adam;
+pub mod checkpoint;
+pub mod config;
+pub mod error;
+pub mod infer;
+pub mod loader;
+pub mod pictures;
+pub mod plot;
+pub mod train;
+
+pub use error::{LearnError, Result};

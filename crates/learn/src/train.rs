@@ -1,0 +1,674 @@
+//! Supervised training (SPEC §5): the sum over the four maps of the mean Huber loss,
+//! Adam, batches from worker threads, validation by the rectangle metric each epoch,
+//! `best` / `last` checkpoints written atomically, exact resume, and a NaN guard.
+//!
+//! A run folder holds `config.json` (resolved config), `metrics.jsonl` (one JSON object
+//! per logged step and per epoch), `last.safetensors`, `best.safetensors`,
+//! `model_card.json` (of `best`), `curves.png` and `report.json`.
+//!
+//! Determinism: parameters are initialised after `manual_seed(seed)`; the epoch order,
+//! augmentation and sparse subsets are keyed by the seed; dropout's generator is
+//! re-seeded per step from (seed, step). So on the CPU with a fixed thread count, a run
+//! killed and resumed from `last` logs the same numbers as one that was never stopped.
+
+use crate::adam::Adam;
+use crate::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
+use crate::config::{network_channels, Strategy, TrainConfig};
+use crate::error::{LearnError, Result};
+use crate::infer::{input_tensor, validate, ValReport};
+use crate::loader::{batches, epoch_order, Loader};
+use crate::plot::{self, Chart, Series};
+use gtpcl_data::sparse::keyed_seed;
+use gtpcl_data::split::{make_split, Split};
+use gtpcl_data::{Dataset, ScanOptions};
+use gtpcl_nets::gt::is_encoder_var;
+use gtpcl_nets::{GraspOutput, Network};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use tch::{nn, Device, Kind, Reduction, Tensor};
+
+/// File names inside a run folder.
+pub mod files {
+    /// Resolved config.
+    pub const CONFIG: &str = "config.json";
+    /// Metrics log.
+    pub const METRICS: &str = "metrics.jsonl";
+    /// Latest checkpoint (resume point).
+    pub const LAST: &str = "last.safetensors";
+    /// Best validation checkpoint.
+    pub const BEST: &str = "best.safetensors";
+    /// Model card of `best`.
+    pub const CARD: &str = "model_card.json";
+    /// Loss and accuracy curves.
+    pub const CURVES: &str = "curves.png";
+    /// Final report.
+    pub const REPORT: &str = "report.json";
+    /// The split used.
+    pub const SPLIT: &str = "split.json";
+}
+
+/// Callbacks for a progress display; every method has an empty default.
+pub trait Progress {
+    /// An epoch starts with `steps` steps of `batch` images (`done` already done).
+    fn epoch_start(&mut self, _epoch: u64, _epochs: u64, _steps: u64, _done: u64, _batch: usize) {}
+    /// A step finished with this loss.
+    fn step(&mut self, _loss: f64) {}
+    /// Validation progress.
+    fn validating(&mut self, _done: usize, _total: usize) {}
+    /// An epoch finished.
+    fn epoch_end(&mut self, _row: &EpochRow) {}
+}
+
+/// A progress sink that shows nothing.
+pub struct Quiet;
+impl Progress for Quiet {}
+
+/// One line of `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum MetricRow {
+    /// A logged step.
+    Step(StepRow),
+    /// An epoch.
+    Epoch(EpochRow),
+}
+
+/// A logged training step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRow {
+    /// Epoch (0-based).
+    pub epoch: u64,
+    /// Global step (1-based: steps done).
+    pub step: u64,
+    /// Loss of this step.
+    pub loss: f64,
+}
+
+/// The summary of an epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochRow {
+    /// Epoch (0-based).
+    pub epoch: u64,
+    /// Global steps done at its end.
+    pub step: u64,
+    /// Mean training loss over its steps.
+    pub train_loss: f64,
+    /// Validation top-1 accuracy, if validated.
+    pub val_top1: Option<f64>,
+    /// Validation top-k accuracies (k = 1..), if validated.
+    pub val_topk: Option<Vec<f64>>,
+    /// Training images per second (wall clock; not reproducible).
+    pub images_per_s: f64,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Run folder.
+    pub dir: PathBuf,
+    /// Strategy name.
+    pub strategy: String,
+    /// Epochs done.
+    pub epochs: u64,
+    /// Steps done.
+    pub steps: u64,
+    /// Best validation top-1 and its epoch.
+    pub best: Option<(f64, u64)>,
+    /// The last epoch's row.
+    pub last: Option<EpochRow>,
+    /// Training images and validation images.
+    pub images: (usize, usize),
+    /// Wall-clock seconds of this invocation.
+    pub seconds: f64,
+}
+
+/// Opens the dataset of a config.
+pub fn open_dataset(cfg: &TrainConfig) -> Result<Dataset> {
+    Ok(Dataset::open(
+        &cfg.data.dir,
+        ScanOptions { format: cfg.data.format, jacquard_depth: cfg.data.jacquard_depth },
+    )?)
+}
+
+/// The split of a config: its split file, or made from its split kind. Train and eval
+/// share this function.
+pub fn resolve_split(ds: &Dataset, cfg: &TrainConfig) -> Result<Split> {
+    match &cfg.data.split_file {
+        Some(p) => {
+            let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+            Ok(Split::load(p, &known)?)
+        }
+        None => {
+            let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+            Ok(make_split(&items, cfg.data.split)?)
+        }
+    }
+}
+
+/// Dataset positions of split ids.
+pub fn positions(ds: &Dataset, ids: &[String]) -> Result<Vec<usize>> {
+    ids.iter()
+        .map(|id| {
+            ds.index_of(id).ok_or_else(|| LearnError::config("data.split_file", format!("unknown id `{id}`")))
+        })
+        .collect()
+}
+
+/// Sets libtorch's thread count (all cores by default).
+pub fn set_threads(threads: Option<usize>) {
+    let n = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    tch::set_num_threads(n as i32);
+}
+
+/// The training loss: Σ over the four maps of the mean Huber loss.
+pub fn grasp_loss(out: &GraspOutput, targets: &[Tensor; 4], delta: f64) -> Tensor {
+    out.maps()
+        .iter()
+        .zip(targets)
+        .map(|(p, t)| p.huber_loss(t, Reduction::Mean, delta))
+        .reduce(|a, b| a + b)
+        .expect("four maps")
+}
+
+/// A network and its optimiser, set up by a strategy.
+pub struct Model {
+    /// The weights.
+    pub vs: nn::VarStore,
+    /// The network.
+    pub net: Network,
+    /// Adam over the trainable parameters.
+    pub adam: Adam,
+    /// Whether the encoder is frozen.
+    pub frozen: bool,
+    /// Trainable parameters of the whole network.
+    pub parameters: i64,
+}
+
+impl Model {
+    /// Builds the network (after seeding), applies the strategy, makes the optimiser.
+    pub fn new(cfg: &TrainConfig, device: Device) -> Result<Self> {
+        tch::manual_seed(keyed_seed(cfg.seed, "init") as i64);
+        let mut vs = nn::VarStore::new(device);
+        let net = Network::new(&vs.root(), &cfg.network)?;
+        let parameters: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
+        if let Some(path) = cfg.strategy.encoder() {
+            let tensors = checkpoint::load_tensors(path)?;
+            let n = gtpcl_nets::weights::load_matching(
+                &mut vs,
+                &tensors,
+                &path.display().to_string(),
+                &is_encoder_var,
+            )?;
+            if n == 0 {
+                return Err(LearnError::config("strategy.encoder", "the network has no encoder variables"));
+            }
+        }
+        let frozen = matches!(cfg.strategy, Strategy::Frozen { .. });
+        let mut params = Vec::new();
+        for (name, t) in vs.variables() {
+            if !t.requires_grad() {
+                continue;
+            }
+            if frozen && is_encoder_var(&name) {
+                let _ = t.set_requires_grad(false);
+                continue;
+            }
+            params.push((name, t));
+        }
+        let adam = Adam::new(params, cfg.optim);
+        Ok(Model { vs, net, adam, frozen, parameters })
+    }
+
+    /// The training-mode forward (the frozen encoder runs without gradients).
+    pub fn forward_train(&self, x: &Tensor) -> GraspOutput {
+        match (self.frozen, self.net.as_gt()) {
+            (true, Some(gt)) => gt.forward_frozen_encoder(x, true),
+            _ => self.net.forward_t(x, true),
+        }
+    }
+
+    /// Every tensor to save: the network's variables and the optimiser's moments.
+    pub fn tensors(&self) -> Vec<(String, Tensor)> {
+        let mut v: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.extend(self.adam.state());
+        v
+    }
+
+    /// Restores weights and optimiser from a checkpoint.
+    pub fn restore(&mut self, ck: &checkpoint::Checkpoint) -> Result<()> {
+        gtpcl_nets::weights::load_map(&mut self.vs, ck.weights(), &ck.path.display().to_string())?;
+        self.adam.restore(ck.state.step, &ck.tensors).map_err(|m| LearnError::checkpoint(&ck.path, m))
+    }
+}
+
+/// How a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// A new run; `force` replaces an existing run folder.
+    Fresh {
+        /// Replace an existing run.
+        force: bool,
+    },
+    /// Continue the run in the folder from its `last` checkpoint.
+    Resume,
+}
+
+fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
+    let occupied = std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(false);
+    if occupied {
+        if !force {
+            return Err(LearnError::RunExists { path: dir.to_path_buf() });
+        }
+        if !dir.join(files::CONFIG).exists() {
+            return Err(LearnError::config(
+                "run folder",
+                format!("{} is not empty and holds no run (no config.json); not removing it", dir.display()),
+            ));
+        }
+        std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+    }
+    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    Ok(gtpcl_data::io::write_atomic(path, bytes)?)
+}
+
+/// Reads `metrics.jsonl` (a missing file is empty).
+pub fn read_metrics(path: &Path) -> Result<Vec<MetricRow>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(LearnError::io(path, e)),
+    };
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| LearnError::ConfigFile {
+                path: path.to_path_buf(),
+                msg: format!("line {}: {e}", i + 1),
+            })
+        })
+        .collect()
+}
+
+fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
+    let mut s = String::new();
+    for r in rows {
+        s.push_str(&serde_json::to_string(r).expect("rows serialise"));
+        s.push('\n');
+    }
+    write_file(path, s.as_bytes())
+}
+
+/// Draws the loss and accuracy curves of a metrics log.
+pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
+    let mut loss = Vec::new();
+    let mut epoch_loss = Vec::new();
+    let mut acc = Vec::new();
+    for r in rows {
+        match r {
+            MetricRow::Step(s) => loss.push((s.step as f64, s.loss)),
+            MetricRow::Epoch(e) => {
+                epoch_loss.push((e.step as f64, e.train_loss));
+                if let Some(a) = e.val_top1 {
+                    acc.push(((e.epoch + 1) as f64, 100.0 * a));
+                }
+            }
+        }
+    }
+    let l = plot::render(
+        &Chart {
+            title: format!("{title}: TRAINING LOSS"),
+            x_label: "STEP".into(),
+            y_label: "HUBER LOSS".into(),
+            series: vec![
+                Series { name: "STEP".into(), points: loss, spread: None },
+                Series { name: "EPOCH MEAN".into(), points: epoch_loss, spread: None },
+            ],
+            y_range: None,
+        },
+        640,
+        360,
+    );
+    let a = plot::render(
+        &Chart {
+            title: "VALIDATION ACCURACY".into(),
+            x_label: "EPOCH".into(),
+            y_label: "TOP-1 %".into(),
+            series: vec![Series { name: "TOP-1".into(), points: acc, spread: None }],
+            y_range: Some((0.0, 100.0)),
+        },
+        640,
+        360,
+    );
+    gtpcl_data::viz::vstack(&[l, a], 4)
+}
+
+struct Run {
+    cfg: TrainConfig,
+    dir: PathBuf,
+    ds: Arc<Dataset>,
+    split: Split,
+    train_idx: Vec<usize>,
+    val_idx: Vec<usize>,
+    device: Device,
+}
+
+impl Run {
+    fn card(&self, model: &Model, val_top1: Option<f64>, epoch: u64) -> ModelCard {
+        let c = &self.cfg;
+        ModelCard {
+            gtpcl_version: env!("CARGO_PKG_VERSION").to_string(),
+            network: c.network.clone(),
+            parameters: model.parameters,
+            strategy: c.strategy.name().to_string(),
+            modality: c.data.modality,
+            input_size: c.data.size,
+            framing: self.ds.format.framing(),
+            normalisation:
+                "depth in metres minus its mean, clipped to [-1, 1]; RGB x/255 minus the image's mean; \
+                            RGB-D stacks D, R, G, B (SPEC §3)"
+                    .to_string(),
+            data: CardData {
+                dir: c.data.dir.clone(),
+                format: self.ds.format,
+                train_images: self.train_idx.len(),
+                val_images: self.val_idx.len(),
+                label_ratio: c.data.label_ratio,
+                split: serde_json::to_value(self.split.kind).expect("serialises"),
+            },
+            metric: CardMetric { config: c.eval.metric, val_top1, epoch },
+        }
+    }
+
+    fn save(&self, model: &Model, name: &str, state: &TrainState, val: Option<f64>) -> Result<ModelCard> {
+        let card = self.card(model, val, state.epoch);
+        checkpoint::save(&self.dir.join(name), &self.cfg, &card, state, &model.tensors())?;
+        Ok(card)
+    }
+}
+
+/// Trains a model as `cfg` says in `dir`, fresh or resumed. On resume the run's own
+/// config is used, but for `cfg.runtime` (threads, workers, device may differ).
+pub fn train(
+    cfg: &TrainConfig,
+    dir: &Path,
+    start: Start,
+    progress: &mut dyn Progress,
+) -> Result<TrainReport> {
+    let t0 = Instant::now();
+    let resumed = match start {
+        Start::Fresh { force } => {
+            cfg.validate()?;
+            prepare_dir(dir, force)?;
+            None
+        }
+        Start::Resume => {
+            let path = dir.join(files::LAST);
+            if !path.exists() {
+                return Err(LearnError::checkpoint(
+                    &path,
+                    "not found: nothing to resume (start the run without --resume)",
+                ));
+            }
+            Some(checkpoint::load(&path)?)
+        }
+    };
+    let cfg = match &resumed {
+        Some(ck) => TrainConfig { runtime: cfg.runtime, ..ck.config.clone() },
+        None => cfg.clone(),
+    };
+    cfg.validate()?;
+    set_threads(cfg.runtime.threads);
+    let device = cfg.runtime.device.resolve()?;
+    let ds = open_dataset(&cfg)?;
+    let split = resolve_split(&ds, &cfg)?;
+    let mut train_idx = positions(&ds, &split.train)?;
+    if let Some(m) = cfg.data.max_train_images {
+        train_idx.truncate(m);
+    }
+    let val_idx = positions(&ds, &split.test)?;
+    write_file(&dir.join(files::CONFIG), cfg.to_json().as_bytes())?;
+    write_file(
+        &dir.join(files::SPLIT),
+        serde_json::to_string_pretty(&split).expect("serialises").as_bytes(),
+    )?;
+    let run =
+        Run { cfg: cfg.clone(), dir: dir.to_path_buf(), ds: Arc::new(ds), split, train_idx, val_idx, device };
+
+    let mut model = Model::new(&cfg, device)?;
+    if network_channels(&cfg.network) != cfg.data.modality.channels() as i64 {
+        return Err(LearnError::config("network.in_channels", "does not match the modality"));
+    }
+    let mut state = TrainState { epoch: 0, batch: 0, step: 0, best: None, epoch_loss: (0.0, 0) };
+    let metrics_path = dir.join(files::METRICS);
+    let mut rows = Vec::new();
+    if let Some(ck) = &resumed {
+        model.restore(ck)?;
+        state = ck.state;
+        rows = read_metrics(&metrics_path)?
+            .into_iter()
+            .filter(|r| match r {
+                MetricRow::Step(s) => s.step <= state.step,
+                MetricRow::Epoch(e) => e.epoch < state.epoch,
+            })
+            .collect();
+        write_metrics(&metrics_path, &rows)?;
+    }
+
+    let s = &cfg.schedule;
+    let bs = cfg.optim.batch_size;
+    let pipeline = cfg.data.pipeline(cfg.seed, true);
+    let channels = cfg.data.modality.channels();
+    let mut stop = s.max_steps.is_some_and(|m| state.step >= m);
+    while state.epoch < s.epochs && !stop {
+        let epoch = state.epoch;
+        let order: Vec<usize> =
+            epoch_order(run.train_idx.len(), cfg.seed, epoch).into_iter().map(|i| run.train_idx[i]).collect();
+        let all = batches(&order, bs, false);
+        let n_batches = all.len() as u64;
+        let remaining: Vec<Vec<usize>> = all.into_iter().skip(state.batch as usize).collect();
+        progress.epoch_start(epoch, s.epochs, n_batches, state.batch, bs);
+        let loader = Loader::spawn(
+            run.ds.clone(),
+            remaining,
+            pipeline,
+            epoch,
+            true,
+            cfg.runtime.workers,
+            cfg.runtime.prefetch,
+        );
+        let te = Instant::now();
+        let mut images = 0usize;
+        for b in loader {
+            let b = b?;
+            images += b.len;
+            tch::manual_seed(keyed_seed(cfg.seed, &format!("step#{}", state.step)) as i64);
+            let x = input_tensor(&b, channels, cfg.data.size, device);
+            let shape = [b.len as i64, 1, cfg.data.size as i64, cfg.data.size as i64];
+            let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
+            let out = model.forward_train(&x);
+            let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta);
+            let value = loss.double_value(&[]);
+            if !value.is_finite() {
+                return Err(LearnError::NonFinite { value, step: state.step + 1, epoch });
+            }
+            model.adam.zero_grad();
+            loss.backward();
+            model.adam.step();
+            state.step += 1;
+            state.batch += 1;
+            state.epoch_loss.0 += value;
+            state.epoch_loss.1 += 1;
+            progress.step(value);
+            if state.step.is_multiple_of(s.log_every) {
+                rows.push(MetricRow::Step(StepRow { epoch, step: state.step, loss: value }));
+            }
+            stop = s.max_steps.is_some_and(|m| state.step >= m);
+            if stop {
+                break;
+            }
+            if s.checkpoint_every.is_some_and(|k| state.step.is_multiple_of(k)) && state.batch < n_batches {
+                write_metrics(&metrics_path, &rows)?;
+                run.save(&model, files::LAST, &state, None)?;
+            }
+        }
+        let images_per_s = images as f64 / te.elapsed().as_secs_f64().max(1e-9);
+        let last_epoch = stop || epoch + 1 == s.epochs;
+        let val: Option<ValReport> = if (epoch + 1).is_multiple_of(cfg.eval.every) || last_epoch {
+            Some(run_validation(&run, &model, progress)?)
+        } else {
+            None
+        };
+        let val_top1 = val.as_ref().map(|v| v.summary.top1());
+        let row = EpochRow {
+            epoch,
+            step: state.step,
+            train_loss: state.epoch_loss.0 / state.epoch_loss.1.max(1) as f64,
+            val_top1,
+            val_topk: val
+                .as_ref()
+                .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary.topk(k)).collect()),
+            images_per_s,
+        };
+        state.epoch += 1;
+        state.batch = 0;
+        state.epoch_loss = (0.0, 0);
+        let improved = match (val_top1, state.best) {
+            (Some(a), None) => Some(a),
+            (Some(a), Some((b, _))) if a > b => Some(a),
+            _ => None,
+        };
+        if let Some(a) = improved {
+            state.best = Some((a, epoch));
+            let card = run.save(&model, files::BEST, &state, Some(a))?;
+            write_file(
+                &dir.join(files::CARD),
+                serde_json::to_string_pretty(&card).expect("serialises").as_bytes(),
+            )?;
+        }
+        progress.epoch_end(&row);
+        rows.push(MetricRow::Epoch(row));
+        write_metrics(&metrics_path, &rows)?;
+        run.save(&model, files::LAST, &state, val_top1)?;
+        gtpcl_data::io::save_rgb_png(&dir.join(files::CURVES), &curves(&rows, cfg.strategy.name()))?;
+    }
+    let last = rows.iter().rev().find_map(|r| match r {
+        MetricRow::Epoch(e) => Some(e.clone()),
+        _ => None,
+    });
+    let report = TrainReport {
+        dir: dir.to_path_buf(),
+        strategy: cfg.strategy.name().to_string(),
+        epochs: state.epoch,
+        steps: state.step,
+        best: state.best,
+        last,
+        images: (run.train_idx.len(), run.val_idx.len()),
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    write_file(
+        &dir.join(files::REPORT),
+        serde_json::to_string_pretty(&report).expect("serialises").as_bytes(),
+    )?;
+    Ok(report)
+}
+
+fn run_validation(run: &Run, model: &Model, progress: &mut dyn Progress) -> Result<ValReport> {
+    let total = run.val_idx.len();
+    let net = &model.net;
+    let forward = |x: &Tensor| net.forward_t(x, false);
+    validate(
+        &forward,
+        &run.ds,
+        &run.val_idx,
+        &run.cfg.data.pipeline(run.cfg.seed, false),
+        &run.cfg.eval,
+        run.device,
+        run.cfg.runtime.workers,
+        &mut |done| progress.validating(done, total),
+    )
+}
+
+/// Checks that two tensor maps hold bit-identical values for the names `keep` selects.
+pub fn identical(
+    a: &HashMap<String, Tensor>,
+    b: &HashMap<String, Tensor>,
+    keep: &dyn Fn(&str) -> bool,
+) -> bool {
+    a.iter()
+        .filter(|(k, _)| keep(k))
+        .all(|(k, t)| b.get(k).is_some_and(|u| u.to_kind(Kind::Float).equal(&t.to_kind(Kind::Float))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+    use gtpcl_data::synth::{write_scene, SynthConfig};
+
+    fn scenes(dir: &Path, n: usize) -> PathBuf {
+        let data = dir.join("scenes");
+        let cfg = SynthConfig { size: 160, seed: 11, ..Default::default() };
+        for i in 0..n {
+            write_scene(&data, &cfg, i).unwrap();
+        }
+        data
+    }
+
+    fn tiny(data: &Path) -> TrainConfig {
+        let mut c = TrainConfig::new(data.to_path_buf());
+        c.network = Preset::GtSmall.config(4);
+        c.data.size = 64;
+        c.optim.batch_size = 4;
+        c.schedule.epochs = 2;
+        c.runtime.threads = Some(1);
+        c
+    }
+
+    #[test]
+    fn the_frozen_strategy_leaves_the_encoder_bit_identical() {
+        let t = tempfile::tempdir().unwrap();
+        let data = scenes(t.path(), 6);
+        let first = t.path().join("scratch");
+        train(&tiny(&data), &first, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let source = checkpoint::load(&first.join(files::LAST)).unwrap();
+
+        let mut c = tiny(&data);
+        c.strategy = Strategy::Frozen { encoder: first.join(files::LAST) };
+        c.optim.lr = 1e-2;
+        let second = t.path().join("frozen");
+        train(&c, &second, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let after = checkpoint::load(&second.join(files::LAST)).unwrap();
+        let (w0, w1) = (source.weights(), after.weights());
+        assert!(identical(&w0, &w1, &is_encoder_var), "encoder weights (and BN statistics) moved");
+        assert!(!identical(&w0, &w1, &|n| !is_encoder_var(n)), "the decoder did not train");
+        let moved: Vec<&str> = after
+            .tensors
+            .keys()
+            .filter_map(|k| {
+                k.strip_prefix(crate::adam::EXP_AVG).or_else(|| k.strip_prefix(crate::adam::EXP_AVG_SQ))
+            })
+            .collect();
+        assert!(
+            !moved.is_empty() && moved.iter().all(|n| !is_encoder_var(n)),
+            "optimizer state only for the decoder"
+        );
+        assert!(after.tensors.keys().any(|k| k.starts_with("optimizer.exp_avg.up3.")));
+        assert_eq!(after.card.strategy, "GT-PCL");
+
+        // Joint training from the same weights moves the encoder.
+        let mut j = c.clone();
+        j.strategy = Strategy::Joint { encoder: first.join(files::LAST) };
+        let third = t.path().join("joint");
+        train(&j, &third, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let joint = checkpoint::load(&third.join(files::LAST)).unwrap();
+        assert!(!identical(&w0, &joint.weights(), &is_encoder_var));
+    }
+}
