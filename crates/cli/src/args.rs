@@ -411,9 +411,25 @@ pub struct BenchArgs {
     /// Repetitions per figure (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
-    /// Only these benchmarks (data, iou, postprocess, synth, trial).
+    /// Only these benchmarks (data, iou, postprocess, synth, trial, nets).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// Also run `shared/bench/torch_reference.py` for each network in this session and
+    /// print our time / PyTorch's time.
+    #[arg(long)]
+    pub compare_torch: bool,
+    /// The reference script (default ../shared/bench/torch_reference.py).
+    #[arg(long)]
+    pub torch_reference: Option<PathBuf>,
+    /// Python with torch for the reference (default .venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Timed runs per network figure.
+    #[arg(long, default_value_t = 10)]
+    pub net_runs: usize,
+    /// Write the network table as markdown here.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -67,6 +67,22 @@ pub fn run(a: BenchArgs) -> Result<()> {
         figs.push(bench_postprocess(reps));
     }
     figs.extend(extra_benches(&a, &want, reps)?);
+    let mut table = None;
+    if want("nets") {
+        let reference = a.compare_torch.then(|| crate::bench_nets::Reference {
+            python: a.python.clone().unwrap_or_else(|| PathBuf::from(".venv/bin/python")),
+            script: a
+                .torch_reference
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("../shared/bench/torch_reference.py")),
+        });
+        table = Some(crate::bench_nets::run(
+            &mut figs,
+            threads(a.threads),
+            a.net_runs.max(3),
+            reference.as_ref(),
+        )?);
+    }
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {
         println!(
@@ -78,6 +94,13 @@ pub fn run(a: BenchArgs) -> Result<()> {
             f.unit,
             f.aim.as_deref().unwrap_or("")
         );
+    }
+    if let Some(t) = &table {
+        println!("\n{t}");
+        if let Some(p) = &a.markdown {
+            gtpcl_data::io::write_atomic(p, t.as_bytes())
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
     }
     if let Some(p) = &a.json {
         crate::cmd::write_json(p, &figs)?;

@@ -3,6 +3,7 @@
 
 mod args;
 mod bench;
+mod bench_nets;
 mod cmd;
 mod progress;
 

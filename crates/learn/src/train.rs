@@ -48,6 +48,8 @@ pub mod files {
     pub const REPORT: &str = "report.json";
     /// The split used.
     pub const SPLIT: &str = "split.json";
+    /// A short human-readable report.
+    pub const REPORT_MD: &str = "report.md";
 }
 
 /// Callbacks for a progress display; every method has an empty default.

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The main job: synthesise a small RGB-D grasp dataset, train GT on 30% of its labels,
+# evaluate the best checkpoint on the held-out scenes, and write runs/demo/REPORT.md
+# with the accuracy and the pictures. About 3–4 minutes on 2 cores after the build.
+# GT here is the `gt-small` preset (channels 32/64, one block per stage) at 128² input,
+# so that it trains on a CPU in minutes; `--network gt --size 224` is the paper's.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=./target/release/gtpcl
+OUT=runs/demo
+mkdir -p "$OUT"
+$BIN synth --out "$OUT/scenes" --scenes 400 --size 512 --seed 0 --force
+$BIN train "$OUT/scenes" --out "$OUT/train" --force --network gt-small --size 128 \
+  --label-ratio 0.3 --epochs 15 --batch-size 8 --lr 1e-3 --seed 0
+$BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split \
+  --json "$OUT/eval.json" --cases "$OUT/cases.png" | tee "$OUT/eval.txt"
+first=$(find "$OUT/scenes" -name '*_RGB.png' | sort | tail -1)
+$BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" \
+  --depth "${first%_RGB.png}_perfect_depth.tiff" --json "$OUT/predict.json" --png "$OUT/predict.png" > /dev/null
+{
+  sed 's|(curves.png)|(train/curves.png)|' "$OUT/train/report.md"
+  echo
+  echo "## Evaluation of best.safetensors on the held-out scenes"
+  echo
+  echo '```'
+  cat "$OUT/eval.txt"
+  echo '```'
+  echo
+  echo "Worst (top row) and best (bottom row) held-out scenes; grey: labels, green: correct top-1 grasp, red: wrong:"
+  echo
+  echo "![cases](cases.png)"
+  echo
+  echo "One scene through \`gtpcl predict\` (grasps, quality, angle, width):"
+  echo
+  echo "![predict](predict.png)"
+} > "$OUT/REPORT.md"
+echo "wrote $OUT/REPORT.md"
