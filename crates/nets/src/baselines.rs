@@ -109,7 +109,7 @@ impl GrConvNet {
     /// # Shapes
     /// `x`: `(B, C_in, H, W)`, H and W multiples of 4 → four maps `(B, 1, H, W)`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> GraspOutput {
-        let mut y = x.shallow_clone();
+        let mut y = crate::channels_last(x);
         for (c, b) in &self.convs {
             y = c.forward(&y).apply_t(b, train).relu();
         } // (B, 128, H/4, W/4)
@@ -156,7 +156,7 @@ impl GgCnn {
     /// `x`: `(B, C_in, 224, 224)` → four maps `(B, 1, 224, 224)` (224 → 74 → 37 → 19 →
     /// 37 → 74 → 225, then 2×2 heads).
     pub fn forward_t(&self, x: &Tensor, _train: bool) -> GraspOutput {
-        let mut y = x.shallow_clone();
+        let mut y = crate::channels_last(x);
         for c in &self.convs {
             y = c.forward(&y).relu();
         }

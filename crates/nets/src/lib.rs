@@ -35,6 +35,13 @@ pub enum NetError {
     },
 }
 
+/// The same NCHW tensor stored channels-last (NHWC), so that libtorch's CPU
+/// convolutions run in that layout end to end instead of reordering at each layer; the
+/// values and shapes are unchanged.
+pub fn channels_last(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
+}
+
 /// The four output maps, each `(B, 1, H, W)`.
 #[derive(Debug)]
 pub struct GraspOutput {

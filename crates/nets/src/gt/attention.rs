@@ -9,6 +9,7 @@
 //!
 //! Parameter names are those of `shared/bench/torch_reference.py` (`q.0`, `sr.1`, …).
 
+use super::patch::conv_tokens;
 use tch::nn::{self, Module};
 use tch::Tensor;
 
@@ -37,6 +38,7 @@ pub struct TokenAttention {
     local: Vec<nn::Conv2D>,
     qkv: Option<nn::Linear>,
     proj: nn::Linear,
+    ratios: [i64; 2],
 }
 
 fn ln(p: nn::Path, dim: i64) -> nn::LayerNorm {
@@ -58,6 +60,7 @@ impl TokenAttention {
             local: Vec::new(),
             qkv: None,
             proj: nn::linear(&p / "proj", dim, dim, Default::default()),
+            ratios,
         };
         match kind {
             Attention::Vit => t.qkv = Some(nn::linear(&p / "qkv", dim, 3 * dim, Default::default())),
@@ -94,30 +97,54 @@ impl TokenAttention {
             return self.proj.forward(&o.transpose(1, 2).reshape([b, n, c]));
         }
         let gh = self.heads / 2;
-        let img = x.transpose(1, 2).reshape([b, c, h, w]); // (B, C, H, W)
+        let half = c / 2;
+        // GSA's two query projectors as one product: (B, N, C), group g in columns g·C/2…
+        let q_all = if self.kind == Attention::Gsa {
+            let wq = Tensor::cat(&[&self.q[0].ws, &self.q[1].ws], 0);
+            let bq = match (&self.q[0].bs, &self.q[1].bs) {
+                (Some(a), Some(b)) => Some(Tensor::cat(&[a, b], 0)),
+                _ => None,
+            };
+            x.linear(&wq, bq.as_ref())
+        } else {
+            self.q[0].forward(x) // (B, N, C/2), shared by both groups
+        };
         let mut outs = Vec::with_capacity(2);
         for g in 0..2 {
-            let qp = &self.q[if self.kind == Attention::Gsa { g } else { 0 }];
-            let q = qp.forward(x).reshape([b, n, gh, hd]).transpose(1, 2); // (B, gh, N, hd)
-            let red = self.sr[g].forward(&img); // (B, C, h', w')
-            let (rh, rw) = (red.size()[2], red.size()[3]);
-            let red = self.norm[g].forward(&red.flatten(2, -1).transpose(1, 2)).gelu("none"); // (B, M, C)
-            let kv = self.kv[g].forward(&red).chunk(2, -1);
-            let (k, v) = (&kv[0], &kv[1]); // (B, M, C/2) each
-            let vimg = v.transpose(1, 2).reshape([b, c / 2, rh, rw]); // (B, C/2, h', w')
-            let v = v + self.local[g].forward(&vimg).flatten(2, -1).transpose(1, 2);
+            let q = if self.kind == Attention::Gsa {
+                q_all.narrow(-1, g as i64 * half, half)
+            } else {
+                q_all.shallow_clone()
+            };
+            let q = q.reshape([b, n, gh, hd]).transpose(1, 2); // (B, gh, N, hd)
+            let r = self.ratios[g];
+            let (red, rh, rw) = if h % r == 0 && w % r == 0 {
+                (conv_tokens(x, h, w, &self.sr[g], r), h / r, w / r) // (B, M, C)
+            } else {
+                let img = x.view([b, h, w, c]).permute([0, 3, 1, 2]); // (B, C, H, W) channels-last view
+                let red = self.sr[g].forward(&img); // (B, C, h', w')
+                let (rh, rw) = (red.size()[2], red.size()[3]);
+                (red.permute([0, 2, 3, 1]).reshape([b, rh * rw, c]), rh, rw) // (B, M, C)
+            };
+            let red = self.norm[g].forward(&red).gelu("none"); // (B, M, C)
+            let kv = self.kv[g].forward(&red); // (B, M, C): K in the first half, V in the second
             let m = rh * rw;
+            let k = kv.narrow(-1, 0, half); // (B, M, C/2)
+            let v = kv.narrow(-1, half, half); // (B, M, C/2)
+            let vimg = v.view([b, rh, rw, half]).permute([0, 3, 1, 2]); // (B, C/2, h', w') view
+            let v = &v + self.local[g].forward(&vimg).permute([0, 2, 3, 1]).reshape([b, m, half]);
             let k = k.reshape([b, m, gh, hd]).transpose(1, 2); // (B, gh, M, hd)
             let v = v.reshape([b, m, gh, hd]).transpose(1, 2); // (B, gh, M, hd)
             let o = attend(&q, &k, &v, hd); // (B, gh, N, hd)
-            outs.push(o.transpose(1, 2).reshape([b, n, c / 2]));
+            outs.push(o.transpose(1, 2).reshape([b, n, half]));
         }
         self.proj.forward(&Tensor::cat(&outs, -1))
     }
 }
 
-/// `softmax(q kᵀ / √d) v` over the last two dimensions.
+/// `softmax(q kᵀ / √d) v` over the last two dimensions, by libtorch's fused kernel
+/// (no N × M score matrix is kept for backward).
 fn attend(q: &Tensor, k: &Tensor, v: &Tensor, hd: i64) -> Tensor {
     let scale = 1.0 / (hd as f64).sqrt();
-    (q.matmul(&k.transpose(-2, -1)) * scale).softmax(-1, q.kind()).matmul(v)
+    Tensor::scaled_dot_product_attention::<Tensor>(q, k, v, None, 0.0, false, scale, false)
 }

@@ -49,9 +49,9 @@ impl Ffl {
         let t = self.fc1.forward(x); // (B, N, 4C)
         let t = match &self.dw {
             Some(dw) => {
-                let (b, _, c) = t.size3().expect("(B, N, C)");
-                let img = t.transpose(1, 2).reshape([b, c, h, w]); // (B, 4C, H, W)
-                &t + dw.forward(&img).flatten(2, -1).transpose(1, 2)
+                let (b, n, c) = t.size3().expect("(B, N, C)");
+                let img = t.view([b, h, w, c]).permute([0, 3, 1, 2]); // (B, 4C, H, W) channels-last view
+                &t + dw.forward(&img).permute([0, 2, 3, 1]).reshape([b, n, c]) // (B, N, 4C)
             }
             None => t,
         };

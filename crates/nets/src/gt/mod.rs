@@ -12,6 +12,7 @@
 pub mod attention;
 pub mod block;
 pub mod ffl;
+pub mod patch;
 
 pub use attention::Attention;
 pub use ffl::FeedForward;
@@ -153,21 +154,22 @@ impl GtEncoder {
     /// # Shapes
     /// `x`: `(B, C_in, H, W)` → `(B, 128, H/8, W/8)`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
-        let t = self.stem_conv.forward(x).apply_t(&self.stem_bn, train).relu();
-        let t = self.stem_patch.forward(&t); // (B, 64, H/4, W/4)
-        let (b, c, h, w) = t.size4().expect("(B, C, H, W)");
-        let mut t = self.stem_norm.forward(&t.flatten(2, -1).transpose(1, 2)); // (B, HW/16, 64)
+        let t = self.stem_conv.forward(&crate::channels_last(x)).apply_t(&self.stem_bn, train).relu(); // (B, 64, H/2, W/2)
+        let (t, h, w) = patch::conv_nchw_to_tokens(&t, &self.stem_patch, 2); // (B, HW/16, 64)
+        let mut t = self.stem_norm.forward(&t);
         for blk in &self.stage1 {
             t = blk.forward(&t, h, w);
         }
-        let t = self.norm1.forward(&t).transpose(1, 2).reshape([b, c, h, w]); // (B, 64, H/4, W/4)
-        let t = self.embed2.forward(&t); // (B, 128, H/8, W/8)
+        let t = self.norm1.forward(&t); // (B, HW/16, 64)
+        let (b, _, c) = t.size3().expect("(B, N, C)");
+        let img = t.view([b, h, w, c]).permute([0, 3, 1, 2]); // (B, 64, H/4, W/4) channels-last view
+        let t = self.embed2.forward(&img); // (B, 128, H/8, W/8)
         let (b, c, h, w) = t.size4().expect("(B, C, H, W)");
-        let mut t = self.embed2_norm.forward(&t.flatten(2, -1).transpose(1, 2)); // (B, HW/64, 128)
+        let mut t = self.embed2_norm.forward(&t.permute([0, 2, 3, 1]).reshape([b, h * w, c])); // (B, HW/64, 128)
         for blk in &self.stage2 {
             t = blk.forward(&t, h, w);
         }
-        self.norm2.forward(&t).transpose(1, 2).reshape([b, c, h, w]) // (B, 128, H/8, W/8)
+        self.norm2.forward(&t).view([b, h, w, c]).permute([0, 3, 1, 2]) // (B, 128, H/8, W/8) channels-last view
     }
 }
 
@@ -202,10 +204,20 @@ impl GtDecoder {
     /// # Shapes
     /// `f`: `(B, 128, h, w)` → four maps `(B, 1, 8h, 8w)`.
     pub fn forward_t(&self, f: &Tensor, train: bool) -> GraspOutput {
-        let y = self.up3.forward(f).apply_t(&self.up3_bn, train).relu(); // (B, 128, 4h, 4w)
-        let y = self.up4.forward(&y).apply_t(&self.up4_bn, train).relu(); // (B, 64, 8h, 8w)
+        // Both transposed convolutions have kernel = stride: one product each, in
+        // channels-last layout; batch norm and ReLU act on NCHW views of it.
+        let x = f.permute([0, 2, 3, 1]).contiguous(); // (B, h, w, 128)
+        let y = patch::conv_transpose_nhwc(&x, &self.up3, 4); // (B, 4h, 4w, 128)
+        let y = y.permute([0, 3, 1, 2]).apply_t(&self.up3_bn, train).relu(); // (B, 128, 4h, 4w) view
+        let y = patch::conv_transpose_nhwc(&y.permute([0, 2, 3, 1]).contiguous(), &self.up4, 2); // (B, 8h, 8w, 64)
+        let y = y.permute([0, 3, 1, 2]).apply_t(&self.up4_bn, train).relu(); // (B, 64, 8h, 8w) view
         let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
-        GraspOutput::from_heads(&self.heads, &y)
+        // The four 1×1 heads as one (64 → 4) product.
+        let wh = Tensor::cat(&self.heads.iter().map(|h| h.ws.flatten(1, -1)).collect::<Vec<_>>(), 0); // (4, 64)
+        let bh = Tensor::cat(&self.heads.iter().filter_map(|h| h.bs.as_ref()).collect::<Vec<_>>(), 0); // (4)
+        let maps = y.permute([0, 2, 3, 1]).linear(&wh, Some(&bh)); // (B, H, W, 4)
+        let map = |i: i64| maps.select(3, i).unsqueeze(1); // (B, 1, H, W)
+        GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }
     }
 }
 
