@@ -108,9 +108,9 @@ pub fn run(
     reference_of: Option<&Reference>,
 ) -> Result<String> {
     tch::set_num_threads(threads as i32);
-    let mut md = format!(
+    let mut md = String::from(
         "| network | forward b1 ours (ms) | PyTorch | ratio | train step b16 ours (ms) | PyTorch | ratio |\n\
-         |---|---|---|---|---|---|---|\n"
+         |---|---|---|---|---|---|---|\n",
     );
     for (preset, model, name) in NETWORKS {
         let (fwd, step) = ours(preset, 224, runs, 16)?;
