@@ -30,6 +30,11 @@ pub enum Command {
     Eval(EvalArgs),
     /// Detect grasps in one image with a checkpoint: JSON and an overlay PNG.
     Predict(PredictArgs),
+    /// Serve a checkpoint over HTTP: POST /v1/grasps, GET /v1/model, GET /healthz.
+    Serve(ServeArgs),
+    /// Load-test a running `gtpcl serve`: N requests, C at a time; throughput, p50/p99
+    /// latency, errors and the server's memory before and after.
+    Loadtest(LoadtestArgs),
     /// Print speed figures (medians) of the data pipeline, IoU, post-processing and
     /// scene synthesis.
     Bench(BenchArgs),
@@ -361,6 +366,64 @@ pub struct TrainArgs {
     pub stereo: bool,
 }
 
+/// `gtpcl serve`
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// The checkpoint.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Address to listen on (port 0 picks a free port; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub addr: String,
+    /// Inference workers (each holds a copy of the model).
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Requests that may wait for a worker; more get 503 at once.
+    #[arg(long, default_value_t = 16)]
+    pub queue: usize,
+    /// Seconds from arrival to answer before 503.
+    #[arg(long, default_value_t = 30.0)]
+    pub timeout_s: f64,
+    /// Largest request body, MiB.
+    #[arg(long, default_value_t = 64)]
+    pub max_body_mib: usize,
+    /// Largest image, megapixels.
+    #[arg(long, default_value_t = 16.8)]
+    pub max_megapixels: f64,
+    /// libtorch threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+/// `gtpcl loadtest`
+#[derive(Debug, Args)]
+pub struct LoadtestArgs {
+    /// Server address host:port.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub addr: String,
+    /// RGB PNG sent with every request.
+    #[arg(long)]
+    pub rgb: Option<PathBuf>,
+    /// Depth image sent with every request.
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
+    /// Camera intrinsics `fx,fy,cx,cy` to ask for poses.
+    #[arg(long, value_delimiter = ',')]
+    pub intrinsics: Option<Vec<f64>>,
+    /// Requests in all.
+    #[arg(long, default_value_t = 1000)]
+    pub requests: usize,
+    /// Requests at a time.
+    #[arg(long, default_value_t = 8)]
+    pub concurrency: usize,
+    /// Write the figures as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
 /// `gtpcl predict`
 #[derive(Debug, Args)]
 pub struct PredictArgs {
@@ -376,6 +439,9 @@ pub struct PredictArgs {
     /// Metres per unit of a 16-bit depth PNG.
     #[arg(long, default_value_t = 0.001)]
     pub depth_scale: f32,
+    /// Camera intrinsics `fx,fy,cx,cy` (pixels): adds each grasp's camera-frame pose.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub intrinsics: Option<Vec<f64>>,
     /// Grasps to report.
     #[arg(long, default_value_t = 5)]
     pub grasps: usize,

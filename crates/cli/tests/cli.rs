@@ -397,3 +397,224 @@ fn bad_training_configs_name_the_field_or_line() {
     let e = fails(&["eval", "x", "--checkpoint", s(&toml)]);
     assert!(e.contains("cannot open dataset") || e.contains("c.toml"), "{e}");
 }
+
+/// A running `gtpcl serve`, killed when dropped.
+struct Server {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Server {
+    fn start(checkpoint: &Path, extra: &[&str]) -> Server {
+        use std::io::BufRead;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gtpcl"))
+            .args(["serve", "--checkpoint", s(checkpoint), "--addr", "127.0.0.1:0", "--threads", "1"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        let addr =
+            line.trim().strip_prefix("listening on http://").unwrap_or_else(|| panic!("{line}")).to_string();
+        Server { child, addr }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn b64(bytes: &[u8]) -> String {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(bytes)
+}
+
+fn post(addr: &str, body: &serde_json::Value) -> gtpcl_serve::client::Reply {
+    gtpcl_serve::client::post_json(addr, "/v1/grasps", body.to_string().as_bytes()).unwrap()
+}
+
+/// Asserts a 4xx/5xx JSON error with this status, naming `field` (if given) and saying `says`.
+fn api_error(r: &gtpcl_serve::client::Reply, status: u16, field: Option<&str>, says: &str) {
+    let v = r.json();
+    assert_eq!(r.status, status, "{v}");
+    let doc = gtpcl_serve::openapi::spec();
+    let schema = &doc["components"]["schemas"]["Error"];
+    gtpcl_serve::openapi::validate(&doc, schema, &v, "error").unwrap();
+    if let Some(f) = field {
+        assert_eq!(v["field"], f, "{v}");
+    }
+    assert!(v["error"].as_str().unwrap().contains(says), "{v}");
+}
+
+#[test]
+fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
+    use gtpcl_serve::client::get;
+    use gtpcl_serve::openapi::{response_schema, spec, validate};
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 6);
+    let run = t.path().join("run");
+    ok(&quick_train(&data, s(&run), &["--max-steps", "2"]));
+    let ckpt = run.join("best.safetensors");
+    let scene = std::fs::read_dir(&data).unwrap().map(|d| d.unwrap().path()).find(|d| d.is_dir()).unwrap();
+    let file = |suffix: &str| {
+        std::fs::read_dir(&scene)
+            .unwrap()
+            .map(|f| f.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with(suffix))
+            .unwrap()
+    };
+    let rgb = std::fs::read(file("_RGB.png")).unwrap();
+    let depth = std::fs::read(file("_perfect_depth.tiff")).unwrap();
+    let mask = std::fs::read(file("_mask.png")).unwrap(); // an 8-bit PNG: not a depth PNG
+    let srv = Server::start(&ckpt, &["--max-body-mib", "1", "--max-megapixels", "0.1", "--queue", "2"]);
+    let a = srv.addr.as_str();
+    let doc = spec();
+
+    let h = get(a, "/healthz").unwrap();
+    assert_eq!(h.status, 200);
+    validate(&doc, &response_schema(&doc, "get", "/healthz", "200").unwrap(), &h.json(), "healthz").unwrap();
+    let m = get(a, "/v1/model").unwrap();
+    assert_eq!(m.status, 200);
+    validate(&doc, &response_schema(&doc, "get", "/v1/model", "200").unwrap(), &m.json(), "model").unwrap();
+    assert_eq!(m.json()["input_size"], 64);
+    api_error(&get(a, "/v2/nothing").unwrap(), 404, None, "no such endpoint");
+    api_error(&get(a, "/v1/grasps").unwrap(), 405, None, "method not allowed");
+
+    let k = serde_json::json!({"fx": 300.0, "fy": 300.0, "cx": 96.0, "cy": 96.0});
+    let good = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth), "intrinsics": k, "grasps": 3});
+    let r = post(a, &good);
+    assert_eq!(r.status, 200, "{}", r.json());
+    let v = r.json();
+    validate(&doc, &response_schema(&doc, "post", "/v1/grasps", "200").unwrap(), &v, "grasps").unwrap();
+    assert_eq!(v["image"]["width"], 192);
+    for g in v["grasps"].as_array().unwrap() {
+        let z = g["pose"]["position"][2].as_f64().unwrap();
+        assert!((0.5..2.0).contains(&z), "a table-top depth in metres: {g}");
+    }
+    let cropped = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth), "crop": {"x": 64, "y": 32, "width": 96, "height": 128}});
+    let r = post(a, &cropped);
+    assert_eq!(r.status, 200, "{}", r.json());
+    for g in r.json()["grasps"].as_array().unwrap() {
+        let (x, y) = (g["x"].as_f64().unwrap(), g["y"].as_f64().unwrap());
+        assert!((64.0..160.0).contains(&x) && (32.0..160.0).contains(&y), "grasp outside the crop: {g}");
+        assert!(g["pose"].is_null(), "no intrinsics, no pose");
+    }
+
+    // Every malformed request gets a JSON error that says what is wrong.
+    let with = |patch: serde_json::Value| {
+        let mut v = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth)});
+        for (k, x) in patch.as_object().unwrap() {
+            v[k] = x.clone();
+        }
+        v
+    };
+    let raw = |body: &[u8]| gtpcl_serve::client::post_json(a, "/v1/grasps", body).unwrap();
+    api_error(&raw(b"{\"rgb\": "), 400, None, "not a valid grasp request");
+    api_error(&raw(b"[1, 2]"), 400, None, "not a valid grasp request");
+    api_error(
+        &raw(b"{\"intrinsics\": {\"fx\": NaN, \"fy\": 1, \"cx\": 0, \"cy\": 0}}"),
+        400,
+        None,
+        "not a valid",
+    );
+    api_error(&raw(b"{\"depth_scale\": 1e999}"), 400, None, "not a valid");
+    api_error(&post(a, &with(serde_json::json!({"bogus": 1}))), 400, None, "unknown field `bogus`");
+    api_error(&post(a, &with(serde_json::json!({"rgb": "***"}))), 400, Some("rgb"), "not valid base64");
+    api_error(
+        &post(a, &with(serde_json::json!({"rgb": b64(b"hello")}))),
+        422,
+        Some("rgb"),
+        "neither a PNG nor a TIFF",
+    );
+    api_error(&post(a, &with(serde_json::json!({"rgb": b64(&rgb[..200])}))), 422, Some("rgb"), "PNG");
+    api_error(&post(a, &with(serde_json::json!({"rgb": b64(&depth)}))), 422, Some("rgb"), "must be a PNG");
+    api_error(&post(a, &with(serde_json::json!({"depth": b64(&mask)}))), 422, Some("depth"), "16-bit");
+    api_error(
+        &post(a, &with(serde_json::json!({"depth": serde_json::Value::Null}))),
+        422,
+        Some("depth"),
+        "needs a depth image",
+    );
+    api_error(&post(a, &serde_json::json!({})), 422, Some("rgb"), "needs an RGB PNG");
+    let small = gtpcl_data::io::encode_depth_tiff(
+        &gtpcl_data::image::DepthImage::from_raw(100, 100, vec![0.8; 10_000]),
+        0.0,
+        gtpcl_data::io::DepthCompression::None,
+    )
+    .unwrap();
+    api_error(
+        &post(a, &with(serde_json::json!({"depth": b64(&small)}))),
+        422,
+        Some("depth"),
+        "is 100×100 but the RGB image is 192×192",
+    );
+    let bad_k = serde_json::json!({"fx": 0.0, "fy": 300.0, "cx": 96.0, "cy": 96.0});
+    api_error(&post(a, &with(serde_json::json!({"intrinsics": bad_k}))), 422, Some("intrinsics"), "`fx`");
+    api_error(
+        &post(a, &with(serde_json::json!({"intrinsics": {"fx": 1.0}}))),
+        400,
+        None,
+        "missing field `fy`",
+    );
+    api_error(&post(a, &with(serde_json::json!({"grasps": 0}))), 422, Some("grasps"), "1..=100");
+    api_error(&post(a, &with(serde_json::json!({"grasps": -3}))), 400, None, "not a valid");
+    api_error(
+        &post(a, &with(serde_json::json!({"depth_scale": -1.0}))),
+        422,
+        Some("depth_scale"),
+        "positive",
+    );
+    let out = serde_json::json!({"x": 180, "y": 0, "width": 64, "height": 64});
+    api_error(
+        &post(a, &with(serde_json::json!({"crop": out}))),
+        422,
+        Some("crop"),
+        "inside the 192×192 image",
+    );
+    let big = gtpcl_data::io::encode_rgb_png(&gtpcl_data::image::RgbImage::new(400, 400)).unwrap();
+    api_error(
+        &post(a, &with(serde_json::json!({"rgb": b64(&big)}))),
+        413,
+        Some("rgb"),
+        "more than the limit",
+    );
+    let huge = vec![b' '; 2 << 20];
+    api_error(&raw(&huge), 413, None, "larger than the limit");
+
+    // The queue is bounded: a burst gets 200s and, when the queue is full, 503s — nothing else.
+    let codes: Vec<u16> = std::thread::scope(|sc| {
+        let hs: Vec<_> = (0..10).map(|_| sc.spawn(|| post(a, &good).status)).collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(codes.iter().all(|c| *c == 200 || *c == 503), "{codes:?}");
+    assert!(codes.contains(&200));
+    let h = get(a, "/healthz").unwrap().json();
+    assert_eq!(h["status"], "ok", "alive after all of it");
+    assert_eq!(h["served"].as_u64().unwrap(), 2 + codes.iter().filter(|c| **c == 200).count() as u64);
+
+    // A bounded load test against the live server: no errors.
+    let out = ok(&[
+        "loadtest",
+        "--addr",
+        a,
+        "--rgb",
+        s(&file("_RGB.png")),
+        "--depth",
+        s(&file("_perfect_depth.tiff")),
+        "--requests",
+        "24",
+        "--concurrency",
+        "2",
+    ]);
+    assert!(out.contains("24 requests") && out.contains(" 0 errors"), "{out}");
+    drop(srv);
+
+    // A request that cannot be answered in time gets 503.
+    let slow = Server::start(&ckpt, &["--timeout-s", "0.000001"]);
+    api_error(&post(&slow.addr, &good), 503, None, "timed out");
+}

@@ -71,6 +71,40 @@ pub fn decode_png_bytes(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage
     reader.decode().map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
 }
 
+/// Decodes 8-bit RGB PNG bytes (see [`load_rgb_png`]).
+pub fn rgb_png_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
+    rgb_from_dynamic(path, decode_png_bytes(path, bytes)?)
+}
+
+/// Image container kinds recognised by their first bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    /// PNG.
+    Png,
+    /// TIFF (either byte order).
+    Tiff,
+}
+
+/// The kind and pixel size of PNG or TIFF bytes, read from the header without decoding
+/// the pixels (so a size limit can be checked before any large allocation).
+pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> {
+    if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        if bytes.len() < 24 || &bytes[12..16] != b"IHDR" {
+            return Err(image_err(path, "truncated PNG header"));
+        }
+        let w = u32::from_be_bytes(bytes[16..20].try_into().expect("4 bytes"));
+        let h = u32::from_be_bytes(bytes[20..24].try_into().expect("4 bytes"));
+        return Ok((ImageKind::Png, w, h));
+    }
+    if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+        let mut dec = tiff::decoder::Decoder::new(Cursor::new(bytes))
+            .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+        let (w, h) = dec.dimensions().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+        return Ok((ImageKind::Tiff, w, h));
+    }
+    Err(image_err(path, "neither a PNG nor a TIFF image (unknown first bytes)"))
+}
+
 /// Loads an 8-bit RGB PNG (grey or RGBA are converted; 16-bit is rejected).
 pub fn load_rgb_png(path: &Path) -> Result<RgbImage> {
     let img = decode_png(path)?;

@@ -9,6 +9,7 @@
 //! This crate has no tensor engine and no I/O.
 #![deny(missing_docs)]
 
+pub mod camera;
 pub mod encoding;
 pub mod geometry;
 pub mod iou;

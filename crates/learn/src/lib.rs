@@ -18,6 +18,7 @@ pub mod infer;
 pub mod loader;
 pub mod pictures;
 pub mod plot;
+pub mod request;
 pub mod train;
 
 pub use error::{LearnError, Result};

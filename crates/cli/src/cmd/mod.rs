@@ -4,6 +4,7 @@
 mod dataset;
 mod eval;
 mod predict;
+mod serve;
 mod synth;
 mod train;
 
@@ -21,6 +22,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Predict(a) => predict::run(a),
+        Command::Serve(a) => serve::run(a),
+        Command::Loadtest(a) => serve::loadtest(a),
         Command::Bench(a) => crate::bench::run(a),
     }
 }

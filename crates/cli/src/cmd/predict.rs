@@ -1,12 +1,14 @@
-//! `gtpcl predict`: one image (RGB and/or depth) → grasps JSON and an overlay PNG.
+//! `gtpcl predict`: one image (RGB and/or depth) → grasps JSON and an overlay PNG, by
+//! the same code path as the HTTP service (`gtpcl_learn::request::detect`).
 
 use crate::args::PredictArgs;
-use anyhow::{bail, Context, Result};
-use gtpcl_data::io::{load_depth_png_mm, load_depth_tiff, load_rgb_png, save_rgb_png};
-use gtpcl_data::{Format, Sample};
+use anyhow::{Context, Result};
+use gtpcl_data::io::{read_bytes, save_rgb_png};
+use gtpcl_grasp::camera::Intrinsics;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_learn::infer::Predictor;
 use gtpcl_learn::pictures::prediction_sheet;
+use gtpcl_learn::request::{detect, DetectOptions, DetectedGrasp};
 use serde::Serialize;
 
 #[derive(Serialize)]
@@ -15,69 +17,46 @@ struct Output<'a> {
     network: &'a gtpcl_nets::NetworkConfig,
     modality: &'static str,
     /// Best first, source pixels; angle in radians (counter-clockwise on screen).
-    grasps: &'a [gtpcl_grasp::Grasp],
+    grasps: &'a [DetectedGrasp],
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
     let device = super::train::device(a.device).resolve()?;
     let p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
-    let m = p.card.modality;
-    if m.uses_rgb() && a.rgb.is_none() {
-        bail!("this model takes {} input: give --rgb", m.name());
-    }
-    if m.uses_depth() && a.depth.is_none() {
-        bail!("this model takes {} input: give --depth", m.name());
-    }
-    let rgb = match (&a.rgb, m.uses_rgb()) {
-        (Some(path), true) => Some(load_rgb_png(path)?),
-        _ => None,
+    let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
+    let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
+    let intrinsics = match a.intrinsics.as_deref() {
+        Some([fx, fy, cx, cy]) => Some(Intrinsics { fx: *fx, fy: *fy, cx: *cx, cy: *cy }),
+        Some(_) => anyhow::bail!("--intrinsics takes four numbers: fx,fy,cx,cy"),
+        None => None,
     };
-    let depth = match (&a.depth, m.uses_depth()) {
-        (Some(path), true) => Some(match path.extension().and_then(|e| e.to_str()) {
-            Some("png") | Some("PNG") => load_depth_png_mm(path, a.depth_scale)?,
-            _ => load_depth_tiff(path)?,
-        }),
-        _ => None,
-    };
-    if let (Some(r), Some(d)) = (&rgb, &depth) {
-        if (r.width, r.height) != (d.width, d.height) {
-            bail!(
-                "the RGB image is {}×{} but the depth image is {}×{}",
-                r.width,
-                r.height,
-                d.width,
-                d.height
-            );
-        }
-    }
-    let sample = Sample {
-        id: "input".into(),
-        object_id: None,
-        format: Format::Jacquard,
-        rgb,
-        depth,
-        mask: None,
-        rects: Vec::new(),
-        dropped: Vec::new(),
-    };
-    let post = PostprocessConfig::default();
-    let pred = p.predict(&sample, &post, a.grasps.max(1))?;
+    let opts =
+        DetectOptions { grasps: a.grasps, intrinsics, depth_scale: a.depth_scale, ..Default::default() };
+    let d = detect(&p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
+        let file = match e.field.as_str() {
+            "rgb" => a.rgb.as_ref().map(|f| format!(" ({})", f.display())),
+            "depth" => a.depth.as_ref().map(|f| format!(" ({})", f.display())),
+            _ => None,
+        };
+        anyhow::anyhow!("{e}{}; give --{}", file.unwrap_or_default(), e.field.split('.').next().unwrap_or(""))
+    })?;
     let out = Output {
         checkpoint: a.checkpoint.display().to_string(),
         network: &p.card.network,
-        modality: m.name(),
-        grasps: &pred.grasps,
+        modality: p.card.modality.name(),
+        grasps: &d.grasps,
     };
-    let json = serde_json::to_string_pretty(&out)?;
     match &a.json {
         Some(path) => super::write_json(path, &out)?,
-        None => println!("{json}"),
+        None => println!("{}", serde_json::to_string_pretty(&out)?),
     }
+    let post = PostprocessConfig::default();
     if let Some(png) = &a.png {
-        save_rgb_png(png, &prediction_sheet(&pred.view, &pred.maps, &pred.view_grasps, &post))?;
+        let pr = &d.prediction;
+        save_rgb_png(png, &prediction_sheet(&pr.view, &pr.maps, &pr.view_grasps, &post))?;
         eprintln!("wrote {}", png.display());
     }
-    if pred.grasps.is_empty() {
+    if d.grasps.is_empty() {
         eprintln!(
             "no grasp: no quality peak above {} at least {} px from the border",
             post.threshold, post.min_distance

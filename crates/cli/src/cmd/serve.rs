@@ -1,0 +1,146 @@
+//! `gtpcl serve` (the HTTP grasp service) and `gtpcl loadtest` (a bounded load test of
+//! a running service).
+
+use crate::args::{LoadtestArgs, ServeArgs};
+use anyhow::{bail, Context, Result};
+use base64::Engine;
+use gtpcl_learn::infer::Predictor;
+use gtpcl_serve::client;
+use gtpcl_serve::{router, ServeConfig};
+use serde::Serialize;
+use std::io::Write;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+pub fn run(a: ServeArgs) -> Result<()> {
+    if a.workers == 0
+        || a.queue == 0
+        || !a.timeout_s.is_finite()
+        || a.timeout_s <= 0.0
+        || a.max_body_mib == 0
+        || !a.max_megapixels.is_finite()
+        || a.max_megapixels <= 0.0
+    {
+        bail!("--workers, --queue, --timeout-s, --max-body-mib and --max-megapixels must be positive");
+    }
+    gtpcl_learn::train::set_threads(a.threads);
+    let device = super::train::device(a.device).resolve()?;
+    let predictors = (0..a.workers)
+        .map(|_| Predictor::load(&a.checkpoint, device))
+        .collect::<Result<Vec<_>, _>>()
+        .context("cannot load the checkpoint")?;
+    let cfg = ServeConfig {
+        max_body_bytes: a.max_body_mib << 20,
+        max_pixels: (a.max_megapixels * 1e6) as u64,
+        timeout: Duration::from_secs_f64(a.timeout_s),
+        queue: a.queue,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&a.addr)
+            .await
+            .with_context(|| format!("cannot listen on {}", a.addr))?;
+        let addr = listener.local_addr()?;
+        println!("listening on http://{addr}");
+        std::io::stdout().flush()?;
+        gtpcl_serve::serve(listener, router(predictors, cfg)).await.context("the server stopped")
+    })
+}
+
+#[derive(Serialize)]
+struct LoadReport {
+    requests: usize,
+    concurrency: usize,
+    errors: usize,
+    seconds: f64,
+    requests_per_s: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+    max_ms: f64,
+    server_rss_before: Option<u64>,
+    server_rss_after: Option<u64>,
+}
+
+fn rss(addr: &str) -> Option<u64> {
+    client::get(addr, "/healthz").ok()?.json()["rss_bytes"].as_u64()
+}
+
+pub fn loadtest(a: LoadtestArgs) -> Result<()> {
+    let b64 = |p: &std::path::Path| -> Result<String> {
+        Ok(base64::engine::general_purpose::STANDARD.encode(gtpcl_data::io::read_bytes(p)?))
+    };
+    let mut body = serde_json::Map::new();
+    if let Some(p) = &a.rgb {
+        body.insert("rgb".into(), b64(p)?.into());
+    }
+    if let Some(p) = &a.depth {
+        body.insert("depth".into(), b64(p)?.into());
+    }
+    if let Some(k) = &a.intrinsics {
+        if k.len() != 4 {
+            bail!("--intrinsics takes fx,fy,cx,cy");
+        }
+        body.insert("intrinsics".into(), serde_json::json!({"fx": k[0], "fy": k[1], "cx": k[2], "cy": k[3]}));
+    }
+    let body = serde_json::to_vec(&body)?;
+    let before = rss(&a.addr).with_context(|| format!("no service answers /healthz at {}", a.addr))?;
+    let next = AtomicUsize::new(0);
+    let errors = AtomicUsize::new(0);
+    let lat = Mutex::new(Vec::with_capacity(a.requests));
+    let pb = crate::progress::bar(a.requests, "requests");
+    let t0 = Instant::now();
+    std::thread::scope(|s| {
+        for _ in 0..a.concurrency.max(1) {
+            s.spawn(|| {
+                while next.fetch_add(1, Ordering::Relaxed) < a.requests {
+                    let t = Instant::now();
+                    let ok =
+                        matches!(client::post_json(&a.addr, "/v1/grasps", &body), Ok(r) if r.status == 200);
+                    if !ok {
+                        errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                    lat.lock().expect("latency lock").push(t.elapsed().as_secs_f64() * 1e3);
+                    pb.inc(1);
+                }
+            });
+        }
+    });
+    let seconds = t0.elapsed().as_secs_f64();
+    pb.finish_and_clear();
+    let mut l = lat.into_inner().expect("latency lock");
+    l.sort_by(f64::total_cmp);
+    let q = |f: f64| l[((l.len() as f64 * f).ceil() as usize).clamp(1, l.len()) - 1];
+    let r = LoadReport {
+        requests: a.requests,
+        concurrency: a.concurrency,
+        errors: errors.into_inner(),
+        seconds,
+        requests_per_s: a.requests as f64 / seconds,
+        p50_ms: q(0.5),
+        p99_ms: q(0.99),
+        max_ms: q(1.0),
+        server_rss_before: Some(before),
+        server_rss_after: rss(&a.addr),
+    };
+    let mib = |b: Option<u64>| b.map_or("?".into(), |b| format!("{:.1} MiB", b as f64 / 1048576.0));
+    println!(
+        "{} requests, {} at a time: {:.1} req/s, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms, {} errors; server memory {} → {}",
+        r.requests,
+        r.concurrency,
+        r.requests_per_s,
+        r.p50_ms,
+        r.p99_ms,
+        r.max_ms,
+        r.errors,
+        mib(r.server_rss_before),
+        mib(r.server_rss_after)
+    );
+    if let Some(p) = &a.json {
+        super::write_json(p, &r)?;
+    }
+    if r.errors > 0 {
+        bail!("{} of {} requests failed", r.errors, r.requests);
+    }
+    Ok(())
+}

@@ -1,0 +1,253 @@
+//! One path from image bytes to grasps, shared by `gtpcl predict` and the HTTP service:
+//! check the headers against a size limit, decode RGB (PNG) and depth (16-bit PNG in
+//! depth units, or float32 TIFF in metres), optionally crop, run the network, and — when
+//! intrinsics and depth are given — add each grasp's camera-frame pose.
+
+use crate::infer::{Prediction, Predictor};
+use gtpcl_data::image::{DepthImage, RgbImage};
+use gtpcl_data::io::{
+    depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_png_from_bytes, ImageKind,
+};
+use gtpcl_data::{Format, Sample};
+use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
+use gtpcl_grasp::postprocess::PostprocessConfig;
+use gtpcl_grasp::Grasp;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use thiserror::Error;
+
+/// A request that cannot be served, naming the field at fault (a client error).
+#[derive(Debug, Error, Clone, PartialEq)]
+#[error("`{field}`: {msg}")]
+pub struct RequestError {
+    /// The field (`rgb`, `depth`, `intrinsics.fx`, `crop`, `grasps`, …).
+    pub field: String,
+    /// What is wrong.
+    pub msg: String,
+}
+
+fn bad(field: &str, msg: impl Into<String>) -> RequestError {
+    RequestError { field: field.into(), msg: msg.into() }
+}
+
+/// A crop of the source image, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Crop {
+    /// Left column.
+    pub x: usize,
+    /// Top row.
+    pub y: usize,
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+}
+
+/// What to detect and how to report it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectOptions {
+    /// Most grasps to return (1..=100).
+    pub grasps: usize,
+    /// Camera intrinsics of the full (uncropped) image, for poses.
+    pub intrinsics: Option<Intrinsics>,
+    /// Metres per unit of a 16-bit depth PNG (0.001 for millimetres).
+    pub depth_scale: f32,
+    /// Use only this part of the image.
+    pub crop: Option<Crop>,
+    /// Largest accepted image, pixels (width × height).
+    pub max_pixels: u64,
+}
+
+impl Default for DetectOptions {
+    fn default() -> Self {
+        DetectOptions { grasps: 5, intrinsics: None, depth_scale: 0.001, crop: None, max_pixels: 4096 * 4096 }
+    }
+}
+
+/// One detected grasp: pixels (source image), and the camera-frame pose when asked for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectedGrasp {
+    /// Centre column, pixels.
+    pub x: f64,
+    /// Centre row, pixels.
+    pub y: f64,
+    /// Angle of the opening axis, radians, counter-clockwise on screen, `[−π/2, π/2)`.
+    pub angle: f64,
+    /// Opening length, pixels.
+    pub opening: f64,
+    /// Jaw size, pixels.
+    pub jaw: f64,
+    /// Quality in `[0, 1]`.
+    pub quality: f64,
+    /// Camera-frame pose (with intrinsics and depth, when the centre has depth).
+    pub pose: Option<GraspPose>,
+}
+
+/// The result of [`detect`].
+#[derive(Debug, Clone)]
+pub struct Detection {
+    /// Grasps, best first.
+    pub grasps: Vec<DetectedGrasp>,
+    /// Width and height of the (cropped) image the network saw.
+    pub image_size: (usize, usize),
+    /// The network's view, maps and grasps (for pictures).
+    pub prediction: Prediction,
+}
+
+/// Width and height from PNG or TIFF header bytes, if they parse.
+pub fn header_size(bytes: &[u8]) -> Option<(usize, usize)> {
+    image_header(Path::new("image"), bytes).ok().map(|(_, w, h)| (w as usize, h as usize))
+}
+
+fn check_size(field: &str, bytes: &[u8], max_pixels: u64) -> Result<(ImageKind, u32, u32), RequestError> {
+    let (kind, w, h) =
+        image_header(Path::new(field), bytes).map_err(|e| bad(field, strip(e.to_string(), field)))?;
+    if w == 0 || h == 0 {
+        return Err(bad(field, format!("the image is {w}×{h} pixels")));
+    }
+    if w as u64 * h as u64 > max_pixels {
+        return Err(bad(field, format!("{w}×{h} pixels is more than the limit of {max_pixels}")));
+    }
+    Ok((kind, w, h))
+}
+
+/// Data errors name a path; here the "path" is the field name, said once.
+fn strip(msg: String, field: &str) -> String {
+    msg.strip_prefix(&format!("{field}: ")).map(str::to_string).unwrap_or(msg)
+}
+
+fn crop_rgb(img: RgbImage, c: &Crop) -> RgbImage {
+    let mut out = Vec::with_capacity(c.width * c.height * 3);
+    for y in c.y..c.y + c.height {
+        let row = (y * img.width + c.x) * 3;
+        out.extend_from_slice(&img.data[row..row + c.width * 3]);
+    }
+    RgbImage::from_raw(c.width, c.height, out)
+}
+
+fn crop_depth(img: DepthImage, c: &Crop) -> DepthImage {
+    let mut out = Vec::with_capacity(c.width * c.height);
+    for y in c.y..c.y + c.height {
+        let row = y * img.width + c.x;
+        out.extend_from_slice(&img.data[row..row + c.width]);
+    }
+    DepthImage::from_raw(c.width, c.height, out)
+}
+
+/// Detects grasps in an image given as bytes.
+pub fn detect(
+    p: &Predictor,
+    rgb: Option<&[u8]>,
+    depth: Option<&[u8]>,
+    opts: &DetectOptions,
+) -> Result<Detection, RequestError> {
+    let m = p.card.modality;
+    if !(1..=100).contains(&opts.grasps) {
+        return Err(bad("grasps", format!("{} is not in 1..=100", opts.grasps)));
+    }
+    if !(opts.depth_scale.is_finite() && opts.depth_scale > 0.0) {
+        return Err(bad("depth_scale", format!("{} must be a positive number", opts.depth_scale)));
+    }
+    if let Some(k) = &opts.intrinsics {
+        k.validate().map_err(|e| bad("intrinsics", e.to_string()))?;
+    }
+    if m.uses_rgb() && rgb.is_none() {
+        return Err(bad("rgb", format!("this model takes {} input and needs an RGB PNG", m.name())));
+    }
+    if m.uses_depth() && depth.is_none() {
+        return Err(bad("depth", format!("this model takes {} input and needs a depth image", m.name())));
+    }
+    if opts.intrinsics.is_some() && depth.is_none() {
+        return Err(bad("depth", "camera-frame poses (intrinsics given) need a depth image"));
+    }
+    let rgb_img = match rgb {
+        Some(b) => {
+            let (kind, _, _) = check_size("rgb", b, opts.max_pixels)?;
+            if kind != ImageKind::Png {
+                return Err(bad("rgb", "must be a PNG"));
+            }
+            Some(
+                rgb_png_from_bytes(Path::new("rgb"), b)
+                    .map_err(|e| bad("rgb", strip(e.to_string(), "rgb")))?,
+            )
+        }
+        None => None,
+    };
+    let depth_img = match depth {
+        Some(b) => {
+            let (kind, _, _) = check_size("depth", b, opts.max_pixels)?;
+            let d = match kind {
+                ImageKind::Png => depth_png_from_bytes(Path::new("depth"), b, opts.depth_scale),
+                ImageKind::Tiff => depth_tiff_from_bytes(Path::new("depth"), b),
+            };
+            Some(d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?)
+        }
+        None => None,
+    };
+    let full = match (&rgb_img, &depth_img) {
+        (Some(r), Some(d)) if (r.width, r.height) != (d.width, d.height) => {
+            return Err(bad(
+                "depth",
+                format!("is {}×{} but the RGB image is {}×{}", d.width, d.height, r.width, r.height),
+            ));
+        }
+        (Some(r), _) => (r.width, r.height),
+        (None, Some(d)) => (d.width, d.height),
+        (None, None) => return Err(bad("rgb", "give an RGB image, a depth image or both")),
+    };
+    let (rgb_img, depth_img, offset) = match &opts.crop {
+        Some(c) => {
+            if c.width < 32 || c.height < 32 || c.x + c.width > full.0 || c.y + c.height > full.1 {
+                return Err(bad(
+                    "crop",
+                    format!(
+                        "{}×{} at ({}, {}) must be at least 32×32 and inside the {}×{} image",
+                        c.width, c.height, c.x, c.y, full.0, full.1
+                    ),
+                ));
+            }
+            (rgb_img.map(|i| crop_rgb(i, c)), depth_img.map(|i| crop_depth(i, c)), (c.x as f64, c.y as f64))
+        }
+        None => (rgb_img, depth_img, (0.0, 0.0)),
+    };
+    let size =
+        rgb_img.as_ref().map(|r| (r.width, r.height)).or(depth_img.as_ref().map(|d| (d.width, d.height)));
+    let image_size = size.expect("one image is present");
+    let depth_for_pose = opts.intrinsics.and(depth_img.clone());
+    let sample = Sample {
+        id: "request".into(),
+        object_id: None,
+        format: Format::Jacquard,
+        rgb: if m.uses_rgb() { rgb_img } else { None },
+        depth: if m.uses_depth() { depth_img } else { None },
+        mask: None,
+        rects: Vec::new(),
+        dropped: Vec::new(),
+    };
+    let prediction = p
+        .predict(&sample, &PostprocessConfig::default(), opts.grasps)
+        .map_err(|e| bad("image", e.to_string()))?;
+    let grasps = prediction
+        .grasps
+        .iter()
+        .map(|g| {
+            let full_g = Grasp { x: g.x + offset.0, y: g.y + offset.1, ..*g };
+            let pose = match (&opts.intrinsics, &depth_for_pose) {
+                (Some(k), Some(d)) => depth_at(&d.data, d.width, d.height, g.x, g.y, DEPTH_WINDOW)
+                    .and_then(|z| grasp_pose(&full_g, z, k).ok()),
+                _ => None,
+            };
+            DetectedGrasp {
+                x: full_g.x,
+                y: full_g.y,
+                angle: g.angle,
+                opening: g.opening,
+                jaw: g.jaw,
+                quality: g.quality,
+                pose,
+            }
+        })
+        .collect();
+    Ok(Detection { grasps, image_size, prediction })
+}
