@@ -32,6 +32,9 @@ pub enum Command {
     Predict(PredictArgs),
     /// Serve a checkpoint over HTTP: POST /v1/grasps, GET /v1/model, GET /healthz.
     Serve(ServeArgs),
+    /// (Internal) the child process of `bench`'s memory figure.
+    #[command(hide = true)]
+    BenchMemoryChild(BenchMemoryChildArgs),
     /// Load-test a running `gtpcl serve`: N requests, C at a time; throughput, p50/p99
     /// latency, errors and the server's memory before and after.
     Loadtest(LoadtestArgs),
@@ -366,6 +369,20 @@ pub struct TrainArgs {
     pub stereo: bool,
 }
 
+/// `gtpcl bench-memory-child` (internal).
+#[derive(Debug, Args)]
+pub struct BenchMemoryChildArgs {
+    /// Reference model name (gt, grconvnet, ggcnn).
+    #[arg(long)]
+    pub network: String,
+    /// Timed runs.
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// Threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
 /// `gtpcl serve`
 #[derive(Debug, Args)]
 pub struct ServeArgs {
@@ -477,7 +494,7 @@ pub struct BenchArgs {
     /// Repetitions per figure (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
-    /// Only these benchmarks (data, iou, postprocess, synth, trial, nets).
+    /// Only these benchmarks (data, iou, postprocess, synth, trial, predict, nets).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Also run `shared/bench/torch_reference.py` for each network in this session and

@@ -68,6 +68,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     figs.extend(extra_benches(&a, &want, reps)?);
     let mut table = None;
+    if want("predict") {
+        let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
+        let ds = Dataset::open(&dir, ScanOptions::default())
+            .with_context(|| format!("predict benchmark needs a Jacquard folder: {}", dir.display()))?;
+        figs.extend(crate::bench_nets::predict_path(&ds, threads(a.threads), reps)?);
+    }
     if want("nets") {
         let reference = a.compare_torch.then(|| crate::bench_nets::Reference {
             python: a.python.clone().unwrap_or_else(|| PathBuf::from(".venv/bin/python")),

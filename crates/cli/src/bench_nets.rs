@@ -11,7 +11,7 @@ use gtpcl_learn::config::{OptimConfig, Preset};
 use gtpcl_learn::train::grasp_loss;
 use gtpcl_nets::Network;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tch::{nn, Device, Kind, Tensor};
 
 /// The networks benchmarked: (our preset, the reference's model name, display name).
@@ -34,8 +34,8 @@ fn time_ms(runs: usize, warmup: usize, mut f: impl FnMut()) -> Vec<f64> {
         .collect()
 }
 
-/// Our forward (batch 1) and training-step (batch `train_batch`) times in ms.
-pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<(Vec<f64>, Vec<f64>)> {
+/// Our forward (batch 1 and 8) and training-step (batch `train_batch`) times in ms.
+pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<[Vec<f64>; 3]> {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(Device::Cpu);
     let net = Network::new(&vs.root(), &preset.config(4))?;
@@ -43,6 +43,10 @@ pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<
     let x1 = Tensor::randn([1, 4, size, size], opts);
     let fwd = time_ms(runs, 3, || {
         let _ = tch::no_grad(|| net.forward_t(&x1, false));
+    });
+    let x8 = Tensor::randn([8, 4, size, size], opts);
+    let fwd8 = time_ms((runs / 2).max(3), 1, || {
+        let _ = tch::no_grad(|| net.forward_t(&x8, false));
     });
     let params: Vec<(String, Tensor)> =
         vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
@@ -55,28 +59,60 @@ pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<
         loss.backward();
         adam.step();
     });
-    Ok((fwd, step))
+    Ok([fwd, fwd8, step])
 }
 
-/// PyTorch's (forward median, train-step median) in ms from the reference script.
+/// The child process of the memory figure: the reference's workload (forward at batch
+/// 1, then training steps at batch 16) and nothing else.
+pub fn memory_child(preset: Preset, runs: usize, threads: usize) -> Result<()> {
+    tch::set_num_threads(threads as i32);
+    ours(preset, 224, runs, 16).map(|_| ())
+}
+
+/// Runs a command to its end and returns its stdout and its peak resident memory in
+/// bytes (from `wait4`'s resource usage of that one child).
+pub fn run_measured(cmd: &mut std::process::Command) -> Result<(String, u64)> {
+    use std::io::Read;
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot run {cmd:?}"))?;
+    let mut out = String::new();
+    child.stdout.take().expect("piped").read_to_string(&mut out)?;
+    let mut err = String::new();
+    child.stderr.take().expect("piped").read_to_string(&mut err)?;
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is a valid value for wait4 to fill.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: the pid is our own child, not yet waited for; status and usage are live locals.
+    let pid = unsafe { libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut usage) };
+    if pid < 0 {
+        bail!("wait4 failed: {}", std::io::Error::last_os_error());
+    }
+    if !libc::WIFEXITED(status) || libc::WEXITSTATUS(status) != 0 {
+        bail!("{cmd:?} failed: {err}");
+    }
+    Ok((out, usage.ru_maxrss as u64 * 1024))
+}
+
+/// PyTorch's forward and train-step medians (ms) and peak memory (bytes) from the
+/// reference script: forward at batch 1, then training steps at batch 16.
 pub fn reference(
     python: &Path,
     script: &Path,
     model: &str,
     threads: usize,
     runs: usize,
-) -> Result<(f64, f64)> {
-    let out = std::process::Command::new(python)
-        .arg(script)
-        .args(["--model", model, "--channels", "4", "--size", "224", "--threads", &threads.to_string()])
-        .args(["--runs", &runs.to_string()])
-        .output()
-        .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
-    if !out.status.success() {
-        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr));
-    }
+) -> Result<(f64, f64, u64)> {
+    let (stdout, rss) = run_measured(
+        std::process::Command::new(python)
+            .arg(script)
+            .args(["--model", model, "--channels", "4", "--size", "224", "--threads", &threads.to_string()])
+            .args(["--runs", &runs.to_string()]),
+    )?;
     let (mut fwd, mut step) = (None, None);
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
+    for line in stdout.lines() {
         let v: serde_json::Value =
             serde_json::from_str(line).with_context(|| format!("reference printed `{line}`"))?;
         match v["what"].as_str() {
@@ -86,7 +122,7 @@ pub fn reference(
         }
     }
     match (fwd, step) {
-        (Some(f), Some(s)) => Ok((f, s)),
+        (Some(f), Some(s)) => Ok((f, s, rss)),
         _ => bail!("the reference printed no forward/train_step figures"),
     }
 }
@@ -109,42 +145,133 @@ pub fn run(
 ) -> Result<String> {
     tch::set_num_threads(threads as i32);
     let mut md = String::from(
-        "| network | forward b1 ours (ms) | PyTorch | ratio | train step b16 ours (ms) | PyTorch | ratio |\n\
-         |---|---|---|---|---|---|---|\n",
+        "| network | forward b1 ours (ms) | PyTorch | ratio | forward b8 ours (ms) | train step b16 ours (ms) | \
+         PyTorch | ratio | peak memory ours (MiB) | PyTorch | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
+    let exe = std::env::current_exe()?;
+    let mib = |b: u64| b as f64 / 1048576.0;
     for (preset, model, name) in NETWORKS {
-        let (fwd, step) = ours(preset, 224, runs, 16)?;
-        let (f_med, f_min, f_max) = stats(fwd.clone());
-        let (s_med, s_min, s_max) = stats(step.clone());
+        let [fwd, fwd8, step] = ours(preset, 224, runs, 16)?;
+        let f = stats(fwd);
+        let f8 = stats(fwd8);
+        let st = stats(step);
+        let (_, our_rss) = run_measured(
+            std::process::Command::new(&exe)
+                .args(["bench-memory-child", "--network", model, "--runs", &runs.to_string()])
+                .args(["--threads", &threads.to_string()]),
+        )?;
         let reference = match reference_of {
             Some(r) => Some(reference(&r.python, &r.script, model, threads, runs)?),
             None => None,
         };
-        let ratio = |ours: f64, theirs: Option<f64>| theirs.map(|t| ours / t);
-        figs.push(Figure {
-            name: format!("{name} forward b1 224² RGB-D ({threads} thr)"),
-            median: f_med,
-            min: f_min,
-            max: f_max,
-            unit: "ms".into(),
-            aim: reference.map(|(f, _)| format!("PyTorch {f:.1} ms, ratio {:.2}", f_med / f)),
-        });
-        figs.push(Figure {
-            name: format!("{name} train step b16 224² RGB-D ({threads} thr)"),
-            median: s_med,
-            min: s_min,
-            max: s_max,
-            unit: "ms".into(),
-            aim: reference.map(|(_, s)| format!("PyTorch {s:.0} ms, ratio {:.2}", s_med / s)),
-        });
+        let fig = |what: &str, (median, min, max): (f64, f64, f64), unit: &str, aim: Option<String>| Figure {
+            name: format!("{name} {what} 224² RGB-D ({threads} thr)"),
+            median,
+            min,
+            max,
+            unit: unit.into(),
+            aim,
+        };
+        let ours_mib = mib(our_rss);
+        figs.push(fig(
+            "forward b1",
+            f,
+            "ms",
+            reference.map(|r| format!("PyTorch {:.1} ms, ratio {:.2}", r.0, f.0 / r.0)),
+        ));
+        figs.push(fig("forward b8", f8, "ms", None));
+        figs.push(fig(
+            "train step b16",
+            st,
+            "ms",
+            reference.map(|r| format!("PyTorch {:.0} ms, ratio {:.2}", r.1, st.0 / r.1)),
+        ));
+        figs.push(fig(
+            "peak memory, fwd b1 + train b16",
+            (ours_mib, ours_mib, ours_mib),
+            "MiB",
+            reference.map(|r| format!("PyTorch {:.0} MiB, ratio {:.2}", mib(r.2), ours_mib / mib(r.2))),
+        ));
         let cell = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |v| format!("{v:.p$}"));
+        let (r0, r1, r2) = (reference.map(|r| r.0), reference.map(|r| r.1), reference.map(|r| mib(r.2)));
         md.push_str(&format!(
-            "| {name} | {f_med:.1} | {} | {} | {s_med:.0} | {} | {} |\n",
-            cell(reference.map(|r| r.0), 1),
-            cell(ratio(f_med, reference.map(|r| r.0)), 2),
-            cell(reference.map(|r| r.1), 0),
-            cell(ratio(s_med, reference.map(|r| r.1)), 2),
+            "| {name} | {:.1} | {} | {} | {:.1} | {:.0} | {} | {} | {ours_mib:.0} | {} | {} |\n",
+            f.0,
+            cell(r0, 1),
+            cell(r0.map(|t| f.0 / t), 2),
+            f8.0,
+            st.0,
+            cell(r1, 0),
+            cell(r1.map(|t| st.0 / t), 2),
+            cell(r2, 0),
+            cell(r2.map(|t| ours_mib / t), 2),
         ));
     }
     Ok(md)
+}
+
+/// The `predict` path on a real Jacquard sample (PNG + TIFF on disk → grasps), split
+/// into load (read + decode), preprocess (frame, inpaint, normalise), network (GT at
+/// 224² RGB-D, batch 1) and post-process (smoothing, peaks); medians in ms.
+pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Result<Vec<Figure>> {
+    use gtpcl_data::io::{depth_tiff_from_bytes, read_bytes, rgb_png_from_bytes};
+    use gtpcl_data::transform::{make_view, Augmentation};
+    use gtpcl_grasp::postprocess::{detect_grasps, PostprocessConfig};
+    tch::set_num_threads(threads as i32);
+    let r = ds.samples.first().context("the dataset is empty")?;
+    let (rgb_path, depth_path) = (r.rgb.clone().context("no RGB")?, r.depth.clone().context("no depth")?);
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let net = Network::new(&vs.root(), &Preset::Gt.config(4))?;
+    let post = PostprocessConfig::default();
+    let mut phases: [Vec<f64>; 5] = Default::default();
+    for i in 0..runs + 1 {
+        let t = Instant::now();
+        let rgb = rgb_png_from_bytes(&rgb_path, &read_bytes(&rgb_path)?)?;
+        let depth = depth_tiff_from_bytes(&depth_path, &read_bytes(&depth_path)?)?;
+        let t_load = t.elapsed();
+        let sample = gtpcl_data::Sample {
+            id: r.id.clone(),
+            object_id: None,
+            format: ds.format,
+            rgb: Some(rgb),
+            depth: Some(depth),
+            mask: None,
+            rects: Vec::new(),
+            dropped: Vec::new(),
+        };
+        let view = make_view(&sample, ds.format.framing(), &Augmentation::NONE, 224)?;
+        let x = Tensor::from_slice(&view.input(gtpcl_data::Modality::Rgbd)?).view([1, 4, 224, 224]);
+        let t_pre = t.elapsed();
+        let maps = gtpcl_learn::infer::output_maps(&tch::no_grad(|| net.forward_t(&x, false))).remove(0);
+        let t_net = t.elapsed();
+        let g = detect_grasps(&maps, &post, 5);
+        std::hint::black_box(g);
+        let t_all = t.elapsed();
+        if i == 0 {
+            continue; // warm-up
+        }
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        phases[0].push(ms(t_load));
+        phases[1].push(ms(t_pre - t_load));
+        phases[2].push(ms(t_net - t_pre));
+        phases[3].push(ms(t_all - t_net));
+        phases[4].push(ms(t_all));
+    }
+    let names = ["load (read + decode PNG, TIFF)", "preprocess", "network (GT)", "post-process", "total"];
+    Ok(names
+        .iter()
+        .zip(phases)
+        .map(|(n, v)| {
+            let (median, min, max) = stats(v);
+            Figure {
+                name: format!("predict 1024² → grasps: {n}"),
+                median,
+                min,
+                max,
+                unit: "ms".into(),
+                aim: None,
+            }
+        })
+        .collect())
 }

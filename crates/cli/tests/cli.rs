@@ -227,6 +227,7 @@ fn metrics_without_timing(run: &Path) -> Vec<serde_json::Value> {
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             v.as_object_mut().unwrap().remove("images_per_s");
+            v.as_object_mut().unwrap().remove("phase_ms");
             v
         })
         .collect()

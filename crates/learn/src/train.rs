@@ -104,6 +104,41 @@ pub struct EpochRow {
     pub val_topk: Option<Vec<f64>>,
     /// Training images per second (wall clock; not reproducible).
     pub images_per_s: f64,
+    /// Mean milliseconds per step in each phase (wall clock; not reproducible).
+    #[serde(default)]
+    pub phase_ms: PhaseMs,
+}
+
+/// Where a training step's time goes, mean milliseconds per step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PhaseMs {
+    /// Waiting for the next batch from the loader (0 when loading keeps up).
+    pub data: f64,
+    /// Forward pass and loss.
+    pub forward: f64,
+    /// Backward pass.
+    pub backward: f64,
+    /// Optimiser update.
+    pub optimizer: f64,
+}
+
+impl PhaseMs {
+    fn add(&mut self, o: &PhaseMs) {
+        self.data += o.data;
+        self.forward += o.forward;
+        self.backward += o.backward;
+        self.optimizer += o.optimizer;
+    }
+
+    fn mean(&self, n: u64) -> PhaseMs {
+        let d = n.max(1) as f64;
+        PhaseMs {
+            data: self.data / d,
+            forward: self.forward / d,
+            backward: self.backward / d,
+            optimizer: self.optimizer / d,
+        }
+    }
 }
 
 /// What a finished run reports.
@@ -125,6 +160,10 @@ pub struct TrainReport {
     pub images: (usize, usize),
     /// Wall-clock seconds of this invocation.
     pub seconds: f64,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// Opens the dataset of a config.
@@ -488,9 +527,16 @@ pub fn train(
         );
         let te = Instant::now();
         let mut images = 0usize;
-        for b in loader {
+        let mut phases = PhaseMs::default();
+        let mut steps_here = 0u64;
+        let mut loader = loader;
+        loop {
+            let tw = Instant::now();
+            let Some(b) = loader.next() else { break };
             let b = b?;
+            let mut ph = PhaseMs { data: ms(tw), ..Default::default() };
             images += b.len;
+            let tf = Instant::now();
             tch::manual_seed(keyed_seed(cfg.seed, &format!("step#{}", state.step)) as i64);
             let x = input_tensor(&b, channels, cfg.data.size, device);
             let shape = [b.len as i64, 1, cfg.data.size as i64, cfg.data.size as i64];
@@ -501,9 +547,16 @@ pub fn train(
             if !value.is_finite() {
                 return Err(LearnError::NonFinite { value, step: state.step + 1, epoch });
             }
+            ph.forward = ms(tf);
+            let tb = Instant::now();
             model.adam.zero_grad();
             loss.backward();
+            ph.backward = ms(tb);
+            let to = Instant::now();
             model.adam.step();
+            ph.optimizer = ms(to);
+            phases.add(&ph);
+            steps_here += 1;
             state.step += 1;
             state.batch += 1;
             state.epoch_loss.0 += value;
@@ -538,6 +591,7 @@ pub fn train(
                 .as_ref()
                 .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary.topk(k)).collect()),
             images_per_s,
+            phase_ms: phases.mean(steps_here),
         };
         state.epoch += 1;
         state.batch = 0;

@@ -25,6 +25,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Serve(a) => serve::run(a),
         Command::Loadtest(a) => serve::loadtest(a),
         Command::Bench(a) => crate::bench::run(a),
+        Command::BenchMemoryChild(a) => {
+            let (preset, _, _) = crate::bench_nets::NETWORKS
+                .into_iter()
+                .find(|(_, m, _)| *m == a.network)
+                .with_context(|| format!("unknown network `{}`", a.network))?;
+            crate::bench_nets::memory_child(preset, a.runs, a.threads)
+        }
     }
 }
 

@@ -175,12 +175,17 @@ impl Progress for Bars {
             Some(a) => format!("val top-1 {:.1}%", 100.0 * a),
             None => "not validated".into(),
         };
+        let p = &row.phase_ms;
         println!(
-            "epoch {:>3}  step {:>6}  loss {:.4}  {val}  {:.1} img/s",
+            "epoch {:>3}  step {:>6}  loss {:.4}  {val}  {:.1} img/s  (ms/step: data {:.0}, forward {:.0}, backward {:.0}, adam {:.0})",
             row.epoch + 1,
             row.step,
             row.train_loss,
-            row.images_per_s
+            row.images_per_s,
+            p.data,
+            p.forward,
+            p.backward,
+            p.optimizer
         );
     }
 }
