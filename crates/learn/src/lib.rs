@@ -16,6 +16,7 @@ pub mod config;
 pub mod error;
 pub mod infer;
 pub mod loader;
+pub mod pcl;
 pub mod pictures;
 pub mod plot;
 pub mod request;

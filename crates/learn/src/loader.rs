@@ -91,18 +91,22 @@ struct Gate {
     stop: AtomicBool,
 }
 
+/// Makes batch `k` from its list of dataset positions.
+pub type MakeBatch<T> = dyn Fn(usize, &[usize]) -> Result<T> + Send + Sync;
+
 /// An ordered stream of batches made by worker threads.
-pub struct Loader {
-    rx: Option<Receiver<(usize, Result<BatchData>)>>,
-    pending: BTreeMap<usize, Result<BatchData>>,
+pub struct Loader<T = BatchData> {
+    rx: Option<Receiver<(usize, Result<T>)>>,
+    pending: BTreeMap<usize, Result<T>>,
     next: usize,
     total: usize,
     gate: Arc<Gate>,
     workers: Vec<JoinHandle<()>>,
 }
 
-impl Loader {
-    /// Starts `workers` threads making `batches` (lists of dataset indices) in order.
+impl Loader<BatchData> {
+    /// Starts `workers` threads making training or validation `batches` (lists of
+    /// dataset indices) of `ds` in order.
     pub fn spawn(
         ds: Arc<Dataset>,
         batches: Vec<Vec<usize>>,
@@ -112,6 +116,14 @@ impl Loader {
         workers: usize,
         prefetch: usize,
     ) -> Self {
+        let make = move |k: usize, items: &[usize]| make_batch(&ds, k, items, &cfg, epoch, training);
+        Loader::with(batches, workers, prefetch, Arc::new(make))
+    }
+}
+
+impl<T: Send + 'static> Loader<T> {
+    /// Starts `workers` threads running `make` on `batches` in order.
+    pub fn with(batches: Vec<Vec<usize>>, workers: usize, prefetch: usize, make: Arc<MakeBatch<T>>) -> Self {
         let total = batches.len();
         let batches = Arc::new(batches);
         let gate =
@@ -120,8 +132,8 @@ impl Loader {
         let (tx, rx) = sync_channel(prefetch.max(1) + workers);
         let handles = (0..workers.max(1))
             .map(|_| {
-                let (ds, batches, gate, claim, tx) =
-                    (ds.clone(), batches.clone(), gate.clone(), claim.clone(), tx.clone());
+                let (batches, gate, claim, tx, make) =
+                    (batches.clone(), gate.clone(), claim.clone(), tx.clone(), make.clone());
                 std::thread::spawn(move || loop {
                     let k = {
                         let mut c = claim.lock().expect("loader lock");
@@ -141,8 +153,7 @@ impl Loader {
                     if gate.stop.load(Ordering::Relaxed) {
                         return;
                     }
-                    let b = make_batch(&ds, k, &batches[k], &cfg, epoch, training);
-                    if tx.send((k, b)).is_err() {
+                    if tx.send((k, make(k, &batches[k]))).is_err() {
                         return;
                     }
                 })
@@ -162,8 +173,8 @@ impl Loader {
     }
 }
 
-impl Iterator for Loader {
-    type Item = Result<BatchData>;
+impl<T> Iterator for Loader<T> {
+    type Item = Result<T>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.next >= self.total {
@@ -186,7 +197,7 @@ impl Iterator for Loader {
     }
 }
 
-impl Drop for Loader {
+impl<T> Drop for Loader<T> {
     fn drop(&mut self) {
         self.gate.stop.store(true, Ordering::Relaxed);
         self.gate.cv.notify_all();

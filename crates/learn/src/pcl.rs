@@ -1,0 +1,616 @@
+//! Pixel-wise Contrastive Learning (SPEC §6): the encoder learns without labels by
+//! matching the 28 × 28 feature cells of two augmented views of the same image.
+//!
+//! Each image gives two views (random shift, zoom in [0.5, 1], quarter turns; colour
+//! jitter for RGB) with their exact source → view affine maps. The online branch is the
+//! GT encoder and a projector (1×1 conv C→512 → BN → ReLU → 1×1 conv 512→128),
+//! L2-normalised per cell; the target branch is an exponential moving average of both
+//! (momentum rising from 0.99 to 1 on a cosine schedule) without gradients. Cell (u, v)
+//! covers pixels 8u…8u+7 × 8v…8v+7 of its view; its centre (8u + 3.5, 8v + 3.5) maps
+//! back to source pixels, and `d_ij = ‖c_i − c'_j‖ / max(bin diagonal of view 1, of view
+//! 2)` in source pixels. Cells closer than η (0.4) are positives; the loss is InfoNCE
+//! with temperature τ (0.3) over all cells of the other view, averaged over the cells
+//! that have a positive, symmetric in the two views.
+//!
+//! The output `encoder.safetensors` holds the online encoder under GT's names, so
+//! `gtpcl train --frozen-encoder` (GT-PCL) or `--init-encoder` (GT-PCL[J]) loads it.
+
+use crate::adam::Adam;
+use crate::config::{OptimConfig, Runtime, Schedule};
+use crate::error::{LearnError, Result};
+use crate::loader::{batches, epoch_order, Loader};
+use crate::train::{files, set_threads, EpochRow, PhaseMs, Progress};
+use gtpcl_data::image::RgbImage;
+use gtpcl_data::sparse::keyed_seed;
+use gtpcl_data::transform::{make_view, Affine, AugmentConfig, Augmentation, View};
+use gtpcl_data::{Dataset, Format, JacquardDepth, Labels, LoadOptions, Modality, ScanOptions};
+use gtpcl_nets::gt::{GtConfig, GtEncoder};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use tch::nn::{self, Module};
+use tch::{Device, Kind, Tensor};
+
+/// Pixels per feature cell (the encoder's stride).
+pub const CELL: usize = 8;
+
+/// Everything that decides a PCL run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PclConfig {
+    /// Image folder (labels are not read).
+    pub dir: PathBuf,
+    /// Layout; detected when absent.
+    #[serde(default)]
+    pub format: Option<Format>,
+    /// Jacquard depth file.
+    #[serde(default)]
+    pub jacquard_depth: JacquardDepth,
+    /// Input channels.
+    #[serde(default)]
+    pub modality: Modality,
+    /// View side (224).
+    pub size: usize,
+    /// View augmentation.
+    pub augment: AugmentConfig,
+    /// Colour jitter strength for RGB: brightness, contrast and saturation factors are
+    /// drawn from `[1 − j, 1 + j]` (0.4).
+    pub colour_jitter: f64,
+    /// The encoder (its `in_channels` must match the modality).
+    pub encoder: GtConfig,
+    /// Projector hidden width (512).
+    pub projector_hidden: i64,
+    /// Projector output width (128).
+    pub projector_out: i64,
+    /// Positive threshold η of the normalised cell distance (0.4).
+    pub eta: f64,
+    /// InfoNCE temperature τ (0.3).
+    pub tau: f64,
+    /// Starting EMA momentum of the target (0.99; rises to 1).
+    pub momentum: f64,
+    /// Adam.
+    pub optim: OptimConfig,
+    /// Epochs and step budget.
+    pub schedule: Schedule,
+    /// Seed.
+    pub seed: u64,
+    /// Threads, workers, device.
+    pub runtime: Runtime,
+}
+
+impl PclConfig {
+    /// SPEC §6 defaults for a folder and modality.
+    pub fn new(dir: PathBuf, modality: Modality) -> Self {
+        PclConfig {
+            dir,
+            format: None,
+            jacquard_depth: JacquardDepth::default(),
+            modality,
+            size: gtpcl_grasp::encoding::INPUT_SIZE,
+            augment: AugmentConfig::default(),
+            colour_jitter: 0.4,
+            encoder: GtConfig { in_channels: modality.channels() as i64, ..Default::default() },
+            projector_hidden: 512,
+            projector_out: 128,
+            eta: 0.4,
+            tau: 0.3,
+            momentum: 0.99,
+            optim: OptimConfig::default(),
+            schedule: Schedule { epochs: 30, ..Default::default() },
+            seed: 0,
+            runtime: Runtime::default(),
+        }
+    }
+
+    /// Rejects impossible settings, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, m: String| Err(LearnError::config(f, m));
+        self.encoder.validate()?;
+        if self.encoder.in_channels != self.modality.channels() as i64 {
+            return bad("encoder.in_channels", format!("does not match modality {}", self.modality.name()));
+        }
+        if self.size < 64 || !self.size.is_multiple_of(32) {
+            return bad("size", format!("{} must be a multiple of 32, at least 64", self.size));
+        }
+        if !(self.eta.is_finite() && self.eta > 0.0) {
+            return bad("eta", format!("{} must be positive", self.eta));
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0) {
+            return bad("tau", format!("{} must be positive", self.tau));
+        }
+        if !(0.0..=1.0).contains(&self.momentum) {
+            return bad("momentum", format!("{} is not in [0, 1]", self.momentum));
+        }
+        if !(0.0..1.0).contains(&self.colour_jitter) {
+            return bad("colour_jitter", format!("{} is not in [0, 1)", self.colour_jitter));
+        }
+        if self.projector_hidden < 1 || self.projector_out < 1 {
+            return bad("projector", "widths must be at least 1".into());
+        }
+        self.augment.validate().map_err(|e| LearnError::config("augment", e.to_string()))?;
+        if !(self.optim.lr.is_finite() && self.optim.lr > 0.0) || self.optim.batch_size == 0 {
+            return bad("optim", "lr must be positive and batch_size at least 1".into());
+        }
+        if self.schedule.epochs == 0 {
+            return bad("schedule.epochs", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Source-pixel centres of a view's feature cells (row-major) and the cells' bin
+/// diagonal in source pixels.
+pub fn cell_centres(affine: &Affine, size: usize) -> (Vec<[f64; 2]>, f64) {
+    let inv = affine.inverse();
+    let g = size / CELL;
+    let half = (CELL as f64 - 1.0) / 2.0;
+    let mut c = Vec::with_capacity(g * g);
+    for v in 0..g {
+        for u in 0..g {
+            c.push(inv.apply([(u * CELL) as f64 + half, (v * CELL) as f64 + half]));
+        }
+    }
+    let diag = CELL as f64 * std::f64::consts::SQRT_2 / affine.scale();
+    (c, diag)
+}
+
+/// The positive mask `P[i·N + j]` (cell i of view 1, cell j of view 2): `d_ij < η`.
+pub fn positives(a1: &Affine, a2: &Affine, size: usize, eta: f64) -> Vec<u8> {
+    let (c1, d1) = cell_centres(a1, size);
+    let (c2, d2) = cell_centres(a2, size);
+    let norm = d1.max(d2);
+    let mut m = vec![0u8; c1.len() * c2.len()];
+    for (i, p) in c1.iter().enumerate() {
+        for (j, q) in c2.iter().enumerate() {
+            let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() / norm;
+            m[i * c2.len() + j] = (d < eta) as u8;
+        }
+    }
+    m
+}
+
+/// Brightness, contrast and saturation jitter of a planar `3 × S × S` RGB in `[0, 1]`.
+pub fn colour_jitter(rgb: &mut [f32], strength: f64, rng: &mut impl Rng) {
+    if strength <= 0.0 {
+        return;
+    }
+    let mut f = || rng.gen_range(1.0 - strength..=1.0 + strength) as f32;
+    let (b, c, s) = (f(), f(), f());
+    let n = rgb.len() / 3;
+    let mean = rgb.iter().sum::<f32>() / rgb.len().max(1) as f32;
+    for v in rgb.iter_mut() {
+        *v = ((*v * b - mean) * c + mean).clamp(0.0, 1.0);
+    }
+    for i in 0..n {
+        let grey = (rgb[i] + rgb[n + i] + rgb[2 * n + i]) / 3.0;
+        for k in 0..3 {
+            let v = &mut rgb[k * n + i];
+            *v = (grey + s * (*v - grey)).clamp(0.0, 1.0);
+        }
+    }
+}
+
+/// Two views of each image of a batch, and their positive masks.
+#[derive(Debug)]
+pub struct PairBatch {
+    /// View 1 inputs, `B × C × S × S`.
+    pub v1: Vec<f32>,
+    /// View 2 inputs.
+    pub v2: Vec<f32>,
+    /// Positive masks, `B × N × N` (view 1 cell, view 2 cell).
+    pub mask: Vec<u8>,
+    /// Batch size.
+    pub len: usize,
+}
+
+fn make_view_pair(ds: &Dataset, index: usize, cfg: &PclConfig, epoch: u64) -> Result<(View, View)> {
+    let opts = LoadOptions {
+        rgb: cfg.modality.uses_rgb(),
+        depth: cfg.modality.uses_depth(),
+        mask: false,
+        labels: Labels::Ignore,
+    };
+    let sample = ds.load(index, &opts)?;
+    let mut out = Vec::with_capacity(2);
+    for k in 0..2 {
+        let key = format!("{}#pcl{epoch}#{k}", sample.id);
+        let mut rng = ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key));
+        let aug = Augmentation::random(&cfg.augment, &mut rng);
+        let mut view = make_view(&sample, ds.format.framing(), &aug, cfg.size)?;
+        if let Some(rgb) = view.rgb.as_mut() {
+            colour_jitter(rgb, cfg.colour_jitter, &mut rng);
+        }
+        out.push(view);
+    }
+    let v2 = out.pop().expect("two views");
+    Ok((out.pop().expect("two views"), v2))
+}
+
+fn make_pair_batch(ds: &Dataset, items: &[usize], cfg: &PclConfig, epoch: u64) -> Result<PairBatch> {
+    let mut b = PairBatch { v1: Vec::new(), v2: Vec::new(), mask: Vec::new(), len: items.len() };
+    for &i in items {
+        let (a, c) = make_view_pair(ds, i, cfg, epoch)?;
+        b.v1.extend(a.input(cfg.modality)?);
+        b.v2.extend(c.input(cfg.modality)?);
+        b.mask.extend(positives(&a.affine, &c.affine, cfg.size, cfg.eta));
+    }
+    Ok(b)
+}
+
+/// The projector: 1×1 conv C→hidden → BN → ReLU → 1×1 conv hidden→out, L2-normalised
+/// over channels.
+#[derive(Debug)]
+pub struct Projector {
+    c1: nn::Conv2D,
+    bn: nn::BatchNorm,
+    c2: nn::Conv2D,
+}
+
+impl Projector {
+    /// Builds it under `p` (names `projector.0`, `projector.1`, `projector.3`).
+    pub fn new(p: &nn::Path, c_in: i64, hidden: i64, out: i64) -> Self {
+        let q = p / "projector";
+        Projector {
+            c1: nn::conv2d(&q / 0, c_in, hidden, 1, Default::default()),
+            bn: nn::batch_norm2d(&q / 1, hidden, Default::default()),
+            c2: nn::conv2d(&q / 3, hidden, out, 1, Default::default()),
+        }
+    }
+
+    /// # Shapes
+    /// `f`: `(B, C, h, w)` → `(B, h·w, out)`, unit length per cell.
+    pub fn forward_t(&self, f: &Tensor, train: bool) -> Tensor {
+        let y = self.c2.forward(&self.c1.forward(f).apply_t(&self.bn, train).relu()); // (B, out, h, w)
+        let (b, c, h, w) = y.size4().expect("(B, C, h, w)");
+        let t = y.permute([0, 2, 3, 1]).reshape([b, h * w, c]); // (B, N, out)
+        let norm = t.norm_scalaropt_dim(2.0, [-1], true).clamp_min(1e-12);
+        t / norm
+    }
+}
+
+/// Encoder + projector in one variable store.
+pub struct Branch {
+    /// The variables.
+    pub vs: nn::VarStore,
+    /// The GT encoder.
+    pub encoder: GtEncoder,
+    /// The projector.
+    pub projector: Projector,
+}
+
+impl Branch {
+    /// Builds a branch.
+    pub fn new(cfg: &PclConfig, device: Device) -> Self {
+        let vs = nn::VarStore::new(device);
+        let encoder = GtEncoder::new(&vs.root(), &cfg.encoder);
+        let projector =
+            Projector::new(&vs.root(), cfg.encoder.dims[1], cfg.projector_hidden, cfg.projector_out);
+        Branch { vs, encoder, projector }
+    }
+
+    /// # Shapes
+    /// `x`: `(B, C_in, S, S)` → `(B, (S/8)², out)` unit vectors.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
+        self.projector.forward_t(&self.encoder.forward_t(x, train), train)
+    }
+}
+
+/// Symmetric-half InfoNCE over cells: `o` online `(B, N, D)`, `t` target `(B, N, D)`,
+/// `pos` `(B, N, N)` booleans. Mean over the cells with at least one positive.
+pub fn info_nce(o: &Tensor, t: &Tensor, pos: &Tensor, tau: f64) -> Tensor {
+    let logits = o.matmul(&t.transpose(1, 2)) / tau; // (B, N, N)
+    let all = logits.logsumexp([2], false); // (B, N)
+                                            // A large finite fill (not −∞) keeps the gradient of cells without positives at 0.
+    let on_pos = logits.masked_fill(&pos.logical_not(), -1e4).logsumexp([2], false); // (B, N)
+    let has = pos.any_dim(2, false); // (B, N)
+    (all - on_pos).masked_select(&has).mean(Kind::Float)
+}
+
+/// The EMA momentum at step `k` of `total`: `1 − (1 − m0)·(cos(πk/K) + 1)/2`.
+pub fn momentum_at(m0: f64, k: u64, total: u64) -> f64 {
+    let f = (std::f64::consts::PI * k as f64 / total.max(1) as f64).cos();
+    1.0 - (1.0 - m0) * (f + 1.0) / 2.0
+}
+
+/// What a PCL run reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PclReport {
+    /// Run folder.
+    pub dir: PathBuf,
+    /// Images used.
+    pub images: usize,
+    /// Steps.
+    pub steps: u64,
+    /// Mean loss of the first and the last epoch.
+    pub loss: (f64, f64),
+    /// Mean positives per cell with a positive.
+    pub positives_per_cell: f64,
+    /// Seconds.
+    pub seconds: f64,
+    /// The encoder file.
+    pub encoder: PathBuf,
+}
+
+/// Name of the encoder file a PCL run writes.
+pub const ENCODER_FILE: &str = "encoder.safetensors";
+
+/// Pre-trains an encoder by PCL into `dir` (an existing run is replaced only with `force`).
+pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Progress) -> Result<PclReport> {
+    let t0 = Instant::now();
+    cfg.validate()?;
+    let occupied = std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(false);
+    if occupied {
+        if !force {
+            return Err(LearnError::RunExists { path: dir.to_path_buf() });
+        }
+        if !dir.join(files::CONFIG).exists() {
+            return Err(LearnError::config(
+                "run folder",
+                format!("{} holds no run; not removing it", dir.display()),
+            ));
+        }
+        std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+    }
+    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+    let json = serde_json::to_string_pretty(cfg).expect("serialises");
+    gtpcl_data::io::write_atomic(&dir.join(files::CONFIG), json.as_bytes())?;
+    set_threads(cfg.runtime.threads);
+    let device = cfg.runtime.device.resolve()?;
+    let ds = Arc::new(Dataset::open(
+        &cfg.dir,
+        ScanOptions { format: cfg.format, jacquard_depth: cfg.jacquard_depth },
+    )?);
+    if ds.samples.is_empty() {
+        return Err(LearnError::config("dir", format!("{} has no images", cfg.dir.display())));
+    }
+    tch::manual_seed(keyed_seed(cfg.seed, "pcl-init") as i64);
+    let online = Branch::new(cfg, device);
+    let mut target = Branch::new(cfg, device);
+    target.vs.copy(&online.vs)?;
+    let params: Vec<(String, Tensor)> =
+        online.vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
+    for (_, t) in target.vs.variables() {
+        let _ = t.set_requires_grad(false);
+    }
+    let mut adam = Adam::new(params, cfg.optim);
+    let n = ds.samples.len();
+    let per_epoch = n.div_ceil(cfg.optim.batch_size) as u64;
+    let total = cfg.schedule.max_steps.unwrap_or(u64::MAX).min(per_epoch * cfg.schedule.epochs);
+    let (s, ch, g) = (cfg.size as i64, cfg.modality.channels() as i64, (cfg.size / CELL) as i64);
+    let mut rows: Vec<serde_json::Value> = Vec::new();
+    let mut step = 0u64;
+    let (mut first, mut last, mut pos_sum, mut pos_n) = (None, 0.0, 0.0, 0.0);
+    'epochs: for epoch in 0..cfg.schedule.epochs {
+        let order = epoch_order(n, cfg.seed, epoch);
+        let all = batches(&order, cfg.optim.batch_size, false);
+        progress.epoch_start(epoch, cfg.schedule.epochs, all.len() as u64, 0, cfg.optim.batch_size);
+        let (dsc, cfgc) = (ds.clone(), cfg.clone());
+        let make = move |_k: usize, items: &[usize]| make_pair_batch(&dsc, items, &cfgc, epoch);
+        let loader = Loader::with(all, cfg.runtime.workers, cfg.runtime.prefetch, Arc::new(make));
+        let (mut sum, mut count, te, mut imgs) = (0.0, 0u64, Instant::now(), 0usize);
+        for b in loader {
+            let b = b?;
+            imgs += b.len;
+            let bl = b.len as i64;
+            let x1 = Tensor::from_slice(&b.v1).view([bl, ch, s, s]).to_device(device);
+            let x2 = Tensor::from_slice(&b.v2).view([bl, ch, s, s]).to_device(device);
+            let p12 =
+                Tensor::from_slice(&b.mask).view([bl, g * g, g * g]).to_kind(Kind::Bool).to_device(device);
+            let p21 = p12.transpose(1, 2);
+            let positives = p12.sum_dim_intlist(&[2i64][..], false, Kind::Float);
+            let has = positives.gt(0.0);
+            pos_sum += positives.masked_select(&has).sum(Kind::Float).double_value(&[]);
+            pos_n += has.sum(Kind::Float).double_value(&[]);
+            let (t1, t2) = tch::no_grad(|| (target.forward_t(&x1, true), target.forward_t(&x2, true)));
+            let (o1, o2) = (online.forward_t(&x1, true), online.forward_t(&x2, true));
+            let loss = (info_nce(&o1, &t2, &p12, cfg.tau) + info_nce(&o2, &t1, &p21, cfg.tau)) * 0.5;
+            let value = loss.double_value(&[]);
+            if !value.is_finite() {
+                return Err(LearnError::NonFinite { value, step: step + 1, epoch });
+            }
+            adam.zero_grad();
+            loss.backward();
+            adam.step();
+            step += 1;
+            let m = momentum_at(cfg.momentum, step, total);
+            ema(&target.vs, &online.vs, m);
+            sum += value;
+            count += 1;
+            progress.step(value);
+            if step.is_multiple_of(cfg.schedule.log_every) {
+                rows.push(serde_json::json!({"kind": "step", "epoch": epoch, "step": step, "loss": value, "momentum": m}));
+            }
+            if step >= total {
+                break;
+            }
+        }
+        let mean = sum / count.max(1) as f64;
+        first.get_or_insert(mean);
+        last = mean;
+        let row = EpochRow {
+            epoch,
+            step,
+            train_loss: mean,
+            val_top1: None,
+            val_topk: None,
+            images_per_s: imgs as f64 / te.elapsed().as_secs_f64().max(1e-9),
+            phase_ms: PhaseMs::default(),
+        };
+        progress.epoch_end(&row);
+        rows.push(serde_json::json!({"kind": "epoch", "epoch": epoch, "step": step, "train_loss": mean}));
+        if step >= total {
+            break 'epochs;
+        }
+    }
+    let metrics: String = rows.iter().map(|r| format!("{r}\n")).collect();
+    gtpcl_data::io::write_atomic(&dir.join(files::METRICS), metrics.as_bytes())?;
+    let encoder = dir.join(ENCODER_FILE);
+    let mut tensors: Vec<(String, Tensor)> = online.vs.variables().into_iter().collect();
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut meta = HashMap::new();
+    meta.insert("gtpcl.pcl_config".to_string(), serde_json::to_string(cfg).expect("serialises"));
+    let bytes = crate::checkpoint::to_bytes(&tensors, meta)?;
+    gtpcl_data::io::write_atomic(&encoder, &bytes)?;
+    let report = PclReport {
+        dir: dir.to_path_buf(),
+        images: n,
+        steps: step,
+        loss: (first.unwrap_or(f64::NAN), last),
+        positives_per_cell: pos_sum / pos_n.max(1.0),
+        seconds: t0.elapsed().as_secs_f64(),
+        encoder,
+    };
+    let json = serde_json::to_string_pretty(&report).expect("serialises");
+    gtpcl_data::io::write_atomic(&dir.join(files::REPORT), json.as_bytes())?;
+    Ok(report)
+}
+
+/// `target ← m·target + (1 − m)·online` for every variable (parameters and batch-norm
+/// statistics).
+fn ema(target: &nn::VarStore, online: &nn::VarStore, m: f64) {
+    let on = online.variables();
+    tch::no_grad(|| {
+        for (name, mut t) in target.variables() {
+            if let Some(o) = on.get(&name) {
+                if t.kind() == Kind::Float {
+                    let _ = t.g_mul_scalar_(m).g_add_(&(o * (1.0 - m)));
+                } else {
+                    t.copy_(o);
+                }
+            }
+        }
+    });
+}
+
+/// A picture for people of the positive pairs of two views (debugging the geometry):
+/// view 1 and view 2 side by side with the cells of view 2 that match a few cells of
+/// view 1 outlined in the same colour.
+pub fn pair_picture(v1: &View, v2: &View, eta: f64) -> RgbImage {
+    let m = positives(&v1.affine, &v2.affine, v1.size, eta);
+    let g = v1.size / CELL;
+    let n = g * g;
+    let (mut a, mut b) = (v1.display_rgb(), v2.display_rgb());
+    for (k, i) in [n / 2 + g / 2, g + 1, n - g - 2].into_iter().enumerate() {
+        let c = crate::plot::PALETTE[k];
+        let box_at = |img: &mut RgbImage, cell: usize| {
+            let (x0, y0) = ((cell % g * CELL) as f64, (cell / g * CELL) as f64);
+            let e = CELL as f64 - 1.0;
+            let r =
+                gtpcl_grasp::GraspRect { corners: [[x0, y0], [x0 + e, y0], [x0 + e, y0 + e], [x0, y0 + e]] };
+            gtpcl_data::viz::draw_rect(img, &r, c, c);
+        };
+        box_at(&mut a, i);
+        for j in 0..n {
+            if m[i * n + j] == 1 {
+                box_at(&mut b, j);
+            }
+        }
+    }
+    gtpcl_data::viz::hstack(&[a, b], 4)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn affine(shift: [f64; 2], turns: u8, zoom: f64) -> Affine {
+        let aug = Augmentation { shift, quarter_turns: turns, zoom };
+        gtpcl_data::transform::view_affine(224, 224, gtpcl_data::Framing::Resize, &[], &aug, 224)
+    }
+
+    #[test]
+    fn identical_views_pair_exactly_the_diagonal() {
+        let a = affine([0.0, 0.0], 0, 1.0);
+        let m = positives(&a, &a, 224, 0.4);
+        let n = 28 * 28;
+        for i in 0..n {
+            for j in 0..n {
+                assert_eq!(m[i * n + j], (i == j) as u8, "({i}, {j})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_shift_by_one_cell_moves_the_positive() {
+        let a = affine([0.0, 0.0], 0, 1.0);
+        let b = affine([8.0, 0.0], 0, 1.0);
+        let (ca, _) = cell_centres(&a, 224);
+        let (cb, _) = cell_centres(&b, 224);
+        // The shift moves content by 8 px in the view: find which way and check the mask.
+        let dx = cb[0][0] - ca[0][0];
+        assert!((dx.abs() - 8.0).abs() < 1e-9, "one cell in source pixels: {dx}");
+        let m = positives(&a, &b, 224, 0.4);
+        let n = 28 * 28;
+        let (i, j) = if dx > 0.0 { (5 * 28 + 10, 5 * 28 + 9) } else { (5 * 28 + 9, 5 * 28 + 10) };
+        assert_eq!(m[i * n + j], 1);
+        assert_eq!(m[i * n + i], 0, "the same cell index is no longer positive");
+        assert_eq!(m[i * n..(i + 1) * n].iter().map(|&v| v as usize).sum::<usize>(), 1);
+    }
+
+    #[test]
+    fn a_quarter_turn_maps_cells_by_the_rotation() {
+        let a = affine([0.0, 0.0], 0, 1.0);
+        let b = affine([0.0, 0.0], 1, 1.0);
+        let m = positives(&a, &b, 224, 0.4);
+        let n = 28 * 28;
+        let (ca, _) = cell_centres(&a, 224);
+        let (cb, _) = cell_centres(&b, 224);
+        for i in [0usize, 27, 5 * 28 + 3, n - 1] {
+            let js: Vec<usize> = (0..n).filter(|&j| m[i * n + j] == 1).collect();
+            assert_eq!(js.len(), 1, "cell {i}");
+            let (p, q) = (ca[i], cb[js[0]]);
+            assert!((p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6, "same source point");
+            assert_ne!(js[0], i, "the turn moves cell {i}");
+        }
+        // Zoomed-in view 2: each of its cells is half as big in the source, so several
+        // of them fall within η of one view-1 cell.
+        let z = affine([0.0, 0.0], 0, 0.5);
+        let mz = positives(&a, &z, 224, 0.4);
+        let most =
+            (0..n).map(|i| mz[i * n..(i + 1) * n].iter().map(|&v| v as usize).sum::<usize>()).max().unwrap();
+        assert!(most >= 2, "{most}");
+    }
+
+    #[test]
+    fn info_nce_prefers_matching_cells_and_ignores_cells_without_positives() {
+        let o = Tensor::eye(4, (Kind::Float, Device::Cpu)).unsqueeze(0); // (1, 4, 4)
+        let mut pos = Tensor::eye(4, (Kind::Bool, Device::Cpu)).unsqueeze(0);
+        let good = info_nce(&o, &o, &pos, 0.3).double_value(&[]);
+        let shuffled = o.roll([1], [1]);
+        let bad = info_nce(&o, &shuffled, &pos, 0.3).double_value(&[]);
+        assert!(good < bad, "{good} < {bad}");
+        let _ = pos.get(0).get(3).fill_(0);
+        let o2 = o.set_requires_grad(true);
+        let l = info_nce(&o2, &o, &pos, 0.3);
+        l.backward();
+        assert!(o2.grad().isfinite().all().int64_value(&[]) == 1, "finite gradients");
+        assert!(
+            (momentum_at(0.99, 0, 10) - 0.99).abs() < 1e-12
+                && (momentum_at(0.99, 10, 10) - 1.0).abs() < 1e-12
+        );
+    }
+
+    #[test]
+    fn the_loss_falls_on_a_small_run() {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+        let mut cfg = PclConfig::new(dir, Modality::Depth);
+        cfg.size = 64;
+        cfg.encoder =
+            GtConfig { in_channels: 1, dims: [32, 64], depths: [1, 1], heads: [2, 4], ..Default::default() };
+        cfg.projector_hidden = 64;
+        cfg.optim.lr = 1e-3;
+        cfg.optim.batch_size = 5;
+        cfg.schedule.epochs = 12;
+        cfg.runtime.threads = Some(1);
+        let t = tempfile::tempdir().unwrap();
+        let r = pretrain(&cfg, t.path(), false, &mut crate::train::Quiet).unwrap();
+        assert!(r.loss.1 < r.loss.0, "loss {:?}", r.loss);
+        assert!(r.positives_per_cell >= 1.0);
+        let enc = crate::checkpoint::load_tensors(&r.encoder).unwrap();
+        assert!(enc.contains_key("stem.0.weight") && enc.contains_key("projector.0.weight"));
+    }
+}
