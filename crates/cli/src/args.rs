@@ -25,6 +25,11 @@ pub enum Command {
     /// Train a grasp detector (GT, GR-ConvNet, GG-CNN) with the rectangle metric as
     /// validation; checkpoints, metrics and curves go into the run folder.
     Train(TrainArgs),
+    /// Pre-train a GT encoder without labels by pixel-wise contrastive learning (PCL).
+    Pretrain(PretrainArgs),
+    /// Run one of the paper's experiments over seeds: attention, components, eta,
+    /// strategy, ratio, maps (tables as markdown + JSON, PNG plots; resumable).
+    Experiment(ExperimentArgs),
     /// Score a checkpoint (or a predictions file) on a dataset: rectangle metric (and
     /// simulated grasp trials on synthetic scenes).
     Eval(EvalArgs),
@@ -439,6 +444,124 @@ pub struct LoadtestArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+/// `gtpcl pretrain`
+#[derive(Debug, Args)]
+pub struct PretrainArgs {
+    /// Image folder (any supported layout; labels are not read).
+    pub dir: PathBuf,
+    /// Run folder.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Input channels.
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
+    /// Encoder preset (gt or gt-small; gt-ssa for the SSA encoder).
+    #[arg(long, value_enum, default_value = "gt")]
+    pub network: NetworkArg,
+    /// View side.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+    /// Positive threshold η.
+    #[arg(long, default_value_t = 0.4)]
+    pub eta: f64,
+    /// Temperature τ.
+    #[arg(long, default_value_t = 0.3)]
+    pub tau: f64,
+    /// Epochs.
+    #[arg(long, default_value_t = 30)]
+    pub epochs: u64,
+    /// Stop after this many steps.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Batch size.
+    #[arg(long, default_value_t = 16)]
+    pub batch_size: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// libtorch threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+    /// Replace an existing run.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Experiments.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ExperimentArg {
+    /// SSA vs GSA vs GSA + PCL, dense and sparse (Table 2).
+    Attention,
+    /// ViT / shunted × plain FFN / cross-token FFL (Table 3).
+    Components,
+    /// η sweep (Table 4).
+    Eta,
+    /// GT / GT-PCL[J] / GT-PCL × RGB / D / RGB-D (Table 5).
+    Strategy,
+    /// Accuracy against annotation ratio (Fig. 2).
+    Ratio,
+    /// Maps with and without PCL (Fig. 3).
+    Maps,
+}
+
+/// `gtpcl experiment`
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Which experiment.
+    #[arg(value_enum)]
+    pub name: ExperimentArg,
+    /// Labelled dataset folder.
+    pub dir: PathBuf,
+    /// Output folder (re-running resumes: finished runs are skipped).
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Seeds per arm.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Optimiser steps per supervised run.
+    #[arg(long, default_value_t = 200)]
+    pub budget_steps: u64,
+    /// Optimiser steps per PCL pre-training.
+    #[arg(long, default_value_t = 200)]
+    pub pcl_steps: u64,
+    /// Images for PCL (default: the dataset's own images, labels unused).
+    #[arg(long)]
+    pub pcl_data: Option<PathBuf>,
+    /// GT preset of the arms (gt, gt-small).
+    #[arg(long, value_enum, default_value = "gt")]
+    pub network: NetworkArg,
+    /// View side.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+    /// Input channels (where the experiment does not vary them).
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
+    /// Split kind.
+    #[arg(long, value_enum, default_value = "object-wise")]
+    pub split: SplitKindArg,
+    /// Held-out share.
+    #[arg(long, default_value_t = 0.17)]
+    pub test_fraction: f64,
+    /// Sparse label ratio.
+    #[arg(long, default_value_t = 0.3)]
+    pub sparse_ratio: f64,
+    /// Batch size.
+    #[arg(long, default_value_t = 8)]
+    pub batch_size: usize,
+    /// Learning rate (supervised and PCL).
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// libtorch threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// `gtpcl predict`

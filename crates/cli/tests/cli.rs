@@ -619,3 +619,88 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     let slow = Server::start(&ckpt, &["--timeout-s", "0.000001"]);
     api_error(&post(&slow.addr, &good), 503, None, "timed out");
 }
+
+#[test]
+fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 8);
+    let pcl = t.path().join("pcl");
+    let out = ok(&[
+        "pretrain",
+        &data,
+        "--out",
+        s(&pcl),
+        "--network",
+        "gt-small",
+        "--size",
+        "64",
+        "--max-steps",
+        "3",
+        "--batch-size",
+        "4",
+        "--threads",
+        "2",
+    ]);
+    assert!(out.contains("positives per matched cell"), "{out}");
+    let enc = pcl.join("encoder.safetensors");
+    let frozen = t.path().join("frozen");
+    ok(&quick_train(&data, s(&frozen), &["--max-steps", "2", "--frozen-encoder", s(&enc)]));
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(frozen.join("model_card.json")).unwrap()).unwrap();
+    assert_eq!(card["strategy"], "GT-PCL");
+    let e = fails(&quick_train(&data, s(&t.path().join("x")), &["--frozen-encoder", &data]));
+    assert!(e.contains("strategy") || e.contains("safetensors") || e.contains(&data), "{e}");
+
+    for name in ["attention", "components", "eta", "strategy", "ratio", "maps"] {
+        let dir = t.path().join(format!("exp-{name}"));
+        let args = [
+            "experiment",
+            name,
+            &data,
+            "--out",
+            s(&dir),
+            "--seeds",
+            "1",
+            "--budget-steps",
+            "2",
+            "--pcl-steps",
+            "2",
+            "--network",
+            "gt-small",
+            "--size",
+            "64",
+            "--batch-size",
+            "4",
+            "--threads",
+            "2",
+            "--split",
+            "image-wise",
+            "--test-fraction",
+            "0.25",
+        ];
+        let out = ok(&args);
+        if name == "maps" {
+            assert!(png_size(&dir.join("maps.png")).0 > 64 * 4, "{name}");
+        } else {
+            assert!(out.contains(" ± "), "{name}: {out}");
+            let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
+            assert!(md.contains("mean ± std over 1 seed"), "{md}");
+            assert!(png_size(&dir.join(format!("{name}.png"))).0 == 720);
+        }
+        let runs: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("runs.json")).unwrap()).unwrap();
+        let n = runs["runs"].as_array().unwrap().len();
+        assert_eq!(
+            n,
+            [6, 4, 4, 9, 15, 2][["attention", "components", "eta", "strategy", "ratio", "maps"]
+                .iter()
+                .position(|x| *x == name)
+                .unwrap()]
+        );
+        if name == "eta" {
+            // Re-running skips every finished run and gives the same table.
+            let again = ok(&args);
+            assert_eq!(again, out);
+        }
+    }
+}

@@ -14,6 +14,7 @@ pub mod adam;
 pub mod checkpoint;
 pub mod config;
 pub mod error;
+pub mod experiment;
 pub mod infer;
 pub mod loader;
 pub mod pcl;

@@ -578,7 +578,7 @@ mod tests {
     #[test]
     fn info_nce_prefers_matching_cells_and_ignores_cells_without_positives() {
         let o = Tensor::eye(4, (Kind::Float, Device::Cpu)).unsqueeze(0); // (1, 4, 4)
-        let mut pos = Tensor::eye(4, (Kind::Bool, Device::Cpu)).unsqueeze(0);
+        let pos = Tensor::eye(4, (Kind::Bool, Device::Cpu)).unsqueeze(0);
         let good = info_nce(&o, &o, &pos, 0.3).double_value(&[]);
         let shuffled = o.roll([1], [1]);
         let bad = info_nce(&o, &shuffled, &pos, 0.3).double_value(&[]);

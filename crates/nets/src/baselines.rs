@@ -120,7 +120,7 @@ impl GrConvNet {
             y = c.forward(&y).apply_t(b, train).relu();
         } // (B, 32, H+1, W+1)
         let y = self.last.forward(&y);
-        GraspOutput::from_heads(&self.heads, &y) // 2×2 heads: (B, 1, H, W)
+        GraspOutput::from_heads(&self.heads, &y).fit(x) // 2×2 heads: (B, 1, H, W)
     }
 }
 
@@ -163,6 +163,6 @@ impl GgCnn {
         for c in &self.ups {
             y = c.forward(&y).relu();
         }
-        GraspOutput::from_heads(&self.heads, &y)
+        GraspOutput::from_heads(&self.heads, &y).fit(x)
     }
 }

@@ -66,6 +66,18 @@ impl GraspOutput {
         }
     }
 
+    /// The maps resized (bilinear) to the spatial size of `x` when they differ: the
+    /// baselines' strided layers are sized for 224² inputs (where they match exactly)
+    /// and come out a few pixels off at other sizes.
+    pub fn fit(self, x: &Tensor) -> Self {
+        let (h, w) = (x.size()[2], x.size()[3]);
+        if self.quality.size()[2..] == [h, w] {
+            return self;
+        }
+        let f = |t: Tensor| t.upsample_bilinear2d([h, w], false, None, None);
+        GraspOutput { quality: f(self.quality), cos: f(self.cos), sin: f(self.sin), width: f(self.width) }
+    }
+
     /// The maps in head order.
     pub fn maps(&self) -> [&Tensor; 4] {
         [&self.quality, &self.cos, &self.sin, &self.width]
@@ -174,8 +186,10 @@ mod tests {
             NetworkConfig::GrConvNet { in_channels: 3, channels: 8 },
             NetworkConfig::GgCnn { in_channels: 3 },
         ] {
-            for m in run(&cfg, 3, 224).maps() {
-                assert_eq!(m.size(), [2, 1, 224, 224]);
+            for s in [224, 64, 96] {
+                for m in run(&cfg, 3, s).maps() {
+                    assert_eq!(m.size(), [2, 1, s, s]);
+                }
             }
         }
     }

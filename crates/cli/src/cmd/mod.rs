@@ -3,6 +3,7 @@
 
 mod dataset;
 mod eval;
+mod experiment;
 mod predict;
 mod serve;
 mod synth;
@@ -20,6 +21,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
         Command::Synth(a) => synth::run(a),
         Command::Train(a) => train::run(a),
+        Command::Pretrain(a) => experiment::pretrain(a),
+        Command::Experiment(a) => experiment::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Predict(a) => predict::run(a),
         Command::Serve(a) => serve::run(a),

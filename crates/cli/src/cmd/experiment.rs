@@ -1,0 +1,121 @@
+//! `gtpcl pretrain` (PCL) and `gtpcl experiment` (the paper's sweeps).
+
+use super::train::{device, modality, preset};
+use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs, SplitKindArg};
+use anyhow::{bail, Context, Result};
+use gtpcl_data::split::SplitKind;
+use gtpcl_learn::config::TrainConfig;
+use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Kind};
+use gtpcl_learn::pcl::{pretrain as pcl_pretrain, PclConfig};
+use gtpcl_learn::train::{EpochRow, Progress};
+use gtpcl_nets::NetworkConfig;
+use indicatif::{ProgressBar, ProgressStyle};
+
+struct Lines;
+impl Progress for Lines {
+    fn epoch_end(&mut self, row: &EpochRow) {
+        println!(
+            "epoch {:>3}  step {:>6}  PCL loss {:.4}  {:.1} img/s",
+            row.epoch + 1,
+            row.step,
+            row.train_loss,
+            row.images_per_s
+        );
+    }
+}
+
+pub fn pretrain(a: PretrainArgs) -> Result<()> {
+    let m = modality(a.modality);
+    let mut c = PclConfig::new(a.dir.clone(), m);
+    c.encoder = match preset(a.network).config(m.channels() as i64) {
+        NetworkConfig::Gt(g) => g,
+        _ => bail!("PCL pre-trains the GT encoder: use --network gt, gt-small or gt-ssa"),
+    };
+    c.size = a.size;
+    c.eta = a.eta;
+    c.tau = a.tau;
+    c.schedule.epochs = a.epochs;
+    c.schedule.max_steps = a.max_steps;
+    c.optim.batch_size = a.batch_size;
+    c.optim.lr = a.lr;
+    c.seed = a.seed;
+    c.runtime.threads = a.threads;
+    c.runtime.device = device(a.device);
+    let r = pcl_pretrain(&c, &a.out, a.force, &mut Lines)
+        .with_context(|| format!("PCL in {} failed", a.out.display()))?;
+    println!(
+        "done: {} images, {} steps, {:.0} s; loss {:.4} → {:.4}; {:.2} positives per matched cell; encoder in {}",
+        r.images,
+        r.steps,
+        r.seconds,
+        r.loss.0,
+        r.loss.1,
+        r.positives_per_cell,
+        r.encoder.display()
+    );
+    Ok(())
+}
+
+struct RunBar {
+    bar: ProgressBar,
+}
+
+impl Progress for RunBar {}
+impl ExperimentProgress for RunBar {
+    fn run_start(&mut self, what: &str, index: usize, total: usize, skipped: bool) {
+        self.bar.set_length(total as u64);
+        self.bar.set_position(index.saturating_sub(1) as u64);
+        self.bar.set_message(format!("{}{what}", if skipped { "done: " } else { "" }));
+    }
+}
+
+pub fn run(a: ExperimentArgs) -> Result<()> {
+    let kind = match a.name {
+        ExperimentArg::Attention => Kind::Attention,
+        ExperimentArg::Components => Kind::Components,
+        ExperimentArg::Eta => Kind::Eta,
+        ExperimentArg::Strategy => Kind::Strategy,
+        ExperimentArg::Ratio => Kind::Ratio,
+        ExperimentArg::Maps => Kind::Maps,
+    };
+    let m = modality(a.modality);
+    let mut base = TrainConfig::new(a.dir.clone());
+    base.data.modality = m;
+    base.network = preset(a.network).config(m.channels() as i64);
+    if !matches!(base.network, NetworkConfig::Gt(_)) {
+        bail!("the experiments vary GT: use --network gt or gt-small");
+    }
+    base.data.size = a.size;
+    let f = a.test_fraction;
+    base.data.split = match a.split {
+        SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: f, seed: 0 },
+        SplitKindArg::KFold => SplitKind::KFold { folds: 5, fold: 0, seed: 0 },
+        SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: f, seed: 0 },
+        SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: f },
+    };
+    base.optim.batch_size = a.batch_size;
+    base.optim.lr = a.lr;
+    base.runtime.threads = a.threads;
+    let e = ExperimentConfig {
+        kind,
+        base,
+        seeds: a.seeds,
+        train_steps: a.budget_steps,
+        pcl_steps: a.pcl_steps,
+        pcl_dir: a.pcl_data.clone(),
+        sparse_ratio: a.sparse_ratio,
+    };
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template("runs [{bar:25}] {pos}/{len}  {elapsed} eta {eta}  {msg}")
+            .expect("static template is valid")
+            .progress_chars("=> "),
+    );
+    let mut p = RunBar { bar };
+    let r = gtpcl_learn::experiment::run(&e, &a.out, &mut p)
+        .with_context(|| format!("experiment {} in {} failed", kind.name(), a.out.display()))?;
+    p.bar.finish_and_clear();
+    println!("{}", r.table);
+    println!("wrote {}/results.md, runs.json and {}.png", a.out.display(), kind.name());
+    Ok(())
+}
