@@ -704,3 +704,46 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
         }
     }
 }
+
+/// A small tmpfs, unmounted when dropped; `None` where mounting is not permitted.
+struct SmallDisk(PathBuf);
+
+impl SmallDisk {
+    fn mount(dir: &Path, bytes: usize) -> Option<SmallDisk> {
+        std::fs::create_dir_all(dir).unwrap();
+        let st = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs", s(dir)])
+            .status()
+            .ok()?;
+        st.success().then(|| SmallDisk(dir.to_path_buf()))
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_fails_the_run_with_a_clear_error_and_keeps_the_last_good_checkpoint() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 8);
+    let Some(disk) = SmallDisk::mount(&t.path().join("disk"), 10 << 20) else {
+        eprintln!("SKIPPED: mounting a tmpfs is not permitted here (needs root)");
+        return;
+    };
+    // gt-small checkpoints are ~4 MB (weights + Adam moments): `last` and its temporary
+    // file fit in 10 MB, but at the epoch's end `best` + `last` + the new `last` do not.
+    let run = disk.0.join("run");
+    let e = fails(&quick_train(&data, s(&run), &["--checkpoint-every", "1"]));
+    assert!(e.contains("No space left on device"), "{e}");
+    assert!(e.contains("last.safetensors") || e.contains("best.safetensors"), "the error names the file: {e}");
+    let leftovers: Vec<String> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|f| f.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "partial files left: {leftovers:?}");
+    ok(&["eval", &data, "--checkpoint", s(&run.join("last.safetensors")), "--top-k", "1"]);
+}
