@@ -1,7 +1,13 @@
-//! Puts libtorch's folder into the rpath of this crate's test binaries, so they run
-//! without LD_LIBRARY_PATH. torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB.
+//! Puts libtorch's folder into the rpath of the binary, so it runs without
+//! LD_LIBRARY_PATH (torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB), and, when that
+//! libtorch has its CUDA part, links it even though no symbol of it is named: CUDA
+//! registers itself when the library loads, and without it `--device cuda` would find
+//! no GPU on a machine that has one.
 fn main() {
     if let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
         println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+        if std::path::Path::new(&dir).join("libtorch_cuda.so").exists() {
+            println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
+        }
     }
 }

@@ -636,6 +636,9 @@ pub struct BenchArgs {
     /// Write the network table as markdown here.
     #[arg(long)]
     pub markdown: Option<PathBuf>,
+    /// Device of the network figures.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -82,12 +82,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| PathBuf::from("../shared/bench/torch_reference.py")),
         });
-        table = Some(crate::bench_nets::run(
-            &mut figs,
-            threads(a.threads),
-            a.net_runs.max(3),
-            reference.as_ref(),
-        )?);
+        let device = crate::cmd::train_device(a.device)?;
+        if device.is_cuda() && reference.is_some() {
+            anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
+        }
+        let (t, runs) = (threads(a.threads), a.net_runs.max(3));
+        table = Some(crate::bench_nets::run(&mut figs, t, runs, reference.as_ref(), device)?);
     }
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {

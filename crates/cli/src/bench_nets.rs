@@ -21,31 +21,45 @@ pub const NETWORKS: [(Preset, &str, &str); 3] = [
     (Preset::GgCnn, "ggcnn", "GG-CNN"),
 ];
 
-fn time_ms(runs: usize, warmup: usize, mut f: impl FnMut()) -> Vec<f64> {
+fn sync(device: Device) {
+    if let Device::Cuda(i) = device {
+        tch::Cuda::synchronize(i as i64);
+    }
+}
+
+fn time_ms(device: Device, runs: usize, warmup: usize, mut f: impl FnMut()) -> Vec<f64> {
     for _ in 0..warmup {
         f();
     }
+    sync(device);
     (0..runs)
         .map(|_| {
             let t = Instant::now();
             f();
+            sync(device);
             t.elapsed().as_secs_f64() * 1e3
         })
         .collect()
 }
 
 /// Our forward (batch 1 and 8) and training-step (batch `train_batch`) times in ms.
-pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<[Vec<f64>; 3]> {
+pub fn ours(
+    preset: Preset,
+    size: i64,
+    runs: usize,
+    train_batch: i64,
+    device: Device,
+) -> Result<[Vec<f64>; 3]> {
     tch::manual_seed(0);
-    let vs = nn::VarStore::new(Device::Cpu);
+    let vs = nn::VarStore::new(device);
     let net = Network::new(&vs.root(), &preset.config(4))?;
-    let opts = (Kind::Float, Device::Cpu);
+    let opts = (Kind::Float, device);
     let x1 = Tensor::randn([1, 4, size, size], opts);
-    let fwd = time_ms(runs, 3, || {
+    let fwd = time_ms(device, runs, 3, || {
         let _ = tch::no_grad(|| net.forward_t(&x1, false));
     });
     let x8 = Tensor::randn([8, 4, size, size], opts);
-    let fwd8 = time_ms((runs / 2).max(3), 1, || {
+    let fwd8 = time_ms(device, (runs / 2).max(3), 1, || {
         let _ = tch::no_grad(|| net.forward_t(&x8, false));
     });
     let params: Vec<(String, Tensor)> =
@@ -53,7 +67,7 @@ pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<
     let mut adam = Adam::new(params, OptimConfig::default());
     let xb = Tensor::randn([train_batch, 4, size, size], opts);
     let ys = [(); 4].map(|_| Tensor::rand([train_batch, 1, size, size], opts));
-    let step = time_ms((runs / 2).max(3), 1, || {
+    let step = time_ms(device, (runs / 2).max(3), 1, || {
         adam.zero_grad();
         let loss = grasp_loss(&net.forward_t(&xb, true), &ys, 1.0);
         loss.backward();
@@ -66,7 +80,7 @@ pub fn ours(preset: Preset, size: i64, runs: usize, train_batch: i64) -> Result<
 /// 1, then training steps at batch 16) and nothing else.
 pub fn memory_child(preset: Preset, runs: usize, threads: usize) -> Result<()> {
     tch::set_num_threads(threads as i32);
-    ours(preset, 224, runs, 16).map(|_| ())
+    ours(preset, 224, runs, 16, Device::Cpu).map(|_| ())
 }
 
 /// Runs a command to its end and returns its stdout and its peak resident memory in
@@ -142,6 +156,7 @@ pub fn run(
     threads: usize,
     runs: usize,
     reference_of: Option<&Reference>,
+    device: Device,
 ) -> Result<String> {
     tch::set_num_threads(threads as i32);
     let mut md = String::from(
@@ -151,7 +166,7 @@ pub fn run(
     let exe = std::env::current_exe()?;
     let mib = |b: u64| b as f64 / 1048576.0;
     for (preset, model, name) in NETWORKS {
-        let [fwd, fwd8, step] = ours(preset, 224, runs, 16)?;
+        let [fwd, fwd8, step] = ours(preset, 224, runs, 16, device)?;
         let f = stats(fwd);
         let f8 = stats(fwd8);
         let st = stats(step);
@@ -159,13 +174,16 @@ pub fn run(
             std::process::Command::new(&exe)
                 .args(["bench-memory-child", "--network", model, "--runs", &runs.to_string()])
                 .args(["--threads", &threads.to_string()]),
-        )?;
+        )?; // host memory of a CPU run (the PyTorch reference is CPU-only)
         let reference = match reference_of {
             Some(r) => Some(reference(&r.python, &r.script, model, threads, runs)?),
             None => None,
         };
         let fig = |what: &str, (median, min, max): (f64, f64, f64), unit: &str, aim: Option<String>| Figure {
-            name: format!("{name} {what} 224² RGB-D ({threads} thr)"),
+            name: format!(
+                "{name} {what} 224² RGB-D ({})",
+                if device.is_cuda() { "cuda".to_string() } else { format!("{threads} thr") }
+            ),
             median,
             min,
             max,

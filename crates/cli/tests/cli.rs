@@ -738,7 +738,10 @@ fn a_full_disk_fails_the_run_with_a_clear_error_and_keeps_the_last_good_checkpoi
     let run = disk.0.join("run");
     let e = fails(&quick_train(&data, s(&run), &["--checkpoint-every", "1"]));
     assert!(e.contains("No space left on device"), "{e}");
-    assert!(e.contains("last.safetensors") || e.contains("best.safetensors"), "the error names the file: {e}");
+    assert!(
+        e.contains("last.safetensors") || e.contains("best.safetensors"),
+        "the error names the file: {e}"
+    );
     let leftovers: Vec<String> = std::fs::read_dir(&run)
         .unwrap()
         .map(|f| f.unwrap().file_name().to_string_lossy().into_owned())

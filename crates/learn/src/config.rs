@@ -261,12 +261,20 @@ impl DeviceKind {
         match self {
             DeviceKind::Cpu => Ok(tch::Device::Cpu),
             DeviceKind::Cuda if tch::Cuda::is_available() => Ok(tch::Device::Cuda(0)),
-            DeviceKind::Cuda => Err(LearnError::Device(format!(
-                "cuda was asked for, but libtorch sees no CUDA GPU (devices: {}; this build's libtorch \
-                 CUDA support: {})",
-                tch::Cuda::device_count(),
-                if tch::utils::has_cuda() { "yes" } else { "no — install a CUDA wheel of torch" }
-            ))),
+            DeviceKind::Cuda => {
+                let linked = std::fs::read_to_string("/proc/self/maps")
+                    .map(|m| m.contains("libtorch_cuda.so"))
+                    .unwrap_or(false);
+                Err(LearnError::Device(format!(
+                    "cuda was asked for, but libtorch sees no CUDA GPU ({} devices); {}",
+                    tch::Cuda::device_count(),
+                    if linked {
+                        "this binary has libtorch's CUDA part loaded, so the GPU or its driver is missing here"
+                    } else {
+                        "this binary was built without libtorch's CUDA part (a CPU-only torch wheel)"
+                    }
+                )))
+            }
         }
     }
 }

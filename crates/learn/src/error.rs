@@ -67,7 +67,7 @@ pub enum LearnError {
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
     /// The user asked for a device that is not there.
-    #[error("device `{0}`")]
+    #[error("device: {0}")]
     Device(String),
 }
 

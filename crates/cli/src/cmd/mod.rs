@@ -53,6 +53,11 @@ pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
     Dataset::open(&a.dir, opts).with_context(|| format!("cannot open dataset {}", a.dir.display()))
 }
 
+/// The libtorch device a `--device` flag names (an error when CUDA is asked for and absent).
+pub fn train_device(d: crate::args::DeviceArg) -> Result<tch::Device> {
+    Ok(train::device(d).resolve()?)
+}
+
 /// Writes JSON atomically.
 pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
