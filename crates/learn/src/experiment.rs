@@ -240,6 +240,25 @@ pub trait ExperimentProgress: Progress {
     fn run_start(&mut self, _what: &str, _index: usize, _total: usize, _skipped: bool) {}
 }
 
+/// A finished run is reused only when it was made with the same settings (runtime
+/// aside); otherwise the output folder belongs to another experiment configuration.
+fn same_config(dir: &Path, cfg: &TrainConfig) -> Result<()> {
+    let path = dir.join(files::CONFIG);
+    let text = std::fs::read_to_string(&path).map_err(|e| LearnError::io(&path, e))?;
+    let old: TrainConfig = serde_json::from_str(&text)
+        .map_err(|e| LearnError::ConfigFile { path: path.clone(), msg: e.to_string() })?;
+    if (TrainConfig { runtime: cfg.runtime, ..old }) != *cfg {
+        return Err(LearnError::config(
+            "experiment",
+            format!(
+                "{} was trained with other settings (budget, network, data…); use a new --out",
+                dir.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn finished(dir: &Path) -> bool {
     dir.join(files::REPORT).is_file()
 }
@@ -296,6 +315,9 @@ pub fn run(
                 .join(format!("{}--{}", slug(&a.row), slug(&a.column)))
                 .join(format!("seed{seed}"));
             let skip = finished(&dir);
+            if skip {
+                same_config(&dir, &cfg)?;
+            }
             progress.run_start(&format!("{} / {} seed {seed}", a.row, a.column), k, total, skip);
             if !skip {
                 let start = if dir.join(files::LAST).is_file() {

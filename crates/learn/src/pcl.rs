@@ -342,20 +342,7 @@ pub const ENCODER_FILE: &str = "encoder.safetensors";
 pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Progress) -> Result<PclReport> {
     let t0 = Instant::now();
     cfg.validate()?;
-    let occupied = std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(false);
-    if occupied {
-        if !force {
-            return Err(LearnError::RunExists { path: dir.to_path_buf() });
-        }
-        if !dir.join(files::CONFIG).exists() {
-            return Err(LearnError::config(
-                "run folder",
-                format!("{} holds no run; not removing it", dir.display()),
-            ));
-        }
-        std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
-    }
-    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
+    crate::train::prepare_dir(dir, force)?;
     let json = serde_json::to_string_pretty(cfg).expect("serialises");
     gtpcl_data::io::write_atomic(&dir.join(files::CONFIG), json.as_bytes())?;
     set_threads(cfg.runtime.threads);

@@ -298,7 +298,9 @@ pub enum Start {
     Resume,
 }
 
-fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
+/// Makes `dir` ready for a new run: an existing run in it is an error unless `force`,
+/// and a non-empty folder that holds no run (no `config.json`) is never removed.
+pub fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
     let occupied = std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(false);
     if occupied {
         if !force {

@@ -23,24 +23,12 @@ pub fn load_map(
     mut map: HashMap<String, Tensor>,
     source: &str,
 ) -> Result<(), NetError> {
-    let err = |msg: String| NetError::Weights { path: source.to_string(), msg };
+    load_matching(vs, &map, source, &|_| true)?;
     let vars = vs.variables();
-    let mut names: Vec<&String> = vars.keys().collect();
-    names.sort();
-    for name in names {
-        let var = &vars[name];
-        let t = map.remove(name).ok_or_else(|| err(format!("no tensor `{name}`")))?;
-        if t.size() != var.size() {
-            return Err(err(format!(
-                "`{name}` has shape {:?}, the network expects {:?}",
-                t.size(),
-                var.size()
-            )));
-        }
-        tch::no_grad(|| var.shallow_clone().copy_(&t.to_kind(var.kind()).to_device(var.device())));
-    }
+    map.retain(|k, _| !vars.contains_key(k));
     if let Some(extra) = map.keys().min() {
-        return Err(err(format!("`{extra}` (and {} more) is not a variable of this network", map.len() - 1)));
+        let msg = format!("`{extra}` (and {} more) is not a variable of this network", map.len() - 1);
+        return Err(NetError::Weights { path: source.to_string(), msg });
     }
     Ok(())
 }
