@@ -80,35 +80,40 @@ pub fn ours(
 /// 1, then training steps at batch 16) and nothing else.
 pub fn memory_child(preset: Preset, runs: usize, threads: usize) -> Result<()> {
     tch::set_num_threads(threads as i32);
-    ours(preset, 224, runs, 16, Device::Cpu).map(|_| ())
+    ours(preset, 224, runs, 16, Device::Cpu)?;
+    println!("{}", serde_json::json!({ "peak_rss_bytes": peak_rss() }));
+    Ok(())
 }
 
-/// Runs a command to its end and returns its stdout and its peak resident memory in
-/// bytes (from `wait4`'s resource usage of that one child).
+/// Runs a command to its end and returns its stdout and the peak resident memory it
+/// reported of itself: the last line of stdout `{"peak_rss_bytes": N}`.
 pub fn run_measured(cmd: &mut std::process::Command) -> Result<(String, u64)> {
-    use std::io::Read;
-    let mut child = cmd
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .with_context(|| format!("cannot run {cmd:?}"))?;
-    let mut out = String::new();
-    child.stdout.take().expect("piped").read_to_string(&mut out)?;
-    let mut err = String::new();
-    child.stderr.take().expect("piped").read_to_string(&mut err)?;
-    let mut status = 0;
-    // SAFETY: an all-zero rusage is a valid value for wait4 to fill.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: the pid is our own child, not yet waited for; status and usage are live locals.
-    let pid = unsafe { libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut usage) };
-    if pid < 0 {
-        bail!("wait4 failed: {}", std::io::Error::last_os_error());
+    let out = cmd.output().with_context(|| format!("cannot run {cmd:?}"))?;
+    if !out.status.success() {
+        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
     }
-    if !libc::WIFEXITED(status) || libc::WEXITSTATUS(status) != 0 {
-        bail!("{cmd:?} failed: {err}");
-    }
-    Ok((out, usage.ru_maxrss as u64 * 1024))
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let rss = stdout
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["peak_rss_bytes"].as_u64())
+        .with_context(|| format!("{cmd:?} did not report its peak memory"))?;
+    Ok((stdout, rss))
 }
+
+/// This process's peak resident memory (Linux `VmHWM`), bytes.
+pub fn peak_rss() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: u64 = s.lines().find(|l| l.starts_with("VmHWM:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Runs the reference script in-process through `runpy`, then prints its own peak
+/// memory (`resource.getrusage`, kilobytes on Linux) as the last line.
+const PY_MEASURED: &str = "import json, resource, runpy, sys\n\
+sys.argv = sys.argv[1:]\n\
+runpy.run_path(sys.argv[0], run_name='__main__')\n\
+print(json.dumps({'peak_rss_bytes': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))\n";
 
 /// PyTorch's forward and train-step medians (ms) and peak memory (bytes) from the
 /// reference script: forward at batch 1, then training steps at batch 16.
@@ -121,6 +126,7 @@ pub fn reference(
 ) -> Result<(f64, f64, u64)> {
     let (stdout, rss) = run_measured(
         std::process::Command::new(python)
+            .args(["-c", PY_MEASURED])
             .arg(script)
             .args(["--model", model, "--channels", "4", "--size", "224", "--threads", &threads.to_string()])
             .args(["--runs", &runs.to_string()]),

@@ -189,6 +189,15 @@ impl Strategy {
         }
     }
 
+    /// The strategy's name for a run of `network`: the paper's (GT, GT-PCL[J], GT-PCL)
+    /// for GT, "scratch" for the baselines (which have no encoder to pre-train).
+    pub fn label(&self, network: &NetworkConfig) -> &'static str {
+        match network {
+            NetworkConfig::Gt(_) => self.name(),
+            _ => "scratch",
+        }
+    }
+
     /// The paper's name of the strategy.
     pub fn name(&self) -> &'static str {
         match self {

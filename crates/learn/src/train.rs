@@ -410,7 +410,7 @@ impl Run {
             gtpcl_version: env!("CARGO_PKG_VERSION").to_string(),
             network: c.network.clone(),
             parameters: model.parameters,
-            strategy: c.strategy.name().to_string(),
+            strategy: c.strategy.label(&c.network).to_string(),
             modality: c.data.modality,
             input_size: c.data.size,
             framing: self.ds.format.framing(),
@@ -615,7 +615,10 @@ pub fn train(
         rows.push(MetricRow::Epoch(row));
         write_metrics(&metrics_path, &rows)?;
         run.save(&model, files::LAST, &state, val_top1)?;
-        gtpcl_data::io::save_rgb_png(&dir.join(files::CURVES), &curves(&rows, cfg.strategy.name()))?;
+        gtpcl_data::io::save_rgb_png(
+            &dir.join(files::CURVES),
+            &curves(&rows, cfg.strategy.label(&cfg.network)),
+        )?;
     }
     let last = rows.iter().rev().find_map(|r| match r {
         MetricRow::Epoch(e) => Some(e.clone()),
@@ -623,7 +626,7 @@ pub fn train(
     });
     let report = TrainReport {
         dir: dir.to_path_buf(),
-        strategy: cfg.strategy.name().to_string(),
+        strategy: cfg.strategy.label(&cfg.network).to_string(),
         epochs: state.epoch,
         steps: state.step,
         best: state.best,

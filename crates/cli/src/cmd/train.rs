@@ -201,7 +201,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 gtpcl_nets::NetworkConfig::GrConvNet { .. } => "GR-ConvNet",
                 gtpcl_nets::NetworkConfig::GgCnn { .. } => "GG-CNN",
             },
-            cfg.strategy.name(),
+            cfg.strategy.label(&cfg.network),
             cfg.data.dir.display(),
             cfg.data.modality.name(),
             100.0 * cfg.data.label_ratio,
