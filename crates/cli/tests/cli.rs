@@ -249,6 +249,7 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
         "best.safetensors",
         "model_card.json",
         "report.json",
+        "report.md",
     ] {
         assert!(a.join(f).is_file(), "{f} missing");
     }

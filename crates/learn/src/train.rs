@@ -638,7 +638,81 @@ pub fn train(
         &dir.join(files::REPORT),
         serde_json::to_string_pretty(&report).expect("serialises").as_bytes(),
     )?;
+    write_file(&dir.join(files::REPORT_MD), report_markdown(&cfg, &report, &run).as_bytes())?;
     Ok(report)
+}
+
+fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> String {
+    let net = match &cfg.network {
+        gtpcl_nets::NetworkConfig::Gt(g) => {
+            let paper = g.dims == [64, 128] && g.depths == [2, 2];
+            format!(
+                "GT ({:?} attention, {:?} FFL, channels {:?}, blocks {:?}, heads {:?}) — {}",
+                g.attention,
+                g.ffl,
+                g.dims,
+                g.depths,
+                g.heads,
+                if paper { "the paper's size" } else { "a reduced preset, not the paper's size" }
+            )
+        }
+        gtpcl_nets::NetworkConfig::GrConvNet { channels, .. } => format!("GR-ConvNet ({channels} channels)"),
+        gtpcl_nets::NetworkConfig::GgCnn { .. } => "GG-CNN".to_string(),
+    };
+    let pct = |v: Option<f64>| v.map_or("–".to_string(), |a| format!("{:.1}%", 100.0 * a));
+    let m = &cfg.eval.metric;
+    let rows = [
+        ("network", net),
+        ("strategy", r.strategy.clone()),
+        (
+            "data",
+            format!(
+                "`{}` ({:?}): {} training / {} validation images, split {}",
+                cfg.data.dir.display(),
+                run.ds.format,
+                r.images.0,
+                r.images.1,
+                serde_json::to_string(&run.split.kind).expect("serialises")
+            ),
+        ),
+        (
+            "input",
+            format!(
+                "{} at {}², labels kept {:.0}%",
+                cfg.data.modality.name(),
+                cfg.data.size,
+                100.0 * cfg.data.label_ratio
+            ),
+        ),
+        (
+            "optimiser",
+            format!(
+                "Adam lr {}, batch {}, Huber δ {}",
+                cfg.optim.lr, cfg.optim.batch_size, cfg.optim.huber_delta
+            ),
+        ),
+        ("schedule", format!("{} epochs, {} steps, seed {}", r.epochs, r.steps, cfg.seed)),
+        (
+            "best validation top-1",
+            format!(
+                "{} (epoch {})",
+                pct(r.best.map(|b| b.0)),
+                r.best.map_or("–".into(), |b| (b.1 + 1).to_string())
+            ),
+        ),
+        ("last validation top-1", pct(r.last.as_ref().and_then(|l| l.val_top1))),
+        ("wall clock", format!("{:.0} s (this invocation)", r.seconds)),
+    ];
+    let mut s = format!("# Training run `{}`\n\n| | |\n|---|---|\n", r.dir.display());
+    for (k, v) in rows {
+        s.push_str(&format!("| {k} | {v} |\n"));
+    }
+    s.push_str(&format!(
+        "\nRectangle metric: IoU > {} and angle difference < {}° with any ground-truth rectangle ({:?} IoU), \
+         top-1 grasp.\n\n![curves](curves.png)\n",
+        m.iou_threshold, m.angle_threshold_deg, m.iou_mode
+    ));
+    s
 }
 
 fn run_validation(run: &Run, model: &Model, progress: &mut dyn Progress) -> Result<ValReport> {
