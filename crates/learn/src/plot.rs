@@ -131,7 +131,8 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
         for (i, p) in pts.iter().enumerate() {
             draw_line(&mut img, [p[0] - 2.0, p[1]], [p[0] + 2.0, p[1]], c, 3);
             if let Some(e) = s.spread.as_ref().and_then(|v| v.get(i)) {
-                let (lo, hi) = (py(s.points[i].1 - e), py(s.points[i].1 + e));
+                let clamp = |v: f64| v.clamp(t, b); // bars stop at the plot edges
+                let (lo, hi) = (clamp(py(s.points[i].1 - e)), clamp(py(s.points[i].1 + e)));
                 draw_line(&mut img, [p[0], lo], [p[0], hi], c, 1);
                 draw_line(&mut img, [p[0] - 3.0, lo], [p[0] + 3.0, lo], c, 1);
                 draw_line(&mut img, [p[0] - 3.0, hi], [p[0] + 3.0, hi], c, 1);

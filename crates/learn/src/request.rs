@@ -65,21 +65,14 @@ impl Default for DetectOptions {
     }
 }
 
-/// One detected grasp: pixels (source image), and the camera-frame pose when asked for.
+/// One detected grasp: the planar grasp in source-image pixels (centre, angle in radians
+/// counter-clockwise on screen, opening, jaw, quality — flattened into the same JSON
+/// object) and its camera-frame pose when intrinsics and depth were given.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DetectedGrasp {
-    /// Centre column, pixels.
-    pub x: f64,
-    /// Centre row, pixels.
-    pub y: f64,
-    /// Angle of the opening axis, radians, counter-clockwise on screen, `[−π/2, π/2)`.
-    pub angle: f64,
-    /// Opening length, pixels.
-    pub opening: f64,
-    /// Jaw size, pixels.
-    pub jaw: f64,
-    /// Quality in `[0, 1]`.
-    pub quality: f64,
+    /// The grasp.
+    #[serde(flatten)]
+    pub grasp: Grasp,
     /// Camera-frame pose (with intrinsics and depth, when the centre has depth).
     pub pose: Option<GraspPose>,
 }
@@ -238,15 +231,7 @@ pub fn detect(
                     .and_then(|z| grasp_pose(&full_g, z, k).ok()),
                 _ => None,
             };
-            DetectedGrasp {
-                x: full_g.x,
-                y: full_g.y,
-                angle: g.angle,
-                opening: g.opening,
-                jaw: g.jaw,
-                quality: g.quality,
-                pose,
-            }
+            DetectedGrasp { grasp: full_g, pose }
         })
         .collect();
     Ok(Detection { grasps, image_size, prediction })

@@ -120,12 +120,10 @@ mod tests {
 
         let resp = GraspResponse {
             grasps: vec![DetectedGrasp {
-                x: 1.0,
-                y: 2.0,
-                angle: 0.1,
-                opening: 30.0,
-                jaw: 15.0,
-                quality: 0.9,
+                grasp: gtpcl_grasp::Grasp {
+                    quality: 0.9,
+                    ..gtpcl_grasp::Grasp::new(1.0, 2.0, 0.1, 30.0, 15.0)
+                },
                 pose: Some(GraspPose {
                     position: [0.0, 0.0, 0.5],
                     orientation: [0.0, 0.0, 0.0, 1.0],
