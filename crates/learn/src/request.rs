@@ -24,10 +24,12 @@ pub struct RequestError {
     pub field: String,
     /// What is wrong.
     pub msg: String,
+    /// The input is larger than a limit (rather than invalid).
+    pub too_large: bool,
 }
 
 fn bad(field: &str, msg: impl Into<String>) -> RequestError {
-    RequestError { field: field.into(), msg: msg.into() }
+    RequestError { field: field.into(), msg: msg.into(), too_large: false }
 }
 
 /// A crop of the source image, pixels.
@@ -82,15 +84,10 @@ pub struct DetectedGrasp {
 pub struct Detection {
     /// Grasps, best first.
     pub grasps: Vec<DetectedGrasp>,
-    /// Width and height of the (cropped) image the network saw.
+    /// Width and height of the image as given (before any crop): the frame of the grasps.
     pub image_size: (usize, usize),
     /// The network's view, maps and grasps (for pictures).
     pub prediction: Prediction,
-}
-
-/// Width and height from PNG or TIFF header bytes, if they parse.
-pub fn header_size(bytes: &[u8]) -> Option<(usize, usize)> {
-    image_header(Path::new("image"), bytes).ok().map(|(_, w, h)| (w as usize, h as usize))
 }
 
 fn check_size(field: &str, bytes: &[u8], max_pixels: u64) -> Result<(ImageKind, u32, u32), RequestError> {
@@ -100,7 +97,8 @@ fn check_size(field: &str, bytes: &[u8], max_pixels: u64) -> Result<(ImageKind, 
         return Err(bad(field, format!("the image is {w}×{h} pixels")));
     }
     if w as u64 * h as u64 > max_pixels {
-        return Err(bad(field, format!("{w}×{h} pixels is more than the limit of {max_pixels}")));
+        let msg = format!("{w}×{h} pixels is more than the limit of {max_pixels}");
+        return Err(RequestError { too_large: true, ..bad(field, msg) });
     }
     Ok((kind, w, h))
 }
@@ -204,9 +202,6 @@ pub fn detect(
         }
         None => (rgb_img, depth_img, (0.0, 0.0)),
     };
-    let size =
-        rgb_img.as_ref().map(|r| (r.width, r.height)).or(depth_img.as_ref().map(|d| (d.width, d.height)));
-    let image_size = size.expect("one image is present");
     let depth_for_pose = opts.intrinsics.and(depth_img.clone());
     let sample = Sample {
         id: "request".into(),
@@ -234,5 +229,5 @@ pub fn detect(
             DetectedGrasp { grasp: full_g, pose }
         })
         .collect();
-    Ok(Detection { grasps, image_size, prediction })
+    Ok(Detection { grasps, image_size: full, prediction })
 }

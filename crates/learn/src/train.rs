@@ -13,7 +13,7 @@
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
-use crate::config::{network_channels, Strategy, TrainConfig};
+use crate::config::{Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::infer::{input_tensor, validate, ValReport};
 use crate::loader::{batches, epoch_order, Loader};
@@ -448,7 +448,7 @@ pub fn train(
     let t0 = Instant::now();
     let resumed = match start {
         Start::Fresh { force } => {
-            cfg.validate()?;
+            cfg.validate()?; // before the folder is touched
             prepare_dir(dir, force)?;
             None
         }
@@ -486,9 +486,6 @@ pub fn train(
         Run { cfg: cfg.clone(), dir: dir.to_path_buf(), ds: Arc::new(ds), split, train_idx, val_idx, device };
 
     let mut model = Model::new(&cfg, device)?;
-    if network_channels(&cfg.network) != cfg.data.modality.channels() as i64 {
-        return Err(LearnError::config("network.in_channels", "does not match the modality"));
-    }
     let mut state = TrainState { epoch: 0, batch: 0, step: 0, best: None, epoch_loss: (0.0, 0) };
     let metrics_path = dir.join(files::METRICS);
     let mut rows = Vec::new();

@@ -200,10 +200,7 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
         }));
         let answer = match result {
             Ok(Ok(d)) => {
-                let (width, height) = match job.opts.crop {
-                    Some(_) => full_size(&job),
-                    None => d.image_size,
-                };
+                let (width, height) = d.image_size;
                 Ok(GraspResponse {
                     grasps: d.grasps,
                     image: ImageSize { width, height },
@@ -214,7 +211,7 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
                 })
             }
             Ok(Err(e)) => {
-                let status = if e.msg.contains("more than the limit") {
+                let status = if e.too_large {
                     StatusCode::PAYLOAD_TOO_LARGE
                 } else {
                     StatusCode::UNPROCESSABLE_ENTITY
@@ -229,11 +226,6 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
         };
         let _ = job.reply.send(answer);
     }
-}
-
-fn full_size(job: &Job) -> (usize, usize) {
-    let bytes = job.rgb.as_deref().or(job.depth.as_deref()).unwrap_or(&[]);
-    gtpcl_learn::request::header_size(bytes).unwrap_or((0, 0))
 }
 
 /// Builds the router over `predictors` (one inference worker thread each).

@@ -1,13 +1,13 @@
 //! `gtpcl dataset inspect | render | split`.
 
 use super::{open_dataset, write_json};
-use crate::args::{InspectArgs, OnBad, RenderArgs, SplitArgs, SplitKindArg};
+use crate::args::{InspectArgs, OnBad, RenderArgs, SplitArgs};
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::formats::{BadSamples, Labels, LoadOptions};
 use gtpcl_data::inspect::inspect as scan;
 use gtpcl_data::sparse::{keyed_seed, sparse_indices, validate_ratio};
-use gtpcl_data::split::{make_split, SplitKind};
+use gtpcl_data::split::make_split;
 use gtpcl_data::targets::make_targets;
 use gtpcl_data::transform::{make_view, AugmentConfig, Augmentation};
 use gtpcl_data::{io, viz};
@@ -126,12 +126,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
 
 pub fn split(a: SplitArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
-    let kind = match a.kind {
-        SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: a.test_fraction, seed: a.seed },
-        SplitKindArg::KFold => SplitKind::KFold { folds: a.folds, fold: a.fold, seed: a.seed },
-        SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: a.test_fraction, seed: a.seed },
-        SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: a.test_fraction },
-    };
+    let kind = super::split_kind(a.kind, a.test_fraction, a.folds, a.fold, a.seed);
     let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
     let s = make_split(&items, kind)?;
     s.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;

@@ -1,9 +1,8 @@
 //! `gtpcl pretrain` (PCL) and `gtpcl experiment` (the paper's sweeps).
 
 use super::train::{device, modality, preset};
-use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs, SplitKindArg};
+use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs};
 use anyhow::{bail, Context, Result};
-use gtpcl_data::split::SplitKind;
 use gtpcl_learn::config::TrainConfig;
 use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Kind};
 use gtpcl_learn::pcl::{pretrain as pcl_pretrain, PclConfig};
@@ -86,13 +85,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         bail!("the experiments vary GT: use --network gt or gt-small");
     }
     base.data.size = a.size;
-    let f = a.test_fraction;
-    base.data.split = match a.split {
-        SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: f, seed: 0 },
-        SplitKindArg::KFold => SplitKind::KFold { folds: 5, fold: 0, seed: 0 },
-        SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: f, seed: 0 },
-        SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: f },
-    };
+    base.data.split = super::split_kind(a.split, a.test_fraction, 5, 0, 0);
     base.optim.batch_size = a.batch_size;
     base.optim.lr = a.lr;
     base.runtime.threads = a.threads;

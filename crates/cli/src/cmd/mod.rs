@@ -53,6 +53,24 @@ pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
     Dataset::open(&a.dir, opts).with_context(|| format!("cannot open dataset {}", a.dir.display()))
 }
 
+/// The split a `--kind`/`--split` flag names, with its held-out share, folds and seed.
+pub fn split_kind(
+    k: crate::args::SplitKindArg,
+    test_fraction: f64,
+    folds: usize,
+    fold: usize,
+    seed: u64,
+) -> gtpcl_data::split::SplitKind {
+    use crate::args::SplitKindArg as A;
+    use gtpcl_data::split::SplitKind;
+    match k {
+        A::ImageWise => SplitKind::ImageWise { test_fraction, seed },
+        A::KFold => SplitKind::KFold { folds, fold, seed },
+        A::ObjectWise => SplitKind::ObjectWise { test_fraction, seed },
+        A::Sorted => SplitKind::Sorted { test_fraction },
+    }
+}
+
 /// The libtorch device a `--device` flag names (an error when CUDA is asked for and absent).
 pub fn train_device(d: crate::args::DeviceArg) -> Result<tch::Device> {
     Ok(train::device(d).resolve()?)

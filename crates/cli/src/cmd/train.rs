@@ -1,7 +1,7 @@
 //! `gtpcl train`: flags and an optional TOML file resolve into a `TrainConfig`; the
 //! library trains; a progress bar shows loss, images/s and ETA.
 
-use crate::args::{DeviceArg, ModalityArg, NetworkArg, SplitKindArg, TrainArgs};
+use crate::args::{DeviceArg, ModalityArg, NetworkArg, TrainArgs};
 use anyhow::{bail, Context, Result};
 use gtpcl_data::split::SplitKind;
 use gtpcl_data::{JacquardDepth, Modality};
@@ -64,12 +64,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     }
     let frac = a.test_fraction.unwrap_or(0.1);
     if let Some(k) = a.split {
-        c.data.split = match k {
-            SplitKindArg::ImageWise => SplitKind::ImageWise { test_fraction: frac, seed: 0 },
-            SplitKindArg::KFold => SplitKind::KFold { folds: 5, fold: 0, seed: 0 },
-            SplitKindArg::ObjectWise => SplitKind::ObjectWise { test_fraction: frac, seed: 0 },
-            SplitKindArg::Sorted => SplitKind::Sorted { test_fraction: frac },
-        };
+        c.data.split = super::split_kind(k, frac, 5, 0, 0);
     } else if let Some(f) = a.test_fraction {
         match &mut c.data.split {
             SplitKind::ImageWise { test_fraction, .. }
