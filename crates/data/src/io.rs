@@ -61,8 +61,26 @@ fn decode_png(path: &Path) -> Result<image::DynamicImage> {
     decode_png_bytes(path, &bytes)
 }
 
+/// Runs a third-party decoder so that a panic inside it (a decoder bug met by a damaged
+/// file, as fuzzing found in `tiff` 0.10) becomes an error naming the file instead of
+/// taking down a loader thread or a request.
+fn guarded<T>(path: &Path, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let msg = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        Err(image_err(path, format!("the {what} decoder failed on this file: {msg}")))
+    })
+}
+
 /// Decodes PNG bytes (the path is only for messages).
 pub fn decode_png_bytes(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
+    guarded(path, "PNG", || decode_png_unguarded(path, bytes))
+}
+
+fn decode_png_unguarded(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
     let mut reader = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_IMAGE_SIDE);
@@ -97,10 +115,12 @@ pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> 
         return Ok((ImageKind::Png, w, h));
     }
     if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
-        let mut dec = tiff::decoder::Decoder::new(Cursor::new(bytes))
-            .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
-        let (w, h) = dec.dimensions().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
-        return Ok((ImageKind::Tiff, w, h));
+        return guarded(path, "TIFF", || {
+            let mut dec = tiff::decoder::Decoder::new(Cursor::new(bytes))
+                .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+            let (w, h) = dec.dimensions().map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?;
+            Ok((ImageKind::Tiff, w, h))
+        });
     }
     Err(image_err(path, "neither a PNG nor a TIFF image (unknown first bytes)"))
 }
@@ -167,6 +187,10 @@ pub fn load_depth_tiff(path: &Path) -> Result<DepthImage> {
 
 /// Decodes a depth TIFF from bytes (see [`load_depth_tiff`]).
 pub fn depth_tiff_from_bytes(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
+    guarded(path, "TIFF", || depth_tiff_unguarded(path, bytes))
+}
+
+fn depth_tiff_unguarded(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
     use tiff::decoder::{Decoder, DecodingResult, Limits};
     let mut dec = Decoder::new(Cursor::new(bytes))
         .map_err(|e| image_err(path, format!("cannot read TIFF: {e}")))?
@@ -192,6 +216,21 @@ pub fn depth_tiff_from_bytes(path: &Path, bytes: &[u8]) -> Result<DepthImage> {
     Ok(DepthImage::from_raw(w as usize, h as usize, data))
 }
 
+/// Refuses a depth image without one valid pixel (every value a hole: 0 in a PNG,
+/// ≤ 0, NaN or infinite in a TIFF, no point in a point cloud).
+pub fn check_some_depth(path: &Path, d: &DepthImage) -> Result<()> {
+    if d.range().is_none() {
+        return Err(image_err(
+            path,
+            format!(
+                "no valid depth pixel: all {}×{} values are holes (0, ≤ 0, NaN or infinite)",
+                d.width, d.height
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Encodes an RGB image as PNG bytes.
 pub fn encode_rgb_png(img: &RgbImage) -> Result<Vec<u8>> {
     encode_png(&img.data, img.width, img.height, image::ExtendedColorType::Rgb8)
@@ -212,6 +251,29 @@ fn encode_png(data: &[u8], w: usize, h: usize, ct: image::ExtendedColorType) -> 
     );
     enc.write_image(data, w as u32, h as u32, ct).map_err(|e| DataError::invalid("png", e.to_string()))?;
     Ok(out)
+}
+
+/// Encodes depth in metres as a 16-bit grey PNG in units of `scale` metres (0.001 for
+/// millimetres), the inverse of [`depth_png_from_bytes`]: NaN holes and values outside
+/// the 16-bit range become 0, the hole value.
+pub fn encode_depth_png(img: &DepthImage, scale: f32) -> Result<Vec<u8>> {
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(DataError::invalid("depth_scale", format!("{scale} must be a positive number")));
+    }
+    let bytes: Vec<u8> = img
+        .data
+        .iter()
+        .map(|&v| {
+            let u = (v / scale).round();
+            if u.is_finite() && (1.0..=65535.0).contains(&u) {
+                u as u16
+            } else {
+                0
+            }
+        })
+        .flat_map(u16::to_ne_bytes)
+        .collect();
+    encode_png(&bytes, img.width, img.height, image::ExtendedColorType::L16)
 }
 
 /// Writes an RGB PNG atomically.
@@ -284,6 +346,25 @@ mod tests {
         assert_eq!((back.width, back.height), (3, 2));
         assert!(back.data[1].is_nan());
         assert_eq!(back.data[5], 0.75);
+    }
+
+    #[test]
+    fn depth_png_round_trip_in_millimetres() {
+        let d = DepthImage::from_raw(3, 2, vec![0.5, f32::NAN, 1.0, 65.535, 0.001, 70.0]);
+        let bytes = encode_depth_png(&d, 0.001).unwrap();
+        let back = depth_png_from_bytes(Path::new("d.png"), &bytes, 0.001).unwrap();
+        assert_eq!((back.width, back.height), (3, 2));
+        assert_eq!(back.data[0], 0.5);
+        assert!(back.data[1].is_nan() && back.data[5].is_nan(), "holes and out-of-range are 0 → NaN");
+        assert!((back.data[3] - 65.535).abs() < 1e-4 && (back.data[4] - 0.001).abs() < 1e-7);
+        assert!(encode_depth_png(&d, 0.0).unwrap_err().to_string().contains("depth_scale"));
+    }
+
+    #[test]
+    fn a_decoder_panic_is_an_error_naming_the_file() {
+        let e = guarded::<()>(Path::new("bad.tiff"), "TIFF", || panic!("index out of bounds")).unwrap_err();
+        assert_eq!(e.to_string(), "bad.tiff: the TIFF decoder failed on this file: index out of bounds");
+        assert_eq!(guarded(Path::new("x"), "PNG", || Ok(3)).unwrap(), 3);
     }
 
     #[test]

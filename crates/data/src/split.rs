@@ -72,6 +72,22 @@ fn check_fraction(f: f64) -> Result<()> {
     }
 }
 
+impl SplitKind {
+    /// Checks what can be checked without the data: held-out shares in (0, 1), at
+    /// least 2 folds and the held-out fold among them.
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            SplitKind::ImageWise { test_fraction, .. }
+            | SplitKind::ObjectWise { test_fraction, .. }
+            | SplitKind::Sorted { test_fraction } => check_fraction(test_fraction),
+            SplitKind::KFold { folds, fold, .. } if folds < 2 || fold >= folds => {
+                Err(DataError::invalid("split.fold", format!("fold {fold} of {folds} folds")))
+            }
+            SplitKind::KFold { .. } => Ok(()),
+        }
+    }
+}
+
 fn held_out(n: usize, f: f64) -> usize {
     ((n as f64 * f).round() as usize).clamp(1, n.saturating_sub(1).max(1))
 }
@@ -171,9 +187,13 @@ impl Split {
     /// Reads a split file and checks it against the dataset's ids: every id must exist,
     /// none may be in both halves.
     pub fn load(path: &Path, known_ids: &HashSet<&str>) -> Result<Split> {
-        let text = io::read_text(path)?;
+        Split::from_json(path, &io::read_text(path)?, known_ids)
+    }
+
+    /// Parses and checks split JSON read from `path` (see [`Split::load`]).
+    pub fn from_json(path: &Path, text: &str, known_ids: &HashSet<&str>) -> Result<Split> {
         let s: Split =
-            serde_json::from_str(&text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
+            serde_json::from_str(text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
         let train: HashSet<&str> = s.train.iter().map(String::as_str).collect();
         for id in s.train.iter().chain(&s.test) {
             if !known_ids.contains(id.as_str()) {

@@ -59,6 +59,7 @@ impl Affine {
 
 /// Ranges of the random augmentation (SPEC §3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct AugmentConfig {
     /// Largest shift of the crop window, output pixels (16).
     pub max_shift: f64,

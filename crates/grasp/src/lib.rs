@@ -21,3 +21,20 @@ pub use geometry::{angle_difference, normalize_angle, Grasp, GraspRect, Point};
 pub use iou::{iou, iou_exact, iou_raster, IouMode};
 pub use metric::{evaluate_image, MetricConfig, MetricSummary};
 pub use postprocess::{GraspMaps, MapError, PostprocessConfig};
+
+/// A setting outside its range, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{field}`: {msg}")]
+pub struct SettingError {
+    /// The field.
+    pub field: &'static str,
+    /// Why it is refused.
+    pub msg: String,
+}
+
+impl SettingError {
+    /// A setting error.
+    pub fn new(field: &'static str, msg: String) -> Self {
+        SettingError { field, msg }
+    }
+}

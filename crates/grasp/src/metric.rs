@@ -6,10 +6,12 @@
 
 use crate::geometry::{angle_difference, Grasp, GraspRect};
 use crate::iou::{iou, IouMode};
+use crate::SettingError;
 use serde::{Deserialize, Serialize};
 
 /// Thresholds and options of the rectangle metric.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MetricConfig {
     /// A match needs IoU strictly above this (0.25).
     pub iou_threshold: f64,
@@ -24,6 +26,28 @@ pub struct MetricConfig {
 impl Default for MetricConfig {
     fn default() -> Self {
         MetricConfig { iou_threshold: 0.25, angle_threshold_deg: 30.0, iou_mode: IouMode::Exact, top_k: 5 }
+    }
+}
+
+impl MetricConfig {
+    /// Rejects thresholds that make the metric meaningless, naming the field.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        if !(0.0..1.0).contains(&self.iou_threshold) {
+            return Err(SettingError::new(
+                "iou_threshold",
+                format!("{} is not in [0, 1)", self.iou_threshold),
+            ));
+        }
+        if !(self.angle_threshold_deg > 0.0 && self.angle_threshold_deg <= 90.0) {
+            return Err(SettingError::new(
+                "angle_threshold_deg",
+                format!("{} is not in (0, 90]", self.angle_threshold_deg),
+            ));
+        }
+        if !(1..=100).contains(&self.top_k) {
+            return Err(SettingError::new("top_k", format!("{} is not in 1..=100", self.top_k)));
+        }
+        Ok(())
     }
 }
 

@@ -80,6 +80,7 @@ pub enum AngleSmoothing {
 
 /// Settings of map decoding and peak picking; the defaults are SPEC §7's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PostprocessConfig {
     /// σ of the quality smoothing (2).
     pub quality_sigma: f32,
@@ -105,6 +106,33 @@ impl Default for PostprocessConfig {
             min_distance: 20,
             threshold: 0.2,
         }
+    }
+}
+
+/// Largest smoothing σ, px: the kernel reaches 4σ, and maps are a few hundred pixels.
+pub const MAX_SIGMA: f32 = 64.0;
+
+impl PostprocessConfig {
+    /// Rejects settings that cannot be applied (negative, non-finite or huge σ, a
+    /// threshold outside [0, 1)), naming the field.
+    pub fn validate(&self) -> Result<(), crate::SettingError> {
+        use crate::SettingError as E;
+        for (f, s) in [
+            ("quality_sigma", self.quality_sigma),
+            ("angle_sigma", self.angle_sigma),
+            ("width_sigma", self.width_sigma),
+        ] {
+            if !(0.0..=MAX_SIGMA).contains(&s) {
+                return Err(E::new(f, format!("{s} is not in [0, {MAX_SIGMA}]")));
+            }
+        }
+        if !(0.0..1.0).contains(&self.threshold) {
+            return Err(E::new("threshold", format!("{} is not in [0, 1)", self.threshold)));
+        }
+        if self.min_distance > 100_000 {
+            return Err(E::new("min_distance", format!("{} px is more than any image", self.min_distance)));
+        }
+        Ok(())
     }
 }
 

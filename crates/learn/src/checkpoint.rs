@@ -6,7 +6,8 @@
 //!
 //! Files are written to a temporary file and renamed, so a reader sees either the old
 //! or the new checkpoint, never part of one. Reading checks the header, every tensor's
-//! dtype, shape and byte length, and the metadata, and names what is wrong.
+//! dtype, shape, byte length and finiteness (a NaN weight would give
+//! NaN maps), and the metadata, and names what is wrong.
 
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
@@ -215,7 +216,20 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<RawCheckpoint> {
         if numel.and_then(|n| n.checked_mul(dtype.size())) != Some(view.data().len()) {
             return Err(err(format!("`{name}` has {} bytes for shape {shape:?}", view.data().len())));
         }
-        tensors.push((name, dtype, shape, view.data().to_vec()));
+        let data = view.data();
+        let finite = match dtype {
+            Dtype::F32 => {
+                data.chunks_exact(4).all(|b| f32::from_le_bytes(b.try_into().expect("4")).is_finite())
+            }
+            Dtype::F64 => {
+                data.chunks_exact(8).all(|b| f64::from_le_bytes(b.try_into().expect("8")).is_finite())
+            }
+            _ => true,
+        };
+        if !finite {
+            return Err(err(format!("`{name}` holds NaN or infinite values")));
+        }
+        tensors.push((name, dtype, shape, data.to_vec()));
     }
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(RawCheckpoint { metadata, tensors })
@@ -233,9 +247,22 @@ fn meta_json<T: serde::de::DeserializeOwned>(
 }
 
 impl RawCheckpoint {
-    /// The model card.
+    /// The model card, its network config checked (a card asking for an impossible or
+    /// absurdly large network is refused before anything is built).
     pub fn card(&self, path: &Path) -> Result<ModelCard> {
-        meta_json(path, &self.metadata, CARD_KEY)
+        let card: ModelCard = meta_json(path, &self.metadata, CARD_KEY)?;
+        crate::config::validate_network(&card.network)
+            .map_err(|e| LearnError::checkpoint(path, format!("`{CARD_KEY}`: {e}")))?;
+        Ok(card)
+    }
+
+    /// The run's config (checked by [`TrainConfig::validate`]), model card and state.
+    pub fn decode(&self, path: &Path) -> Result<(TrainConfig, ModelCard, TrainState)> {
+        let config: TrainConfig = meta_json(path, &self.metadata, CONFIG_KEY)?;
+        config.validate().map_err(|e| LearnError::checkpoint(path, format!("`{CONFIG_KEY}`: {e}")))?;
+        let card = self.card(path)?;
+        let state: TrainState = meta_json(path, &self.metadata, STATE_KEY)?;
+        Ok((config, card, state))
     }
 }
 
@@ -243,9 +270,7 @@ impl RawCheckpoint {
 pub fn load(path: &Path) -> Result<Checkpoint> {
     let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
     let raw = parse(path, &bytes)?;
-    let config: TrainConfig = meta_json(path, &raw.metadata, CONFIG_KEY)?;
-    let card = raw.card(path)?;
-    let state: TrainState = meta_json(path, &raw.metadata, STATE_KEY)?;
+    let (config, card, state) = raw.decode(path)?;
     let tensors = raw_tensors(raw.tensors);
     Ok(Checkpoint { path: path.to_path_buf(), config, card, state, tensors })
 }

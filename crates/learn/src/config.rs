@@ -355,6 +355,39 @@ pub fn network_channels(n: &NetworkConfig) -> i64 {
     }
 }
 
+/// Largest network input side, pixels (the paper trains at 224; 2048 leaves room for
+/// high-resolution experiments while refusing sizes no machine could train).
+pub const MAX_INPUT_SIZE: usize = 2048;
+
+/// Largest base width of GR-ConvNet (32 in the paper).
+pub const MAX_GRCONVNET_CHANNELS: i64 = 512;
+
+/// Rejects a network config that cannot be built, naming the field: every variant's
+/// input channels in 1..=16, GT's own checks ([`GtConfig::validate`]), GR-ConvNet's
+/// width in 1..=[`MAX_GRCONVNET_CHANNELS`].
+pub fn validate_network(n: &NetworkConfig) -> Result<()> {
+    let c = network_channels(n);
+    if !(1..=16).contains(&c) {
+        return Err(LearnError::config("network.in_channels", format!("{c} is not in 1..=16")));
+    }
+    match n {
+        NetworkConfig::Gt(g) => g.validate().map_err(|e| match e {
+            gtpcl_nets::NetError::Config { field, msg } => {
+                LearnError::config(&format!("network.{field}"), msg)
+            }
+            e => e.into(),
+        })?,
+        NetworkConfig::GrConvNet { channels, .. } if !(1..=MAX_GRCONVNET_CHANNELS).contains(channels) => {
+            return Err(LearnError::config(
+                "network.channels",
+                format!("{channels} is not in 1..={MAX_GRCONVNET_CHANNELS}"),
+            ))
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 impl TrainConfig {
     /// Defaults (GT, RGB-D, dense labels) for a dataset folder.
     pub fn new(dir: PathBuf) -> Self {
@@ -372,7 +405,7 @@ impl TrainConfig {
 
     /// Reads a TOML file (unknown keys are errors).
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
+        let text = gtpcl_data::io::read_text(path)?;
         Self::from_toml_str(&text).map_err(|msg| LearnError::ConfigFile { path: path.to_path_buf(), msg })
     }
 
@@ -406,9 +439,13 @@ impl TrainConfig {
             return bad("optim.huber_delta", format!("{} must be positive", o.huber_delta));
         }
         let d = &self.data;
-        if d.size < 64 || !d.size.is_multiple_of(32) {
-            return bad("data.size", format!("{} must be a multiple of 32, at least 64", d.size));
+        if !(64..=MAX_INPUT_SIZE).contains(&d.size) || !d.size.is_multiple_of(32) {
+            return bad("data.size", format!("{} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}", d.size));
         }
+        d.split.validate().map_err(|e| match e {
+            gtpcl_data::DataError::Invalid { field, msg } => LearnError::config(&format!("data.{field}"), msg),
+            e => e.into(),
+        })?;
         gtpcl_data::sparse::validate_ratio(d.label_ratio)
             .map_err(|e| LearnError::config("data.label_ratio", e.to_string()))?;
         if let Some(a) = &d.augment {
@@ -425,9 +462,7 @@ impl TrainConfig {
                 format!("{have} does not match modality {} ({want} channels)", d.modality.name()),
             );
         }
-        if let NetworkConfig::Gt(g) = &self.network {
-            g.validate()?;
-        }
+        validate_network(&self.network)?;
         if self.strategy.encoder().is_some() && !matches!(self.network, NetworkConfig::Gt(_)) {
             return bad(
                 "strategy",
@@ -443,6 +478,14 @@ impl TrainConfig {
         if self.schedule.log_every == 0 {
             return bad("schedule.log_every", "must be at least 1".into());
         }
+        self.eval
+            .metric
+            .validate()
+            .map_err(|e| LearnError::config(&format!("eval.metric.{}", e.field), e.msg))?;
+        self.eval
+            .postprocess
+            .validate()
+            .map_err(|e| LearnError::config(&format!("eval.postprocess.{}", e.field), e.msg))?;
         if self.eval.every == 0 || self.eval.batch_size == 0 {
             return bad("eval", "every and batch_size must be at least 1".into());
         }
@@ -500,6 +543,25 @@ mod tests {
             (Box::new(|c| c.data.label_ratio = 0.0), "data.label_ratio"),
             (Box::new(|c| c.data.modality = Modality::Rgb), "network.in_channels"),
             (Box::new(|c| c.schedule.epochs = 0), "schedule.epochs"),
+            (Box::new(|c| c.data.size = 4096), "data.size"),
+            (
+                Box::new(|c| c.data.split = SplitKind::ObjectWise { test_fraction: 5.17, seed: 0 }),
+                "data.split.test_fraction",
+            ),
+            (Box::new(|c| c.data.split = SplitKind::KFold { folds: 3, fold: 3, seed: 0 }), "data.split.fold"),
+            (Box::new(|c| c.eval.metric.iou_threshold = f64::NAN), "eval.metric.iou_threshold"),
+            (Box::new(|c| c.eval.metric.top_k = 0), "eval.metric.top_k"),
+            (Box::new(|c| c.eval.postprocess.quality_sigma = 1e9), "eval.postprocess.quality_sigma"),
+            (Box::new(|c| c.eval.postprocess.threshold = f32::INFINITY), "eval.postprocess.threshold"),
+            (
+                Box::new(|c| {
+                    if let NetworkConfig::Gt(g) = &mut c.network {
+                        g.dims = [64, 100_000];
+                    }
+                }),
+                "network.dims[1]",
+            ),
+            (Box::new(|c| c.network = NetworkConfig::GrConvNet { in_channels: 4, channels: 0 }), "network.channels"),
             (
                 Box::new(|c| {
                     c.network = Preset::GgCnn.config(4);
@@ -521,6 +583,9 @@ mod tests {
         let mut c = TrainConfig::new("data/x".into());
         c.strategy = Strategy::Frozen { encoder: "pcl.safetensors".into() };
         c.schedule.max_steps = Some(5);
+        // A float that serde_json's default (fast) parser reads back one ulp off, found
+        // by fuzzing: the round trip must be exact, or a resumed run would differ.
+        c.optim.lr = 1e-81;
         let back: TrainConfig = serde_json::from_str(&c.to_json()).unwrap();
         assert_eq!(back, c);
         let t = toml::to_string(&c).unwrap();

@@ -8,7 +8,7 @@ use gtpcl_data::image::{DepthImage, RgbImage};
 use gtpcl_data::io::{
     depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_png_from_bytes, ImageKind,
 };
-use gtpcl_data::{Format, Sample};
+use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_grasp::Grasp;
@@ -126,14 +126,28 @@ fn crop_depth(img: DepthImage, c: &Crop) -> DepthImage {
     DepthImage::from_raw(c.width, c.height, out)
 }
 
-/// Detects grasps in an image given as bytes.
-pub fn detect(
-    p: &Predictor,
+/// A request's images, checked, decoded and cropped: everything [`detect`] does before
+/// the network runs (kept apart so it can be tested and fuzzed without a model).
+#[derive(Debug, Clone)]
+pub struct DecodedInputs {
+    /// The network's input sample (only the channels the modality uses).
+    pub sample: Sample,
+    /// Width and height of the image as given (before any crop).
+    pub image_size: (usize, usize),
+    /// Top-left corner of the crop in the full image (0, 0 without a crop).
+    pub offset: (f64, f64),
+    /// The cropped depth, kept when intrinsics ask for poses.
+    pub depth_for_pose: Option<DepthImage>,
+}
+
+/// Checks the options against a model of modality `m`, then checks, decodes and crops
+/// the images. Every fault is a [`RequestError`] naming its field.
+pub fn decode_inputs(
+    m: Modality,
     rgb: Option<&[u8]>,
     depth: Option<&[u8]>,
     opts: &DetectOptions,
-) -> Result<Detection, RequestError> {
-    let m = p.card.modality;
+) -> Result<DecodedInputs, RequestError> {
     if !(1..=100).contains(&opts.grasps) {
         return Err(bad("grasps", format!("{} is not in 1..=100", opts.grasps)));
     }
@@ -172,7 +186,10 @@ pub fn detect(
                 ImageKind::Png => depth_png_from_bytes(Path::new("depth"), b, opts.depth_scale),
                 ImageKind::Tiff => depth_tiff_from_bytes(Path::new("depth"), b),
             };
-            Some(d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?)
+            let d = d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
+            gtpcl_data::io::check_some_depth(Path::new("depth"), &d)
+                .map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
+            Some(d)
         }
         None => None,
     };
@@ -189,7 +206,8 @@ pub fn detect(
     };
     let (rgb_img, depth_img, offset) = match &opts.crop {
         Some(c) => {
-            if c.width < 32 || c.height < 32 || c.x + c.width > full.0 || c.y + c.height > full.1 {
+            let inside = |at: usize, len: usize, side: usize| at.checked_add(len).is_some_and(|end| end <= side);
+            if c.width < 32 || c.height < 32 || !inside(c.x, c.width, full.0) || !inside(c.y, c.height, full.1) {
                 return Err(bad(
                     "crop",
                     format!(
@@ -213,6 +231,18 @@ pub fn detect(
         rects: Vec::new(),
         dropped: Vec::new(),
     };
+    Ok(DecodedInputs { sample, image_size: full, offset, depth_for_pose })
+}
+
+/// Detects grasps in an image given as bytes.
+pub fn detect(
+    p: &Predictor,
+    rgb: Option<&[u8]>,
+    depth: Option<&[u8]>,
+    opts: &DetectOptions,
+) -> Result<Detection, RequestError> {
+    let DecodedInputs { sample, image_size: full, offset, depth_for_pose } =
+        decode_inputs(p.card.modality, rgb, depth, opts)?;
     let prediction = p
         .predict(&sample, &PostprocessConfig::default(), opts.grasps)
         .map_err(|e| bad("image", e.to_string()))?;
@@ -230,4 +260,63 @@ pub fn detect(
         })
         .collect();
     Ok(Detection { grasps, image_size: full, prediction })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gtpcl_data::io::{encode_depth_tiff, encode_rgb_png, DepthCompression};
+
+    fn inputs() -> (Vec<u8>, Vec<u8>) {
+        let rgb = encode_rgb_png(&RgbImage::new(64, 48)).unwrap();
+        let d = DepthImage::from_raw(64, 48, vec![0.8; 64 * 48]);
+        (rgb, encode_depth_tiff(&d, -1.0, DepthCompression::None).unwrap())
+    }
+
+    #[test]
+    fn crops_are_checked_without_overflow() {
+        let (rgb, depth) = inputs();
+        let with = |crop| DetectOptions { crop: Some(crop), ..DetectOptions::default() };
+        let ok = decode_inputs(
+            Modality::Rgbd,
+            Some(&rgb),
+            Some(&depth),
+            &with(Crop { x: 8, y: 4, width: 40, height: 32 }),
+        )
+        .unwrap();
+        assert_eq!((ok.image_size, ok.offset), ((64, 48), (8.0, 4.0)));
+        assert_eq!(ok.sample.rgb.as_ref().map(|i| (i.width, i.height)), Some((40, 32)));
+        for c in [
+            Crop { x: usize::MAX, y: 0, width: 40, height: 32 },
+            Crop { x: 0, y: usize::MAX - 10, width: 40, height: 32 },
+            Crop { x: 30, y: 0, width: 40, height: 32 },
+            Crop { x: 0, y: 0, width: 31, height: 32 },
+        ] {
+            let e = decode_inputs(Modality::Rgbd, Some(&rgb), Some(&depth), &with(c)).unwrap_err();
+            assert_eq!(e.field, "crop", "{c:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn options_and_images_are_checked_by_field() {
+        let (rgb, depth) = inputs();
+        let d = DetectOptions::default();
+        let field = |m, rgb: Option<&[u8]>, depth: Option<&[u8]>, o: &DetectOptions| {
+            decode_inputs(m, rgb, depth, o).unwrap_err().field
+        };
+        assert_eq!(field(Modality::Rgbd, Some(&rgb), None, &d), "depth");
+        assert_eq!(field(Modality::Rgb, None, None, &d), "rgb");
+        assert_eq!(field(Modality::Rgb, Some(&rgb), None, &DetectOptions { grasps: 0, ..d.clone() }), "grasps");
+        let nan_scale = DetectOptions { depth_scale: f32::NAN, ..d.clone() };
+        assert_eq!(field(Modality::Rgb, Some(&rgb), None, &nan_scale), "depth_scale");
+        assert_eq!(field(Modality::Depth, None, Some(&rgb), &d), "depth", "an 8-bit PNG is not depth");
+        let small = DetectOptions { max_pixels: 100, ..d.clone() };
+        let e = decode_inputs(Modality::Rgb, Some(&rgb), None, &small).unwrap_err();
+        assert!(e.too_large && e.field == "rgb", "{e}");
+        let holes = encode_depth_tiff(&DepthImage::from_raw(64, 48, vec![-1.0; 64 * 48]), -1.0, DepthCompression::None)
+            .unwrap();
+        let e = decode_inputs(Modality::Depth, None, Some(&holes), &d).unwrap_err();
+        assert!(e.field == "depth" && e.msg.contains("no valid depth"), "{e}");
+        assert!(decode_inputs(Modality::Depth, None, Some(&depth), &d).unwrap().sample.rgb.is_none());
+    }
 }

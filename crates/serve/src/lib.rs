@@ -285,8 +285,15 @@ pub type Inputs = (Option<Vec<u8>>, Option<Vec<u8>>, DetectOptions);
 
 /// Turns the JSON body into detection inputs.
 pub fn parse_request(body: &[u8], cfg: &ServeConfig) -> Result<Inputs, ApiError> {
-    let req: GraspRequest = serde_json::from_slice(body).map_err(|e| {
-        ApiError::new(StatusCode::BAD_REQUEST, None, format!("the body is not a valid grasp request: {e}"))
+    let de = &mut serde_json::Deserializer::from_slice(body);
+    let req: GraspRequest = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = (path != ".").then_some(path.as_str());
+        ApiError::new(
+            StatusCode::BAD_REQUEST,
+            field,
+            format!("the body is not a valid grasp request: {}", e.inner()),
+        )
     })?;
     let rgb = decode_b64("rgb", &req.rgb)?;
     let depth = decode_b64("depth", &req.depth)?;

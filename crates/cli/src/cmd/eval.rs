@@ -38,9 +38,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
             IouArg::Exact => IouMode::Exact,
             IouArg::Raster => IouMode::Raster,
         },
-        top_k: a.top_k.max(1),
+        top_k: a.top_k,
         ..MetricConfig::default()
     };
+    metric.validate().map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
     let ds = Arc::new(ds);
     let preds: HashMap<String, Vec<Grasp>> = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {

@@ -259,13 +259,19 @@ fn label_path_guess(r: &SampleRef, main: &Path) -> PathBuf {
     let name = match r.format {
         Format::Cornell => stem.replacen("r.png", "cpos.txt", 1),
         Format::Jacquard => stem.replacen("_RGB.png", "_grasps.txt", 1),
-        Format::Ivalab => format!("{stem}.txt"),
+        Format::Ivalab => {
+            // images/NAME.png → annotations/NAME.txt
+            let name = format!("{}.txt", stem.strip_suffix(".png").unwrap_or(stem));
+            let dir = main.parent().and_then(Path::parent).unwrap_or(Path::new(""));
+            return dir.join("annotations").join(name);
+        }
         Format::Regrad => stem.replacen(".png", ".json", 1),
     };
     main.with_file_name(name)
 }
 
-/// Rectangles whose centre lies outside the image are dropped and reported.
+/// Rectangles whose centre lies outside the image, or whose opening or jaw is longer
+/// than twice the image's diagonal, are dropped and reported.
 fn drop_outside(
     path: &Path,
     rects: Vec<(usize, GraspRect)>,
@@ -280,30 +286,40 @@ fn drop_outside(
         .filter(|(line, r)| {
             let [x, y] = r.center();
             let inside = x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64;
-            if !inside {
-                dropped.push(Dropped {
-                    path: path.to_path_buf(),
-                    line: *line,
-                    reason: format!("centre ({x:.1}, {y:.1}) is outside the {w}×{h} image"),
-                });
-            }
-            inside
+            let longest = 2.0 * (w as f64).hypot(h as f64);
+            let side = r.opening().max(r.jaw());
+            let reason = if !inside {
+                format!("centre ({x:.1}, {y:.1}) is outside the {w}×{h} image")
+            } else if side > longest {
+                format!("a side of {side:.1} px is longer than twice the image's diagonal")
+            } else {
+                return true;
+            };
+            dropped.push(Dropped { path: path.to_path_buf(), line: *line, reason });
+            false
         })
         .collect();
     (kept, dropped)
 }
 
+/// A sample's depth; one without a single valid pixel is an error (it would be
+/// inpainted into a flat, made-up surface).
 fn load_depth(r: &SampleRef, main: &Path) -> Result<DepthImage> {
-    if let Some(p) = &r.depth {
+    let (p, d) = if let Some(p) = &r.depth {
         let is_png = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-        return if is_png { io::load_depth_png_mm(p, 1e-3) } else { io::load_depth_tiff(p) };
-    }
-    if let Some(p) = &r.point_cloud {
+        (p, if is_png { io::load_depth_png_mm(p, 1e-3)? } else { io::load_depth_tiff(p)? })
+    } else if let Some(p) = &r.point_cloud {
         let text = io::read_text(p)?;
         let (w, h) = cornell::FRAME_SIZE;
-        return cornell::depth_from_pcd(p, &text, w, h);
-    }
-    Err(DataError::Missing { path: main.to_path_buf(), what: "depth image (no depth TIFF or point cloud)" })
+        (p, cornell::depth_from_pcd(p, &text, w, h)?)
+    } else {
+        return Err(DataError::Missing {
+            path: main.to_path_buf(),
+            what: "depth image (no depth TIFF or point cloud)",
+        });
+    };
+    io::check_some_depth(p, &d)?;
+    Ok(d)
 }
 
 /// The non-blank lines of a text file, trimmed, with their 1-based line numbers.

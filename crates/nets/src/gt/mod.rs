@@ -23,6 +23,16 @@ use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
 
+/// Most channels of a stage (the paper uses 64 and 128): bounds what a config file or
+/// checkpoint can ask libtorch to allocate.
+pub const MAX_DIM: i64 = 4096;
+/// Most blocks per stage (the paper uses 2).
+pub const MAX_DEPTH: usize = 64;
+/// Largest K-V reduction ratio (the paper's largest is 8).
+pub const MAX_RATIO: i64 = 64;
+/// Largest feed-forward expansion (the paper uses 4).
+pub const MAX_MLP_RATIO: i64 = 16;
+
 /// Every knob of GT; the defaults are the paper's (fields left out of a config file
 /// take them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,12 +92,24 @@ impl GtConfig {
                     format!("{h} heads cannot split into two granularity groups"),
                 );
             }
-            if self.ratios[s].iter().any(|&r| r < 1) {
-                return bad(&format!("ratios[{s}]"), format!("{:?} must be ≥ 1", self.ratios[s]));
+            if d > MAX_DIM {
+                return bad(&format!("dims[{s}]"), format!("{d} is more than {MAX_DIM} channels"));
+            }
+            if self.ratios[s].iter().any(|&r| !(1..=MAX_RATIO).contains(&r)) {
+                return bad(
+                    &format!("ratios[{s}]"),
+                    format!("{:?} must be in 1..={MAX_RATIO}", self.ratios[s]),
+                );
+            }
+            if self.depths[s] > MAX_DEPTH {
+                return bad(
+                    &format!("depths[{s}]"),
+                    format!("{} is more than {MAX_DEPTH} blocks", self.depths[s]),
+                );
             }
         }
-        if self.mlp_ratio < 1 {
-            return bad("mlp_ratio", format!("{} must be ≥ 1", self.mlp_ratio));
+        if !(1..=MAX_MLP_RATIO).contains(&self.mlp_ratio) {
+            return bad("mlp_ratio", format!("{} is not in 1..={MAX_MLP_RATIO}", self.mlp_ratio));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return bad("dropout", format!("{} is not in [0, 1)", self.dropout));
