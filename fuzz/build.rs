@@ -1,0 +1,7 @@
+//! Puts libtorch's folder into the rpath of every fuzz target, so they run
+//! without LD_LIBRARY_PATH. torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB.
+fn main() {
+    if let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
+        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    }
+}

@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# Fuzzing gtpcl's parsers of outside data with cargo-fuzz (libFuzzer). See fuzz/README.md.
+#
+#   scripts/fuzz.sh build                 build every target (fuzz/target)
+#   scripts/fuzz.sh seeds                 write the seed corpora into fuzz/corpus/<target>/
+#   scripts/fuzz.sh run SECONDS [T...]    fuzz each target (default: all) for SECONDS;
+#                                         FUZZ_JOBS=N runs N targets at a time (default 1)
+#   scripts/fuzz.sh list                  the targets
+#   scripts/fuzz.sh ci                    install cargo-fuzz if needed, build, seed, 15 s each
+#
+# Logs go to fuzz/logs/<target>.log; a crash leaves its input in fuzz/artifacts/<target>/.
+# Sanitizer: none. The code is safe Rust; what fuzzing looks for is panics, arithmetic
+# overflow (cargo fuzz builds with debug assertions and overflow checks), unbounded
+# allocation (-rss_limit_mb, -malloc_limit_mb) and hangs (-timeout). This needs no nightly
+# toolchain.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TERM_COLOR=never
+TARGETS=(cornell_cpos cornell_pcd jacquard_grasps ivalab_annotations regrad_grasps images
+         train_config checkpoint split service_request)
+FUZZ_FLAGS=(-timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=1048576)
+
+build() { cargo fuzz build -s none; }
+
+seeds() {
+  local shared=()
+  [ -d ../shared/data ] && shared=(--shared ../shared/data)
+  cargo run -q -p gtpcl-fuzzing --bin gtpcl-fuzz-seeds -- --out fuzz/corpus "${shared[@]}"
+}
+
+run_one() { # SECONDS TARGET
+  local secs=$1 t=$2 log=fuzz/logs/$2.log
+  mkdir -p fuzz/logs fuzz/artifacts/"$t" fuzz/corpus/"$t"
+  # The binary from `build`, run directly: editing the sources while a long run goes on
+  # then cannot rebuild it under the run's feet.
+  local bin=fuzz/target/x86_64-unknown-linux-gnu/release/$t
+  [ -x "$bin" ] || { echo "$t: not built; run scripts/fuzz.sh build" >&2; return 1; }
+  if "$bin" fuzz/corpus/"$t" "${FUZZ_FLAGS[@]}" -max_total_time="$secs" \
+      -artifact_prefix=fuzz/artifacts/"$t"/ >"$log" 2>&1; then
+    echo "$t: $(grep -E '^Done [0-9]+ runs' "$log" | tail -1); $(grep -E '#[0-9]+[[:space:]]+DONE' "$log" | tail -1 | sed -E 's/.*(cov: [0-9]+).*(corp: [^ ]+).*(exec\/s: [0-9]+).*/\1 \2 \3/')"
+  else
+    echo "$t: FAILED — see $log and fuzz/artifacts/$t/" >&2
+    grep -E 'panicked|ERROR|SUMMARY|Test unit written' "$log" | head -5 >&2
+    return 1
+  fi
+}
+
+case "${1:-}" in
+  build) build ;;
+  seeds) seeds ;;
+  list) printf '%s\n' "${TARGETS[@]}" ;;
+  run)
+    secs=${2:?usage: scripts/fuzz.sh run SECONDS [TARGET...]}
+    shift 2
+    ts=("$@")
+    [ ${#ts[@]} -eq 0 ] && ts=("${TARGETS[@]}")
+    export -f run_one
+    export FUZZ_FLAGS_STR="${FUZZ_FLAGS[*]}"
+    printf '%s\n' "${ts[@]}" | xargs -P "${FUZZ_JOBS:-1}" -I{} bash -c \
+      'FUZZ_FLAGS=($FUZZ_FLAGS_STR); run_one "$0" "$1"' "$secs" {}
+    ;;
+  ci)
+    command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
+    build
+    seeds
+    FUZZ_JOBS=2 "$0" run 15
+    ;;
+  *) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
+esac
