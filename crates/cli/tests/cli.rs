@@ -276,9 +276,16 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     };
     let mut child = spawn(&args);
     let mut kills = 0;
-    // Kill points spread over the run (its start-up included), different each time.
-    for frac in [0.45, 0.3, 0.4, 0.35] {
-        std::thread::sleep(uninterrupted.mul_f64(frac));
+    // Kill points drawn at random over the run (its start-up included), a new draw on
+    // every test run; the seed is printed so that a failing sequence can be replayed.
+    use rand::{Rng, SeedableRng};
+    let seed: u64 = std::env::var("GTPCL_KILL_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64
+    });
+    eprintln!("kill points from seed {seed} (GTPCL_KILL_SEED={seed} replays them)");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..4 {
+        std::thread::sleep(uninterrupted.mul_f64(rng.gen_range(0.2..0.5)));
         if child.try_wait().unwrap().is_some() {
             break;
         }
@@ -297,8 +304,8 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
         child = spawn(&resume_args);
     }
     assert!(child.wait().unwrap().success());
-    assert!(kills >= 1, "the run finished before it could be killed; make it longer");
-    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b), "after {kills} kills");
+    assert!(kills >= 1, "the run finished before it could be killed; make it longer (seed {seed})");
+    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b), "after {kills} kills (seed {seed})");
     let rows = metrics_without_timing(&a);
     assert_eq!(rows.iter().filter(|r| r["kind"] == "epoch").count(), 6);
 
@@ -731,6 +738,11 @@ fn a_full_disk_fails_the_run_with_a_clear_error_and_keeps_the_last_good_checkpoi
     let t = tempfile::tempdir().unwrap();
     let data = tiny_scenes(t.path(), 8);
     let Some(disk) = SmallDisk::mount(&t.path().join("disk"), 10 << 20) else {
+        // CI sets this, so that there the test runs or fails, never skips.
+        assert!(
+            std::env::var_os("GTPCL_REQUIRE_FULL_DISK_TEST").is_none(),
+            "mounting a tmpfs is not permitted here, and GTPCL_REQUIRE_FULL_DISK_TEST is set"
+        );
         eprintln!("SKIPPED: mounting a tmpfs is not permitted here (needs root)");
         return;
     };
