@@ -443,7 +443,9 @@ impl TrainConfig {
             return bad("data.size", format!("{} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}", d.size));
         }
         d.split.validate().map_err(|e| match e {
-            gtpcl_data::DataError::Invalid { field, msg } => LearnError::config(&format!("data.{field}"), msg),
+            gtpcl_data::DataError::Invalid { field, msg } => {
+                LearnError::config(&format!("data.{field}"), msg)
+            }
             e => e.into(),
         })?;
         gtpcl_data::sparse::validate_ratio(d.label_ratio)
@@ -561,7 +563,10 @@ mod tests {
                 }),
                 "network.dims[1]",
             ),
-            (Box::new(|c| c.network = NetworkConfig::GrConvNet { in_channels: 4, channels: 0 }), "network.channels"),
+            (
+                Box::new(|c| c.network = NetworkConfig::GrConvNet { in_channels: 4, channels: 0 }),
+                "network.channels",
+            ),
             (
                 Box::new(|c| {
                     c.network = Preset::GgCnn.config(4);

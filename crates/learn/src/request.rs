@@ -206,8 +206,13 @@ pub fn decode_inputs(
     };
     let (rgb_img, depth_img, offset) = match &opts.crop {
         Some(c) => {
-            let inside = |at: usize, len: usize, side: usize| at.checked_add(len).is_some_and(|end| end <= side);
-            if c.width < 32 || c.height < 32 || !inside(c.x, c.width, full.0) || !inside(c.y, c.height, full.1) {
+            let inside =
+                |at: usize, len: usize, side: usize| at.checked_add(len).is_some_and(|end| end <= side);
+            if c.width < 32
+                || c.height < 32
+                || !inside(c.x, c.width, full.0)
+                || !inside(c.y, c.height, full.1)
+            {
                 return Err(bad(
                     "crop",
                     format!(
@@ -306,15 +311,22 @@ mod tests {
         };
         assert_eq!(field(Modality::Rgbd, Some(&rgb), None, &d), "depth");
         assert_eq!(field(Modality::Rgb, None, None, &d), "rgb");
-        assert_eq!(field(Modality::Rgb, Some(&rgb), None, &DetectOptions { grasps: 0, ..d.clone() }), "grasps");
+        assert_eq!(
+            field(Modality::Rgb, Some(&rgb), None, &DetectOptions { grasps: 0, ..d.clone() }),
+            "grasps"
+        );
         let nan_scale = DetectOptions { depth_scale: f32::NAN, ..d.clone() };
         assert_eq!(field(Modality::Rgb, Some(&rgb), None, &nan_scale), "depth_scale");
         assert_eq!(field(Modality::Depth, None, Some(&rgb), &d), "depth", "an 8-bit PNG is not depth");
         let small = DetectOptions { max_pixels: 100, ..d.clone() };
         let e = decode_inputs(Modality::Rgb, Some(&rgb), None, &small).unwrap_err();
         assert!(e.too_large && e.field == "rgb", "{e}");
-        let holes = encode_depth_tiff(&DepthImage::from_raw(64, 48, vec![-1.0; 64 * 48]), -1.0, DepthCompression::None)
-            .unwrap();
+        let holes = encode_depth_tiff(
+            &DepthImage::from_raw(64, 48, vec![-1.0; 64 * 48]),
+            -1.0,
+            DepthCompression::None,
+        )
+        .unwrap();
         let e = decode_inputs(Modality::Depth, None, Some(&holes), &d).unwrap_err();
         assert!(e.field == "depth" && e.msg.contains("no valid depth"), "{e}");
         assert!(decode_inputs(Modality::Depth, None, Some(&depth), &d).unwrap().sample.rgb.is_none());
