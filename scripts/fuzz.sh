@@ -65,5 +65,5 @@ case "${1:-}" in
     seeds
     FUZZ_JOBS=2 "$0" run 15
     ;;
-  *) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
+  *) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
 esac

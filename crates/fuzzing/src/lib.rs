@@ -366,6 +366,29 @@ mod tests {
         eprintln!("{n} regression inputs");
     }
 
+    /// Every target is a cargo-fuzz binary with its entry point, and `scripts/fuzz.sh`
+    /// runs it: adding a target without wiring it up fails here.
+    #[test]
+    fn every_target_is_wired_into_cargo_fuzz_and_the_script() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let manifest = std::fs::read_to_string(root.join("fuzz/Cargo.toml")).unwrap();
+        let script = std::fs::read_to_string(root.join("scripts/fuzz.sh")).unwrap();
+        for t in Target::ALL {
+            let n = t.name();
+            assert!(manifest.contains(&format!("name = \"{n}\"")), "{n} is not a bin of fuzz/Cargo.toml");
+            let body = std::fs::read_to_string(root.join(format!("fuzz/fuzz_targets/{n}.rs"))).unwrap();
+            assert!(
+                body.contains(&format!("Target::{t:?}.run")),
+                "fuzz_targets/{n}.rs does not run Target::{t:?}"
+            );
+            assert!(
+                script.split(|c: char| !(c.is_alphanumeric() || c == '_')).any(|w| w == n),
+                "{n} missing from scripts/fuzz.sh"
+            );
+        }
+        assert_eq!(manifest.matches("[[bin]]").count(), Target::ALL.len());
+    }
+
     /// The checks themselves bite: a broken invariant panics.
     #[test]
     fn checks_can_fail() {
