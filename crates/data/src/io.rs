@@ -360,6 +360,24 @@ mod tests {
         assert!(encode_depth_png(&d, 0.0).unwrap_err().to_string().contains("depth_scale"));
     }
 
+    /// Fuzzing found that `tiff` 0.10 indexes an empty vector (a panic) when a TIFF's
+    /// SampleFormat tag holds no value; the same damage made here to a TIFF of ours.
+    #[test]
+    fn a_tiff_with_an_empty_sample_format_is_an_error() {
+        let d = DepthImage::from_raw(4, 3, vec![1.0; 12]);
+        let mut b = encode_depth_tiff(&d, -1.0, DepthCompression::None).unwrap();
+        let ifd = u32::from_le_bytes(b[4..8].try_into().unwrap()) as usize;
+        let entries = u16::from_le_bytes(b[ifd..ifd + 2].try_into().unwrap()) as usize;
+        let sample_format = (0..entries)
+            .map(|i| ifd + 2 + 12 * i)
+            .find(|&e| u16::from_le_bytes(b[e..e + 2].try_into().unwrap()) == 339)
+            .expect("our TIFFs carry SampleFormat");
+        b[sample_format + 4..sample_format + 8].copy_from_slice(&0u32.to_le_bytes());
+        let p = Path::new("sf.tiff");
+        assert!(image_header(p, &b).unwrap_err().to_string().starts_with("sf.tiff: "));
+        assert!(depth_tiff_from_bytes(p, &b).unwrap_err().to_string().starts_with("sf.tiff: "));
+    }
+
     #[test]
     fn a_decoder_panic_is_an_error_naming_the_file() {
         let e = guarded::<()>(Path::new("bad.tiff"), "TIFF", || panic!("index out of bounds")).unwrap_err();

@@ -63,12 +63,7 @@ pub fn make_example(
     training: bool,
 ) -> Result<Example> {
     validate_ratio(cfg.label_ratio)?;
-    let opts = LoadOptions {
-        rgb: cfg.modality.uses_rgb(),
-        depth: cfg.modality.uses_depth(),
-        mask: false,
-        labels: Labels::Required,
-    };
+    let opts = LoadOptions::for_modality(cfg.modality, Labels::Required);
     let sample = ds.load(index, &opts)?;
     let aug = match (&cfg.augment, training) {
         (Some(a), true) => {

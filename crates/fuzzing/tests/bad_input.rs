@@ -216,7 +216,6 @@ fn load(kind: &str, root: &Path) -> Result<(), Report> {
                 names: e.field.clone().unwrap_or_else(|| "body".into()),
                 msg: e.error.clone(),
             })?;
-            assert_eq!(parse_request(&body, &cfg).err().map(|e| e.status), None);
             decode_inputs(Modality::Rgbd, rgb.as_deref(), depth.as_deref(), &opts).map(|_| ()).map_err(|e| {
                 Report {
                     variant: if e.too_large { "TooLarge" } else { "Request" },

@@ -208,12 +208,7 @@ pub struct PairBatch {
 }
 
 fn make_view_pair(ds: &Dataset, index: usize, cfg: &PclConfig, epoch: u64) -> Result<(View, View)> {
-    let opts = LoadOptions {
-        rgb: cfg.modality.uses_rgb(),
-        depth: cfg.modality.uses_depth(),
-        mask: false,
-        labels: Labels::Ignore,
-    };
+    let opts = LoadOptions::for_modality(cfg.modality, Labels::Ignore);
     let sample = ds.load(index, &opts)?;
     let mut out = Vec::with_capacity(2);
     for k in 0..2 {

@@ -67,6 +67,13 @@ pub struct LoadOptions {
     pub labels: Labels,
 }
 
+impl LoadOptions {
+    /// The channels `modality` uses, no mask, labels by `labels`.
+    pub fn for_modality(modality: crate::Modality, labels: Labels) -> Self {
+        LoadOptions { rgb: modality.uses_rgb(), depth: modality.uses_depth(), mask: false, labels }
+    }
+}
+
 impl Default for LoadOptions {
     fn default() -> Self {
         LoadOptions { rgb: true, depth: true, mask: false, labels: Labels::Required }
