@@ -156,6 +156,8 @@ pub enum SplitKindArg {
     ObjectWise,
     /// Jacquard's sorted list, tail held out.
     Sorted,
+    /// One object held out per fold (objects sorted by id; --fold picks it).
+    LeaveOneObjectOut,
 }
 
 /// `gtpcl dataset split`
@@ -330,6 +332,29 @@ pub struct TrainArgs {
     /// A split file from `gtpcl dataset split` instead of --split.
     #[arg(long)]
     pub split_file: Option<PathBuf>,
+    /// Held-out fold of a k-fold or leave-one-object-out split (0).
+    #[arg(long)]
+    pub fold: Option<usize>,
+    /// Number of folds of a k-fold split (5).
+    #[arg(long)]
+    pub folds: Option<usize>,
+    /// Carve this share of the training images (whole objects where the split holds
+    /// out objects) into a validation part that chooses `best`; the held-out part is
+    /// then scored once, at the end, by `best` and by `last`.
+    #[arg(long)]
+    pub val_fraction: Option<f64>,
+    /// Stop training after this many minutes of wall clock (beside --epochs and
+    /// --max-steps; the steps done are in the report).
+    #[arg(long)]
+    pub budget_minutes: Option<f64>,
+    /// Training recipe (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up and
+    /// cosine decay, transformer-style init); fields set in --config or by flags win.
+    #[arg(long, value_enum)]
+    pub recipe: Option<RecipeArg>,
+    /// Strategy: start every network weight from this checkpoint (e.g. supervised
+    /// pre-training on synthetic scenes) and fine-tune all of them.
+    #[arg(long, conflicts_with_all = ["init_encoder", "frozen_encoder"])]
+    pub init_from: Option<PathBuf>,
     /// Epochs.
     #[arg(long)]
     pub epochs: Option<u64>,
@@ -372,6 +397,15 @@ pub struct TrainArgs {
     /// Read Jacquard's stereo depth.
     #[arg(long)]
     pub stereo: bool,
+}
+
+/// Training recipes.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RecipeArg {
+    /// The paper's: Adam at a constant learning rate, PyTorch's default initialisation.
+    Paper,
+    /// Linear warm-up, cosine decay, truncated-normal(0.02) linear layers, fan-out convs.
+    Tuned,
 }
 
 /// `gtpcl bench-memory-child` (internal).
@@ -510,6 +544,9 @@ pub enum ExperimentArg {
     Ratio,
     /// Maps with and without PCL (Fig. 3).
     Maps,
+    /// The real-data yardstick: GT-PCL, GT-PCL[J], GT, GR-ConvNet, GG-CNN (and, with
+    /// --synth-data, each network fine-tuned from synthetic pre-training).
+    Arms,
 }
 
 /// `gtpcl experiment`
@@ -562,6 +599,31 @@ pub struct ExperimentArgs {
     /// libtorch threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Cross-validation: `leave-one-object-out` or a number of image-wise folds; each run
+    /// is then scored on its held-out fold, chosen on a validation part of its training
+    /// images (--val-fraction).
+    #[arg(long)]
+    pub folds: Option<String>,
+    /// Share of each fold's training images (whole objects for leave-one-object-out)
+    /// that validates and chooses `best`.
+    #[arg(long, default_value_t = 0.2)]
+    pub val_fraction: f64,
+    /// Wall-clock minutes per supervised run (beside --budget-steps): an equal time budget.
+    #[arg(long)]
+    pub budget_minutes: Option<f64>,
+    /// Synthetic scenes (`gtpcl synth`) for supervised pre-training of every network before
+    /// it fine-tunes on the real labels (the `arms` experiment's bridge column).
+    #[arg(long)]
+    pub synth_data: Option<PathBuf>,
+    /// Optimiser steps of the synthetic pre-training.
+    #[arg(long, default_value_t = 300)]
+    pub synth_steps: u64,
+    /// Wall-clock minutes of the synthetic pre-training (beside --synth-steps).
+    #[arg(long)]
+    pub synth_minutes: Option<f64>,
+    /// Training recipe of every run.
+    #[arg(long, value_enum)]
+    pub recipe: Option<RecipeArg>,
 }
 
 /// `gtpcl predict`

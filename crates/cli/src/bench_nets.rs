@@ -69,7 +69,7 @@ pub fn ours(
     let ys = [(); 4].map(|_| Tensor::rand([train_batch, 1, size, size], opts));
     let step = time_ms(device, (runs / 2).max(3), 1, || {
         adam.zero_grad();
-        let loss = grasp_loss(&net.forward_t(&xb, true), &ys, 1.0);
+        let loss = grasp_loss(&net.forward_t(&xb, true), &ys, 1.0, &[1.0; 4]);
         loss.backward();
         adam.step();
     });

@@ -7,7 +7,15 @@
 //!   objects held out; images without an object id (Cornell without `z.txt`, ivalab)
 //!   fall back to contiguous id ranges: a seeded contiguous block of the sorted ids;
 //! - sorted: Jacquard's convention, the list sorted by object then image, the last
-//!   fraction held out (close to object-wise).
+//!   fraction held out (close to object-wise);
+//! - leave-one-object-out: the objects sorted by id, fold k holds out the k-th object
+//!   (one fold per object; the protocol for a handful of real objects).
+//!
+//! A split may also carry a validation part carved out of its training images
+//! ([`with_validation`]): model selection then happens on it and the held-out part is
+//! scored once at the end, so no checkpoint is chosen on the images that are reported.
+//! Where the outer split holds out objects, validation holds out whole training objects
+//! too (selection on unseen objects, as the test asks); otherwise it holds out images.
 
 use crate::error::{DataError, Result};
 use crate::io;
@@ -51,6 +59,11 @@ pub enum SplitKind {
         /// Held-out share.
         test_fraction: f64,
     },
+    /// The objects sorted by id; the images of object number `fold` held out.
+    LeaveOneObjectOut {
+        /// Held-out object, `0..objects`.
+        fold: usize,
+    },
 }
 
 /// A split: image ids for training and for testing, plus how it was made.
@@ -62,6 +75,10 @@ pub struct Split {
     pub train: Vec<String>,
     /// Held-out image ids.
     pub test: Vec<String>,
+    /// Validation image ids, carved out of the training images (empty: none; then
+    /// training validates on `test`, the older protocol).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub val: Vec<String>,
 }
 
 fn check_fraction(f: f64) -> Result<()> {
@@ -83,9 +100,35 @@ impl SplitKind {
             SplitKind::KFold { folds, fold, .. } if folds < 2 || fold >= folds => {
                 Err(DataError::invalid("split.fold", format!("fold {fold} of {folds} folds")))
             }
-            SplitKind::KFold { .. } => Ok(()),
+            SplitKind::KFold { .. } | SplitKind::LeaveOneObjectOut { .. } => Ok(()),
         }
     }
+
+    /// Whether the split holds out whole objects (so validation should too).
+    pub fn by_object(&self) -> bool {
+        matches!(
+            self,
+            SplitKind::ObjectWise { .. } | SplitKind::Sorted { .. } | SplitKind::LeaveOneObjectOut { .. }
+        )
+    }
+}
+
+/// The distinct object ids of `items` in sorted order (the fold numbering of
+/// leave-one-object-out), or an error when an image has none.
+pub fn objects(items: &[(String, Option<String>)]) -> Result<Vec<String>> {
+    let mut objs = std::collections::BTreeSet::new();
+    for (id, obj) in items {
+        match obj {
+            Some(o) => objs.insert(o.clone()),
+            None => {
+                return Err(DataError::invalid(
+                    "split",
+                    format!("image `{id}` has no object id; leave-one-object-out needs one for every image"),
+                ))
+            }
+        };
+    }
+    Ok(objs.into_iter().collect())
 }
 
 fn held_out(n: usize, f: f64) -> usize {
@@ -172,8 +215,77 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
             let test = v.split_off(k);
             (v, test)
         }
+        SplitKind::LeaveOneObjectOut { fold } => {
+            let objs = objects(items)?;
+            if objs.len() < 2 || fold >= objs.len() {
+                return Err(DataError::invalid(
+                    "split.fold",
+                    format!("fold {fold} of leave-one-object-out over {} objects", objs.len()),
+                ));
+            }
+            let out = &objs[fold];
+            let (mut tr, mut te) = (Vec::new(), Vec::new());
+            for (id, obj) in ids.iter().map(|i| (&i.0, &i.1)) {
+                if obj.as_deref() == Some(out.as_str()) {
+                    te.push(id.clone())
+                } else {
+                    tr.push(id.clone())
+                }
+            }
+            (tr, te)
+        }
     };
-    Ok(Split { kind, train, test })
+    Ok(Split { kind, train, test, val: Vec::new() })
+}
+
+/// Moves a seeded share `fraction` of `split`'s training images into its validation
+/// part: whole objects when the split holds out objects and the training images have
+/// at least two, single images otherwise; at least one image (or object) each side.
+pub fn with_validation(
+    mut split: Split,
+    items: &[(String, Option<String>)],
+    fraction: f64,
+    seed: u64,
+) -> Result<Split> {
+    if !(fraction > 0.0 && fraction < 1.0) {
+        return Err(DataError::invalid("val_fraction", format!("{fraction} is not in (0, 1)")));
+    }
+    if split.train.len() < 2 {
+        return Err(DataError::invalid(
+            "val_fraction",
+            format!("{} training image(s) cannot be split into training and validation", split.train.len()),
+        ));
+    }
+    let object: BTreeMap<&str, Option<&str>> = items.iter().map(|i| (i.0.as_str(), i.1.as_deref())).collect();
+    let mut train = std::mem::take(&mut split.train);
+    train.sort();
+    let mut groups: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    let by_object =
+        split.kind.by_object() && train.iter().all(|id| object.get(id.as_str()).is_some_and(|o| o.is_some()));
+    for id in &train {
+        let key = match (by_object, object.get(id.as_str())) {
+            (true, Some(Some(o))) => o.to_string(),
+            _ => id.clone(),
+        };
+        groups.entry(key).or_default().push(id.clone());
+    }
+    let groups = if groups.len() < 2 {
+        train.iter().map(|id| (id.clone(), vec![id.clone()])).collect()
+    } else {
+        groups
+    };
+    let mut keys: Vec<&String> = groups.keys().collect();
+    keys.shuffle(&mut ChaCha8Rng::seed_from_u64(keyed_seed(seed, "validation")));
+    let k = held_out(keys.len(), fraction);
+    let val_keys: HashSet<&String> = keys[keys.len() - k..].iter().copied().collect();
+    for (key, ids) in &groups {
+        if val_keys.contains(key) {
+            split.val.extend(ids.iter().cloned());
+        } else {
+            split.train.extend(ids.iter().cloned());
+        }
+    }
+    Ok(split)
 }
 
 impl Split {
@@ -203,10 +315,25 @@ impl Split {
                 });
             }
         }
+        for id in s.val.iter() {
+            if !known_ids.contains(id.as_str()) {
+                return Err(DataError::Invalid {
+                    field: format!("{}: id `{id}`", path.display()),
+                    msg: "not in the dataset".into(),
+                });
+            }
+        }
         if let Some(id) = s.test.iter().find(|id| train.contains(id.as_str())) {
             return Err(DataError::Invalid {
                 field: format!("{}: id `{id}`", path.display()),
                 msg: "is in both train and test".into(),
+            });
+        }
+        let test: HashSet<&str> = s.test.iter().map(String::as_str).collect();
+        if let Some(id) = s.val.iter().find(|id| train.contains(id.as_str()) || test.contains(id.as_str())) {
+            return Err(DataError::Invalid {
+                field: format!("{}: id `{id}`", path.display()),
+                msg: "is in validation and also in train or test".into(),
             });
         }
         Ok(s)
@@ -282,6 +409,49 @@ mod tests {
         let s = make_split(&it, SplitKind::Sorted { test_fraction: 0.5 }).unwrap();
         assert_eq!(s.train, ["0_a", "1_a"]);
         assert_eq!(s.test, ["0_b", "1_b"]);
+    }
+
+    #[test]
+    fn leave_one_object_out_holds_out_each_object_once() {
+        let it = items(30, true); // 6 objects of 5 images
+        let mut seen = HashSet::new();
+        for f in 0..6 {
+            let s = make_split(&it, SplitKind::LeaveOneObjectOut { fold: f }).unwrap();
+            disjoint_cover(&s, 30);
+            assert_eq!(s.test.len(), 5);
+            let obj = |id: &String| it.iter().find(|i| &i.0 == id).unwrap().1.clone().unwrap();
+            let held: HashSet<String> = s.test.iter().map(obj).collect();
+            assert_eq!(held.len(), 1);
+            assert_eq!(held.iter().next().unwrap(), &format!("obj{f}"));
+            assert!(seen.insert(held.into_iter().next().unwrap()));
+        }
+        assert!(make_split(&it, SplitKind::LeaveOneObjectOut { fold: 6 }).is_err());
+        let e = make_split(&items(10, false), SplitKind::LeaveOneObjectOut { fold: 0 }).unwrap_err();
+        assert!(e.to_string().contains("no object id"), "{e}");
+    }
+
+    #[test]
+    fn validation_is_carved_from_training_objects_or_images() {
+        let it = items(30, true);
+        let s = make_split(&it, SplitKind::LeaveOneObjectOut { fold: 2 }).unwrap();
+        let test = s.test.clone();
+        let v = with_validation(s, &it, 0.2, 0).unwrap();
+        assert_eq!(v.test, test);
+        assert_eq!(v.val.len(), 5, "one whole training object of five");
+        let obj = |id: &String| it.iter().find(|i| &i.0 == id).unwrap().1.clone().unwrap();
+        let val_objs: HashSet<String> = v.val.iter().map(obj).collect();
+        assert_eq!(val_objs.len(), 1);
+        assert!(!val_objs.contains("obj2"));
+        assert!(v.train.iter().all(|id| !val_objs.contains(&obj(id))));
+        let all: HashSet<&String> = v.train.iter().chain(&v.val).chain(&v.test).collect();
+        assert_eq!(all.len(), 30);
+        // Image-wise outer split: validation holds out images, seeded.
+        let s = make_split(&it, SplitKind::ImageWise { test_fraction: 0.1, seed: 0 }).unwrap();
+        let a = with_validation(s.clone(), &it, 0.25, 4).unwrap();
+        assert_eq!(a.val.len(), 7);
+        assert_eq!(a, with_validation(s.clone(), &it, 0.25, 4).unwrap());
+        assert_ne!(a.val, with_validation(s.clone(), &it, 0.25, 5).unwrap().val);
+        assert!(with_validation(s, &it, 1.0, 0).is_err());
     }
 
     #[test]

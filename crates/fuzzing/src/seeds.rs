@@ -185,7 +185,15 @@ pub fn checkpoint_bytes(preset: Preset, modality: Modality) -> Result<Vec<u8>> {
         },
         metric: CardMetric { config: MetricConfig::default(), val_top1: Some(0.9), epoch: 12 },
     };
-    let state = TrainState { epoch: 12, batch: 3, step: 543, best: Some((0.9, 11)), epoch_loss: (1.5, 3) };
+    let state = TrainState {
+        epoch: 12,
+        batch: 3,
+        step: 543,
+        best: Some((0.9, 11)),
+        epoch_loss: (1.5, 3),
+        best_loss: Some(0.25),
+        seconds: 61.5,
+    };
     let mut meta = HashMap::new();
     meta.insert(checkpoint::CONFIG_KEY.to_string(), serde_json::to_string(&config)?);
     meta.insert(checkpoint::CARD_KEY.to_string(), serde_json::to_string(&card)?);

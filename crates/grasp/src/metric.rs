@@ -124,6 +124,9 @@ pub struct MetricSummary {
     pub correct_top1: usize,
     /// `correct_topk[k-1]`: images with a match within the k best grasps.
     pub correct_topk: Vec<usize>,
+    /// Images with no predicted grasp at all (no quality peak; counted as wrong).
+    #[serde(default)]
+    pub no_grasp: usize,
 }
 
 impl MetricSummary {
@@ -138,7 +141,13 @@ impl MetricSummary {
                 }
             }
         }
-        MetricSummary { images: results.len(), correct_top1: correct_topk[0], correct_topk }
+        let no_grasp = results.iter().filter(|r| r.predictions == 0).count();
+        MetricSummary { images: results.len(), correct_top1: correct_topk[0], correct_topk, no_grasp }
+    }
+
+    /// Share of the images with no predicted grasp, in `[0, 1]` (0 for no images).
+    pub fn no_grasp_share(&self) -> f64 {
+        ratio(self.no_grasp, self.images)
     }
 
     /// Top-1 accuracy in `[0, 1]` (0 for no images).

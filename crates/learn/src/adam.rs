@@ -33,6 +33,11 @@ impl Adam {
         Adam { cfg, step: 0, params, m, v }
     }
 
+    /// Sets the learning rate of the next steps (warm-up and decay schedules).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.cfg.lr = lr;
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> u64 {
         self.step

@@ -97,6 +97,12 @@ pub struct TrainState {
     pub best: Option<(f64, u64)>,
     /// Sum and count of the losses of epoch `epoch` so far (for its mean on resume).
     pub epoch_loss: (f64, u64),
+    /// Validation loss of the best epoch (the tie-breaker between equal accuracies).
+    #[serde(default)]
+    pub best_loss: Option<f64>,
+    /// Training wall-clock seconds so far, over every invocation (the minutes budget).
+    #[serde(default)]
+    pub seconds: f64,
 }
 
 /// A checkpoint read from disk.

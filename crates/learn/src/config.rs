@@ -81,6 +81,11 @@ pub struct DataConfig {
     /// Use at most this many training images (the first of the split), for quick runs.
     #[serde(default)]
     pub max_train_images: Option<usize>,
+    /// Share of the training images (whole objects where the split holds out objects)
+    /// carved into a validation part that chooses `best`; the held-out part is then
+    /// scored once at the end. `None`: validate on the held-out part (older protocol).
+    #[serde(default)]
+    pub val_fraction: Option<f64>,
 }
 
 fn default_split() -> SplitKind {
@@ -110,6 +115,7 @@ impl DataConfig {
             label_ratio: 1.0,
             augment: default_augment(),
             max_train_images: None,
+            val_fraction: None,
         }
     }
 
@@ -143,6 +149,16 @@ pub struct OptimConfig {
     pub weight_decay: f64,
     /// δ of the Huber loss (1: smooth-L1).
     pub huber_delta: f64,
+    /// Weights of the quality, cos 2θ, sin 2θ and width losses in the sum (1, 1, 1, 1).
+    pub map_weights: [f64; 4],
+    /// Steps of linear learning-rate warm-up from lr/warmup to lr (0: none).
+    pub warmup_steps: u64,
+    /// Learning-rate decay after the warm-up.
+    pub decay: LrDecay,
+    /// Learning rate at the end of a cosine decay, as a share of `lr` (0.01).
+    pub min_lr_ratio: f64,
+    /// How the weights start (before any strategy loads some).
+    pub init: Init,
 }
 
 impl Default for OptimConfig {
@@ -155,7 +171,86 @@ impl Default for OptimConfig {
             eps: 1e-8,
             weight_decay: 0.0,
             huber_delta: 1.0,
+            map_weights: [1.0; 4],
+            warmup_steps: 0,
+            decay: LrDecay::Constant,
+            min_lr_ratio: 0.01,
+            init: Init::Default,
         }
+    }
+}
+
+/// Learning-rate decay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LrDecay {
+    /// The paper's: constant.
+    #[default]
+    Constant,
+    /// Half a cosine from lr to lr·min_lr_ratio over the run (its step budget, epochs or
+    /// minutes, whichever ends it first).
+    Cosine,
+}
+
+/// Weight initialisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    /// libtorch's layer defaults (PyTorch's: Kaiming-uniform with a = √5), as the
+    /// reference baselines start.
+    #[default]
+    Default,
+    /// As transformer detectors start (PVT / Shunted Transformer `_init_weights`):
+    /// linear weights truncated-normal σ 0.02 with zero bias, convolutions normal with
+    /// σ = √(2 / fan-out) and zero bias, norms one and zero.
+    TruncNormal,
+}
+
+/// A named training recipe: the paper's, or the tuned one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Recipe {
+    /// SPEC §5 as written: constant learning rate, default initialisation.
+    Paper,
+    /// Warm-up (10% of the steps, at most 100) and cosine decay, truncated-normal init.
+    Tuned,
+}
+
+impl Recipe {
+    /// Sets the recipe's fields of `o` (`steps`: the run's step budget, if known; `gt`:
+    /// whether the network is GT — the baselines keep their reference initialisation).
+    pub fn apply(self, o: &mut OptimConfig, steps: Option<u64>, gt: bool) {
+        match self {
+            Recipe::Paper => {
+                o.warmup_steps = 0;
+                o.decay = LrDecay::Constant;
+                o.init = Init::Default;
+            }
+            Recipe::Tuned => {
+                o.warmup_steps = steps.map_or(50, |s| (s / 10).clamp(1, 100));
+                o.decay = LrDecay::Cosine;
+                o.init = if gt { Init::TruncNormal } else { Init::Default };
+            }
+        }
+    }
+}
+
+impl OptimConfig {
+    /// The learning rate of step `step` (0-based) at `progress` ∈ [0, 1] of the run.
+    pub fn lr_at(&self, step: u64, progress: f64) -> f64 {
+        let warm = if self.warmup_steps > 0 && step < self.warmup_steps {
+            (step + 1) as f64 / self.warmup_steps as f64
+        } else {
+            1.0
+        };
+        let decay = match self.decay {
+            LrDecay::Constant => 1.0,
+            LrDecay::Cosine => {
+                let p = progress.clamp(0.0, 1.0);
+                self.min_lr_ratio + (1.0 - self.min_lr_ratio) * 0.5 * (1.0 + (std::f64::consts::PI * p).cos())
+            }
+        };
+        self.lr * warm * decay
     }
 }
 
@@ -178,22 +273,31 @@ pub enum Strategy {
         /// Safetensors file holding the encoder's tensors under their names.
         encoder: PathBuf,
     },
+    /// Every weight of the network starts from `weights` (a checkpoint of the same
+    /// network, e.g. supervised pre-training on synthetic scenes) and all of them train:
+    /// for any network, so the baselines get the same bridge.
+    FineTune {
+        /// The checkpoint (`best` / `last` of a run, or a bare weights file).
+        weights: PathBuf,
+    },
 }
 
 impl Strategy {
     /// The encoder weights to start from, if any.
     pub fn encoder(&self) -> Option<&Path> {
         match self {
-            Strategy::Scratch => None,
+            Strategy::Scratch | Strategy::FineTune { .. } => None,
             Strategy::Joint { encoder } | Strategy::Frozen { encoder } => Some(encoder),
         }
     }
 
     /// The strategy's name for a run of `network`: the paper's (GT, GT-PCL[J], GT-PCL)
-    /// for GT, "scratch" for the baselines (which have no encoder to pre-train).
+    /// for GT, "scratch" for the baselines (which have no encoder to pre-train), and
+    /// "fine-tuned" for any network started from a whole checkpoint.
     pub fn label(&self, network: &NetworkConfig) -> &'static str {
-        match network {
-            NetworkConfig::Gt(_) => self.name(),
+        match (network, self) {
+            (_, Strategy::FineTune { .. }) => "fine-tuned",
+            (NetworkConfig::Gt(_), _) => self.name(),
             _ => "scratch",
         }
     }
@@ -204,6 +308,7 @@ impl Strategy {
             Strategy::Scratch => "GT",
             Strategy::Joint { .. } => "GT-PCL[J]",
             Strategy::Frozen { .. } => "GT-PCL",
+            Strategy::FineTune { .. } => "fine-tuned",
         }
     }
 }
@@ -220,11 +325,15 @@ pub struct Schedule {
     pub checkpoint_every: Option<u64>,
     /// Log the training loss every this many steps.
     pub log_every: u64,
+    /// Stop after this many minutes of training wall clock in all (resumes add up), if
+    /// sooner; the run is then not reproducible step for step, the steps done are
+    /// reported.
+    pub max_minutes: Option<f64>,
 }
 
 impl Default for Schedule {
     fn default() -> Self {
-        Schedule { epochs: 30, max_steps: None, checkpoint_every: None, log_every: 10 }
+        Schedule { epochs: 30, max_steps: None, checkpoint_every: None, log_every: 10, max_minutes: None }
     }
 }
 
@@ -438,6 +547,14 @@ impl TrainConfig {
         if !(o.huber_delta.is_finite() && o.huber_delta > 0.0) {
             return bad("optim.huber_delta", format!("{} must be positive", o.huber_delta));
         }
+        if o.map_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+            || o.map_weights.iter().all(|w| *w == 0.0)
+        {
+            return bad("optim.map_weights", format!("{:?} must be ≥ 0, finite, not all 0", o.map_weights));
+        }
+        if !(o.min_lr_ratio.is_finite() && (0.0..=1.0).contains(&o.min_lr_ratio)) {
+            return bad("optim.min_lr_ratio", format!("{} is not in [0, 1]", o.min_lr_ratio));
+        }
         let d = &self.data;
         if !(64..=MAX_INPUT_SIZE).contains(&d.size) || !d.size.is_multiple_of(32) {
             return bad("data.size", format!("{} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}", d.size));
@@ -456,6 +573,11 @@ impl TrainConfig {
         if d.max_train_images == Some(0) {
             return bad("data.max_train_images", "must be at least 1".into());
         }
+        if let Some(f) = d.val_fraction {
+            if !(f > 0.0 && f < 1.0) {
+                return bad("data.val_fraction", format!("{f} is not in (0, 1)"));
+            }
+        }
         let want = d.modality.channels() as i64;
         let have = network_channels(&self.network);
         if want != have {
@@ -465,6 +587,12 @@ impl TrainConfig {
             );
         }
         validate_network(&self.network)?;
+        if self.optim.init == Init::TruncNormal && !matches!(self.network, NetworkConfig::Gt(_)) {
+            return bad(
+                "optim.init",
+                "trunc-normal is GT's (transformer) initialisation; the baselines keep the default".into(),
+            );
+        }
         if self.strategy.encoder().is_some() && !matches!(self.network, NetworkConfig::Gt(_)) {
             return bad(
                 "strategy",
@@ -479,6 +607,11 @@ impl TrainConfig {
         }
         if self.schedule.log_every == 0 {
             return bad("schedule.log_every", "must be at least 1".into());
+        }
+        if let Some(m) = self.schedule.max_minutes {
+            if !(m.is_finite() && m > 0.0) {
+                return bad("schedule.max_minutes", format!("{m} must be a positive number"));
+            }
         }
         self.eval
             .metric
@@ -545,6 +678,10 @@ mod tests {
             (Box::new(|c| c.data.label_ratio = 0.0), "data.label_ratio"),
             (Box::new(|c| c.data.modality = Modality::Rgb), "network.in_channels"),
             (Box::new(|c| c.schedule.epochs = 0), "schedule.epochs"),
+            (Box::new(|c| c.schedule.max_minutes = Some(0.0)), "schedule.max_minutes"),
+            (Box::new(|c| c.data.val_fraction = Some(1.0)), "data.val_fraction"),
+            (Box::new(|c| c.optim.map_weights = [0.0; 4]), "optim.map_weights"),
+            (Box::new(|c| c.optim.min_lr_ratio = 2.0), "optim.min_lr_ratio"),
             (Box::new(|c| c.data.size = 4096), "data.size"),
             (
                 Box::new(|c| c.data.split = SplitKind::ObjectWise { test_fraction: 5.17, seed: 0 }),
@@ -581,6 +718,24 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains(field), "{field}: {e}");
         }
+    }
+
+    #[test]
+    fn warm_up_and_cosine_decay() {
+        let mut o = OptimConfig { lr: 1.0, ..Default::default() };
+        assert_eq!(o.lr_at(0, 0.0), 1.0);
+        assert_eq!(o.lr_at(500, 0.7), 1.0, "the paper's lr is constant");
+        Recipe::Tuned.apply(&mut o, Some(200), true);
+        assert_eq!(o.warmup_steps, 20);
+        assert!((o.lr_at(0, 0.0) - 0.05).abs() < 1e-12);
+        assert!(
+            (o.lr_at(19, 0.1) - (0.01 + 0.99 * 0.5 * (1.0 + (0.1 * std::f64::consts::PI).cos()))).abs()
+                < 1e-12
+        );
+        assert!((o.lr_at(100, 0.5) - 0.505).abs() < 1e-12);
+        assert!((o.lr_at(199, 1.0) - 0.01).abs() < 1e-12);
+        Recipe::Paper.apply(&mut o, None, true);
+        assert_eq!(o.lr_at(3, 0.9), 1.0);
     }
 
     #[test]

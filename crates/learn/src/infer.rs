@@ -73,6 +73,18 @@ pub struct ImagePrediction {
     pub grasps: Vec<Grasp>,
     /// Predicted grasps in view pixels.
     pub view_grasps: Vec<Grasp>,
+    /// Whether the strongest quality peak, taken whatever its value (no threshold), is
+    /// correct: a diagnostic of maps that rank well but are too weak.
+    #[serde(default)]
+    pub strongest_correct: bool,
+}
+
+impl ValReport {
+    /// Share of images whose strongest peak (no quality threshold) is correct.
+    pub fn strongest_peak_top1(&self) -> f64 {
+        let n = self.images.len().max(1) as f64;
+        self.images.iter().filter(|i| i.strongest_correct).count() as f64 / n
+    }
 }
 
 /// Validation or evaluation over images.
@@ -80,12 +92,17 @@ pub struct ImagePrediction {
 pub struct ValReport {
     /// Accuracy.
     pub summary: MetricSummary,
+    /// Mean training loss over the images against all their rectangles, when asked.
+    #[serde(default)]
+    pub loss: Option<f64>,
     /// Per image, in the order given.
     pub images: Vec<ImagePrediction>,
 }
 
 /// Runs `forward` over dataset positions `indices` (un-augmented views, every
-/// rectangle), detects grasps and scores them. `on_batch(images_done)` reports progress.
+/// rectangle), detects grasps and scores them; with `loss` (δ and map weights of the
+/// training loss) also the mean loss against the full targets, the tie-breaker of model
+/// selection. `on_batch(images_done)` reports progress.
 #[allow(clippy::too_many_arguments)]
 pub fn validate(
     forward: &dyn Fn(&Tensor) -> GraspOutput,
@@ -93,6 +110,7 @@ pub fn validate(
     indices: &[usize],
     pipeline: &PipelineConfig,
     eval: &EvalConfig,
+    loss: Option<(f64, [f64; 4])>,
     device: Device,
     workers: usize,
     on_batch: &mut dyn FnMut(usize),
@@ -102,24 +120,38 @@ pub fn validate(
     let loader = Loader::spawn(ds.clone(), batches, pcfg, 0, false, workers, 2);
     let channels = pcfg.modality.channels();
     let mut images = Vec::with_capacity(indices.len());
+    let mut loss_sum = 0.0;
     for b in loader {
         let b = b?;
         let out = tch::no_grad(|| forward(&input_tensor(&b, channels, pcfg.size, device)));
+        if let Some((delta, weights)) = loss {
+            let s = pcfg.size as i64;
+            let shape = [b.len as i64, 1, s, s];
+            let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
+            let l = crate::train::grasp_loss(&out, &targets, delta, &weights);
+            loss_sum += l.double_value(&[]) * b.len as f64;
+        }
         for ((maps, view), id) in output_maps(&out).iter().zip(&b.views).zip(&b.ids) {
             images.push(score_view(id, maps, view, eval));
         }
         on_batch(images.len());
     }
     let results: Vec<ImageResult> = images.iter().map(|i| i.result.clone()).collect();
-    Ok(ValReport { summary: MetricSummary::from_results(&results, eval.metric.top_k), images })
+    let loss = loss.map(|_| loss_sum / images.len().max(1) as f64);
+    Ok(ValReport { summary: MetricSummary::from_results(&results, eval.metric.top_k), loss, images })
 }
 
 fn score_view(id: &str, maps: &GraspMaps, view: &View, eval: &EvalConfig) -> ImagePrediction {
     let view_grasps = detect_grasps(maps, &eval.postprocess, eval.metric.top_k.max(1));
     let result = evaluate_image(&view_grasps, &view.rects, &eval.metric);
+    // Diagnostic: the strongest peak taken whatever its quality (no 0.2 floor), which
+    // tells a map that ranks the right place but is still too weak from a wrong one.
+    let any = PostprocessConfig { threshold: f32::NEG_INFINITY, ..eval.postprocess };
+    let strongest = detect_grasps(maps, &any, 1);
+    let strongest_correct = evaluate_image(&strongest, &view.rects, &eval.metric).top1();
     let inv = view.affine.inverse();
     let grasps = view_grasps.iter().map(|g| map_grasp(g, &inv)).collect();
-    ImagePrediction { id: id.to_string(), result, grasps, view_grasps }
+    ImagePrediction { id: id.to_string(), result, grasps, view_grasps, strongest_correct }
 }
 
 /// A network rebuilt from a checkpoint, ready for inference.

@@ -21,6 +21,7 @@ pub mod pcl;
 pub mod pictures;
 pub mod plot;
 pub mod request;
+pub mod run;
 pub mod train;
 
 pub use error::{LearnError, Result};

@@ -19,7 +19,7 @@ use crate::adam::Adam;
 use crate::config::{OptimConfig, Runtime, Schedule};
 use crate::error::{LearnError, Result};
 use crate::loader::{batches, epoch_order, Loader};
-use crate::train::{files, set_threads, EpochRow, PhaseMs, Progress};
+use crate::run::{files, set_threads, EpochRow, PhaseMs, Progress};
 use gtpcl_data::image::RgbImage;
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::transform::{make_view, Affine, AugmentConfig, Augmentation, View};
@@ -337,7 +337,7 @@ pub const ENCODER_FILE: &str = "encoder.safetensors";
 pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Progress) -> Result<PclReport> {
     let t0 = Instant::now();
     cfg.validate()?;
-    crate::train::prepare_dir(dir, force)?;
+    crate::run::prepare_dir(dir, force)?;
     let json = serde_json::to_string_pretty(cfg).expect("serialises");
     gtpcl_data::io::write_atomic(&dir.join(files::CONFIG), json.as_bytes())?;
     set_threads(cfg.runtime.threads);
@@ -419,6 +419,8 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
             train_loss: mean,
             val_top1: None,
             val_topk: None,
+            val_strongest_peak: None,
+            val_loss: None,
             images_per_s: imgs as f64 / te.elapsed().as_secs_f64().max(1e-9),
             phase_ms: PhaseMs::default(),
         };

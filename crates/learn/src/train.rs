@@ -13,13 +13,15 @@
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
-use crate::config::{Strategy, TrainConfig};
+use crate::config::{Init, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::infer::{input_tensor, validate, ValReport};
 use crate::loader::{batches, epoch_order, Loader};
 use crate::plot::{self, Chart, Series};
+pub use crate::run::{files, EpochRow, MetricRow, PhaseMs, Progress, Quiet, StepRow};
+use crate::run::{ms, prepare_dir, read_metrics, set_threads, write_file, write_metrics};
 use gtpcl_data::sparse::keyed_seed;
-use gtpcl_data::split::{make_split, Split};
+use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
 use gtpcl_nets::{GraspOutput, Network};
@@ -29,117 +31,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use tch::{nn, Device, Kind, Reduction, Tensor};
-
-/// File names inside a run folder.
-pub mod files {
-    /// Resolved config.
-    pub const CONFIG: &str = "config.json";
-    /// Metrics log.
-    pub const METRICS: &str = "metrics.jsonl";
-    /// Latest checkpoint (resume point).
-    pub const LAST: &str = "last.safetensors";
-    /// Best validation checkpoint.
-    pub const BEST: &str = "best.safetensors";
-    /// Model card of `best`.
-    pub const CARD: &str = "model_card.json";
-    /// Loss and accuracy curves.
-    pub const CURVES: &str = "curves.png";
-    /// Final report.
-    pub const REPORT: &str = "report.json";
-    /// The split used.
-    pub const SPLIT: &str = "split.json";
-    /// A short human-readable report.
-    pub const REPORT_MD: &str = "report.md";
-}
-
-/// Callbacks for a progress display; every method has an empty default.
-pub trait Progress {
-    /// An epoch starts with `steps` steps of `batch` images (`done` already done).
-    fn epoch_start(&mut self, _epoch: u64, _epochs: u64, _steps: u64, _done: u64, _batch: usize) {}
-    /// A step finished with this loss.
-    fn step(&mut self, _loss: f64) {}
-    /// Validation progress.
-    fn validating(&mut self, _done: usize, _total: usize) {}
-    /// An epoch finished.
-    fn epoch_end(&mut self, _row: &EpochRow) {}
-}
-
-/// A progress sink that shows nothing.
-pub struct Quiet;
-impl Progress for Quiet {}
-
-/// One line of `metrics.jsonl`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum MetricRow {
-    /// A logged step.
-    Step(StepRow),
-    /// An epoch.
-    Epoch(EpochRow),
-}
-
-/// A logged training step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StepRow {
-    /// Epoch (0-based).
-    pub epoch: u64,
-    /// Global step (1-based: steps done).
-    pub step: u64,
-    /// Loss of this step.
-    pub loss: f64,
-}
-
-/// The summary of an epoch.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochRow {
-    /// Epoch (0-based).
-    pub epoch: u64,
-    /// Global steps done at its end.
-    pub step: u64,
-    /// Mean training loss over its steps.
-    pub train_loss: f64,
-    /// Validation top-1 accuracy, if validated.
-    pub val_top1: Option<f64>,
-    /// Validation top-k accuracies (k = 1..), if validated.
-    pub val_topk: Option<Vec<f64>>,
-    /// Training images per second (wall clock; not reproducible).
-    pub images_per_s: f64,
-    /// Mean milliseconds per step in each phase (wall clock; not reproducible).
-    #[serde(default)]
-    pub phase_ms: PhaseMs,
-}
-
-/// Where a training step's time goes, mean milliseconds per step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct PhaseMs {
-    /// Waiting for the next batch from the loader (0 when loading keeps up).
-    pub data: f64,
-    /// Forward pass and loss.
-    pub forward: f64,
-    /// Backward pass.
-    pub backward: f64,
-    /// Optimiser update.
-    pub optimizer: f64,
-}
-
-impl PhaseMs {
-    fn add(&mut self, o: &PhaseMs) {
-        self.data += o.data;
-        self.forward += o.forward;
-        self.backward += o.backward;
-        self.optimizer += o.optimizer;
-    }
-
-    fn mean(&self, n: u64) -> PhaseMs {
-        let d = n.max(1) as f64;
-        PhaseMs {
-            data: self.data / d,
-            forward: self.forward / d,
-            backward: self.backward / d,
-            optimizer: self.optimizer / d,
-        }
-    }
-}
 
 /// What a finished run reports.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -160,10 +51,68 @@ pub struct TrainReport {
     pub images: (usize, usize),
     /// Wall-clock seconds of this invocation.
     pub seconds: f64,
+    /// Training wall-clock seconds over every invocation.
+    #[serde(default)]
+    pub train_seconds: f64,
+    /// The held-out part scored after training, when model selection had a validation
+    /// part of its own.
+    #[serde(default)]
+    pub test: Option<TestReport>,
 }
 
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
+/// The held-out images scored once after training by the `best` checkpoint (chosen on
+/// the validation part) and by the last weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestReport {
+    /// Held-out images.
+    pub images: usize,
+    /// `best.safetensors` (absent when no epoch was validated).
+    pub best: Option<TestScore>,
+    /// The weights at the end of training.
+    pub last: TestScore,
+}
+
+/// Accuracy on the held-out images.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestScore {
+    /// Epoch of the weights (0-based).
+    pub epoch: u64,
+    /// Top-1 … top-k accuracy.
+    pub topk: Vec<f64>,
+    /// Share of images without any predicted grasp.
+    pub no_grasp: f64,
+    /// Top-1 if the strongest quality peak is always taken (no 0.2 threshold): a
+    /// diagnostic, not the metric.
+    #[serde(default)]
+    pub strongest_peak_top1: f64,
+    /// Per image: id and the rank of the first matching grasp (`None`: no match).
+    pub images: Vec<(String, Option<usize>)>,
+}
+
+impl TestScore {
+    /// Top-1 accuracy.
+    pub fn top1(&self) -> f64 {
+        self.topk.first().copied().unwrap_or(0.0)
+    }
+
+    fn of(v: &ValReport, epoch: u64, top_k: usize) -> Self {
+        TestScore {
+            epoch,
+            topk: (1..=top_k.max(1)).map(|k| v.summary.topk(k)).collect(),
+            no_grasp: v.summary.no_grasp_share(),
+            strongest_peak_top1: v.strongest_peak_top1(),
+            images: v.images.iter().map(|i| (i.id.clone(), i.result.first_match_rank)).collect(),
+        }
+    }
+}
+
+/// Whether validation loss `a` is lower than `b` (a missing loss never wins).
+fn lower(a: Option<f64>, b: Option<f64>) -> bool {
+    match (a, b) {
+        (Some(a), Some(b)) => a < b,
+        (Some(_), None) => true,
+        _ => false,
+    }
 }
 
 /// Opens the dataset of a config.
@@ -176,16 +125,21 @@ pub fn open_dataset(cfg: &TrainConfig) -> Result<Dataset> {
 
 /// The split of a config: its split file, or made from its split kind. Train and eval
 /// share this function.
+/// With `data.val_fraction`, a validation part is carved out of the training images
+/// (seeded by the run's seed) unless the split file already has one.
 pub fn resolve_split(ds: &Dataset, cfg: &TrainConfig) -> Result<Split> {
-    match &cfg.data.split_file {
+    let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+    let split = match &cfg.data.split_file {
         Some(p) => {
             let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
-            Ok(Split::load(p, &known)?)
+            Split::load(p, &known)?
         }
-        None => {
-            let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
-            Ok(make_split(&items, cfg.data.split)?)
-        }
+        None => make_split(&items, cfg.data.split)?,
+    };
+    match cfg.data.val_fraction {
+        Some(f) if split.val.is_empty() => Ok(with_validation(split, &items, f, cfg.seed)
+            .map_err(|e| LearnError::config("data.val_fraction", e.to_string()))?),
+        _ => Ok(split),
     }
 }
 
@@ -198,18 +152,21 @@ pub fn positions(ds: &Dataset, ids: &[String]) -> Result<Vec<usize>> {
         .collect()
 }
 
-/// Sets libtorch's thread count (all cores by default).
-pub fn set_threads(threads: Option<usize>) {
-    let n = threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    tch::set_num_threads(n as i32);
-}
-
-/// The training loss: Σ over the four maps of the mean Huber loss.
-pub fn grasp_loss(out: &GraspOutput, targets: &[Tensor; 4], delta: f64) -> Tensor {
+/// The training loss: Σ over the four maps (quality, cos, sin, width) of the mean
+/// Huber loss, each times its weight (SPEC: all 1).
+pub fn grasp_loss(out: &GraspOutput, targets: &[Tensor; 4], delta: f64, weights: &[f64; 4]) -> Tensor {
     out.maps()
         .iter()
         .zip(targets)
-        .map(|(p, t)| p.huber_loss(t, Reduction::Mean, delta))
+        .zip(weights)
+        .map(|((p, t), &w)| {
+            let l = p.huber_loss(t, Reduction::Mean, delta);
+            if w == 1.0 {
+                l
+            } else {
+                l * w
+            }
+        })
         .reduce(|a, b| a + b)
         .expect("four maps")
 }
@@ -234,7 +191,17 @@ impl Model {
         tch::manual_seed(keyed_seed(cfg.seed, "init") as i64);
         let mut vs = nn::VarStore::new(device);
         let net = Network::new(&vs.root(), &cfg.network)?;
+        if cfg.optim.init == Init::TruncNormal {
+            gtpcl_nets::init::transformer_init(&vs);
+        }
         let parameters: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
+        if let Strategy::FineTune { weights } = &cfg.strategy {
+            let tensors: HashMap<String, Tensor> = checkpoint::load_tensors(weights)?
+                .into_iter()
+                .filter(|(k, _)| !k.starts_with("optimizer."))
+                .collect();
+            gtpcl_nets::weights::load_map(&mut vs, tensors, &weights.display().to_string())?;
+        }
         if let Some(path) = cfg.strategy.encoder() {
             let tensors = checkpoint::load_tensors(path)?;
             let n = gtpcl_nets::weights::load_matching(
@@ -298,57 +265,6 @@ pub enum Start {
     Resume,
 }
 
-/// Makes `dir` ready for a new run: an existing run in it is an error unless `force`,
-/// and a non-empty folder that holds no run (no `config.json`) is never removed.
-pub fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
-    let occupied = std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(false);
-    if occupied {
-        if !force {
-            return Err(LearnError::RunExists { path: dir.to_path_buf() });
-        }
-        if !dir.join(files::CONFIG).exists() {
-            return Err(LearnError::config(
-                "run folder",
-                format!("{} is not empty and holds no run (no config.json); not removing it", dir.display()),
-            ));
-        }
-        std::fs::remove_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
-    }
-    std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))
-}
-
-fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    Ok(gtpcl_data::io::write_atomic(path, bytes)?)
-}
-
-/// Reads `metrics.jsonl` (a missing file is empty).
-pub fn read_metrics(path: &Path) -> Result<Vec<MetricRow>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(LearnError::io(path, e)),
-    };
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| LearnError::ConfigFile {
-                path: path.to_path_buf(),
-                msg: format!("line {}: {e}", i + 1),
-            })
-        })
-        .collect()
-}
-
-fn write_metrics(path: &Path, rows: &[MetricRow]) -> Result<()> {
-    let mut s = String::new();
-    for r in rows {
-        s.push_str(&serde_json::to_string(r).expect("rows serialise"));
-        s.push('\n');
-    }
-    write_file(path, s.as_bytes())
-}
-
 /// Draws the loss and accuracy curves of a metrics log.
 pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
     let mut loss = Vec::new();
@@ -400,6 +316,7 @@ struct Run {
     split: Split,
     train_idx: Vec<usize>,
     val_idx: Vec<usize>,
+    test_idx: Vec<usize>,
     device: Device,
 }
 
@@ -476,17 +393,36 @@ pub fn train(
     if let Some(m) = cfg.data.max_train_images {
         train_idx.truncate(m);
     }
-    let val_idx = positions(&ds, &split.test)?;
+    // Model selection on the validation part when there is one; the held-out part is
+    // then scored once, after training.
+    let val_idx = positions(&ds, if split.val.is_empty() { &split.test } else { &split.val })?;
+    let test_idx = if split.val.is_empty() { Vec::new() } else { positions(&ds, &split.test)? };
     write_file(&dir.join(files::CONFIG), cfg.to_json().as_bytes())?;
     write_file(
         &dir.join(files::SPLIT),
         serde_json::to_string_pretty(&split).expect("serialises").as_bytes(),
     )?;
-    let run =
-        Run { cfg: cfg.clone(), dir: dir.to_path_buf(), ds: Arc::new(ds), split, train_idx, val_idx, device };
+    let run = Run {
+        cfg: cfg.clone(),
+        dir: dir.to_path_buf(),
+        ds: Arc::new(ds),
+        split,
+        train_idx,
+        val_idx,
+        test_idx,
+        device,
+    };
 
     let mut model = Model::new(&cfg, device)?;
-    let mut state = TrainState { epoch: 0, batch: 0, step: 0, best: None, epoch_loss: (0.0, 0) };
+    let mut state = TrainState {
+        epoch: 0,
+        batch: 0,
+        step: 0,
+        best: None,
+        epoch_loss: (0.0, 0),
+        best_loss: None,
+        seconds: 0.0,
+    };
     let metrics_path = dir.join(files::METRICS);
     let mut rows = Vec::new();
     if let Some(ck) = &resumed {
@@ -506,7 +442,14 @@ pub fn train(
     let bs = cfg.optim.batch_size;
     let pipeline = cfg.data.pipeline(cfg.seed, true);
     let channels = cfg.data.modality.channels();
-    let mut stop = s.max_steps.is_some_and(|m| state.step >= m);
+    let budget_s = s.max_minutes.map(|m| m * 60.0);
+    let steps_per_epoch = run.train_idx.len().div_ceil(bs) as u64;
+    let total_steps = s.max_steps.unwrap_or(u64::MAX).min(s.epochs.saturating_mul(steps_per_epoch)).max(1);
+    let seconds_before = state.seconds;
+    let t_train = Instant::now();
+    let elapsed = || seconds_before + t_train.elapsed().as_secs_f64();
+    let out_of_time = |e: f64| budget_s.is_some_and(|b| e >= b);
+    let mut stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
     while state.epoch < s.epochs && !stop {
         let epoch = state.epoch;
         let order: Vec<usize> =
@@ -540,8 +483,12 @@ pub fn train(
             let x = input_tensor(&b, channels, cfg.data.size, device);
             let shape = [b.len as i64, 1, cfg.data.size as i64, cfg.data.size as i64];
             let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
+            let progress_share = (state.step as f64 / total_steps as f64)
+                .max(budget_s.map_or(0.0, |b| elapsed() / b))
+                .min(1.0);
+            model.adam.set_lr(cfg.optim.lr_at(state.step, progress_share));
             let out = model.forward_train(&x);
-            let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta);
+            let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta, &cfg.optim.map_weights);
             let value = loss.double_value(&[]);
             if !value.is_finite() {
                 return Err(LearnError::NonFinite { value, step: state.step + 1, epoch });
@@ -564,12 +511,13 @@ pub fn train(
             if state.step.is_multiple_of(s.log_every) {
                 rows.push(MetricRow::Step(StepRow { epoch, step: state.step, loss: value }));
             }
-            stop = s.max_steps.is_some_and(|m| state.step >= m);
+            stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
             if stop {
                 break;
             }
             if s.checkpoint_every.is_some_and(|k| state.step.is_multiple_of(k)) && state.batch < n_batches {
                 write_metrics(&metrics_path, &rows)?;
+                state.seconds = elapsed();
                 run.save(&model, files::LAST, &state, None)?;
             }
         }
@@ -581,11 +529,14 @@ pub fn train(
             None
         };
         let val_top1 = val.as_ref().map(|v| v.summary.top1());
+        let val_loss = val.as_ref().and_then(|v| v.loss);
         let row = EpochRow {
             epoch,
             step: state.step,
             train_loss: state.epoch_loss.0 / state.epoch_loss.1.max(1) as f64,
             val_top1,
+            val_strongest_peak: val.as_ref().map(|v| v.strongest_peak_top1()),
+            val_loss,
             val_topk: val
                 .as_ref()
                 .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary.topk(k)).collect()),
@@ -595,13 +546,18 @@ pub fn train(
         state.epoch += 1;
         state.batch = 0;
         state.epoch_loss = (0.0, 0);
+        // Higher validation top-1 wins; equal accuracy (common on a few images) goes
+        // to the lower validation loss.
         let improved = match (val_top1, state.best) {
             (Some(a), None) => Some(a),
             (Some(a), Some((b, _))) if a > b => Some(a),
+            (Some(a), Some((b, _))) if a == b && lower(val_loss, state.best_loss) => Some(a),
             _ => None,
         };
+        state.seconds = elapsed();
         if let Some(a) = improved {
             state.best = Some((a, epoch));
+            state.best_loss = val_loss;
             let card = run.save(&model, files::BEST, &state, Some(a))?;
             write_file(
                 &dir.join(files::CARD),
@@ -621,6 +577,7 @@ pub fn train(
         MetricRow::Epoch(e) => Some(e.clone()),
         _ => None,
     });
+    let test = if run.test_idx.is_empty() { None } else { Some(score_test(&run, &model, &state, progress)?) };
     let report = TrainReport {
         dir: dir.to_path_buf(),
         strategy: cfg.strategy.label(&cfg.network).to_string(),
@@ -630,6 +587,8 @@ pub fn train(
         last,
         images: (run.train_idx.len(), run.val_idx.len()),
         seconds: t0.elapsed().as_secs_f64(),
+        train_seconds: state.seconds,
+        test,
     };
     write_file(
         &dir.join(files::REPORT),
@@ -713,19 +672,44 @@ fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> String {
 }
 
 fn run_validation(run: &Run, model: &Model, progress: &mut dyn Progress) -> Result<ValReport> {
-    let total = run.val_idx.len();
-    let net = &model.net;
+    score(run, &model.net, &run.val_idx, progress)
+}
+
+fn score(run: &Run, net: &Network, idx: &[usize], progress: &mut dyn Progress) -> Result<ValReport> {
+    let total = idx.len();
     let forward = |x: &Tensor| net.forward_t(x, false);
+    let o = &run.cfg.optim;
     validate(
         &forward,
         &run.ds,
-        &run.val_idx,
+        idx,
         &run.cfg.data.pipeline(run.cfg.seed, false),
         &run.cfg.eval,
+        Some((o.huber_delta, o.map_weights)),
         run.device,
         run.cfg.runtime.workers,
         &mut |done| progress.validating(done, total),
     )
+}
+
+/// Scores the held-out images with `best.safetensors` and with the final weights.
+fn score_test(
+    run: &Run,
+    model: &Model,
+    state: &TrainState,
+    progress: &mut dyn Progress,
+) -> Result<TestReport> {
+    let k = run.cfg.eval.metric.top_k;
+    let last_epoch = state.epoch.saturating_sub(1);
+    let last = TestScore::of(&score(run, &model.net, &run.test_idx, progress)?, last_epoch, k);
+    let best = match state.best {
+        Some((_, epoch)) => {
+            let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
+            Some(TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k))
+        }
+        None => None,
+    };
+    Ok(TestReport { images: run.test_idx.len(), best, last })
 }
 
 /// Checks that two tensor maps hold bit-identical values for the names `keep` selects.

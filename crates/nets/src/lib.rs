@@ -7,6 +7,7 @@
 
 pub mod baselines;
 pub mod gt;
+pub mod init;
 pub mod weights;
 
 use serde::{Deserialize, Serialize};

@@ -58,7 +58,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let eval = EvalConfig { metric, ..Default::default() };
             let pb = bar(ids.len(), "predicting");
             let forward = |x: &tch::Tensor| p.forward(x);
-            let v = validate(&forward, &ds, &positions, &pcfg, &eval, device, 2, &mut |n| {
+            let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, device, 2, &mut |n| {
                 pb.set_position(n as u64)
             })?;
             pb.finish_and_clear();

@@ -4,9 +4,9 @@ use super::train::{device, modality, preset};
 use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs};
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::config::TrainConfig;
-use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Kind};
+use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Folds, Kind, SynthPretrain};
 use gtpcl_learn::pcl::{pretrain as pcl_pretrain, PclConfig};
-use gtpcl_learn::train::{EpochRow, Progress};
+use gtpcl_learn::run::{EpochRow, Progress};
 use gtpcl_nets::NetworkConfig;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -76,6 +76,15 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         ExperimentArg::Strategy => Kind::Strategy,
         ExperimentArg::Ratio => Kind::Ratio,
         ExperimentArg::Maps => Kind::Maps,
+        ExperimentArg::Arms => Kind::Arms,
+    };
+    let folds = match a.folds.as_deref() {
+        None => None,
+        Some("leave-one-object-out" | "loo") => Some(Folds::LeaveOneObjectOut),
+        Some(n) => match n.parse::<usize>() {
+            Ok(k) if k >= 2 => Some(Folds::KFold { folds: k }),
+            _ => bail!("--folds {n}: expected `leave-one-object-out` or a number of folds ≥ 2"),
+        },
     };
     let m = modality(a.modality);
     let mut base = TrainConfig::new(a.dir.clone());
@@ -89,6 +98,9 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     base.optim.batch_size = a.batch_size;
     base.optim.lr = a.lr;
     base.runtime.threads = a.threads;
+    if folds.is_some() {
+        base.data.val_fraction = Some(a.val_fraction);
+    }
     let e = ExperimentConfig {
         kind,
         base,
@@ -97,6 +109,14 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         pcl_steps: a.pcl_steps,
         pcl_dir: a.pcl_data.clone(),
         sparse_ratio: a.sparse_ratio,
+        folds,
+        budget_minutes: a.budget_minutes,
+        synth: a.synth_data.clone().map(|dir| SynthPretrain {
+            dir,
+            steps: a.synth_steps,
+            minutes: a.synth_minutes,
+        }),
+        recipe: a.recipe.map(super::train::recipe),
     };
     let bar = ProgressBar::new(1);
     bar.set_style(

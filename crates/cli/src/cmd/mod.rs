@@ -68,6 +68,7 @@ pub fn split_kind(
         A::KFold => SplitKind::KFold { folds, fold, seed },
         A::ObjectWise => SplitKind::ObjectWise { test_fraction, seed },
         A::Sorted => SplitKind::Sorted { test_fraction },
+        A::LeaveOneObjectOut => SplitKind::LeaveOneObjectOut { fold },
     }
 }
 

@@ -1,12 +1,13 @@
 //! `gtpcl train`: flags and an optional TOML file resolve into a `TrainConfig`; the
 //! library trains; a progress bar shows loss, images/s and ETA.
 
-use crate::args::{DeviceArg, ModalityArg, NetworkArg, TrainArgs};
+use crate::args::{DeviceArg, ModalityArg, NetworkArg, RecipeArg, TrainArgs};
 use anyhow::{bail, Context, Result};
 use gtpcl_data::split::SplitKind;
 use gtpcl_data::{JacquardDepth, Modality};
-use gtpcl_learn::config::{DeviceKind, Preset, Strategy, TrainConfig};
-use gtpcl_learn::train::{train, EpochRow, Progress, Start};
+use gtpcl_learn::config::{DeviceKind, Preset, Recipe, Strategy, TrainConfig};
+use gtpcl_learn::run::{EpochRow, Progress};
+use gtpcl_learn::train::{train, Start};
 use indicatif::{ProgressBar, ProgressStyle};
 
 pub fn modality(m: ModalityArg) -> Modality {
@@ -24,6 +25,13 @@ pub fn preset(n: NetworkArg) -> Preset {
         NetworkArg::GtSsa => Preset::GtSsa,
         NetworkArg::GrConvNet => Preset::GrConvNet,
         NetworkArg::GgCnn => Preset::GgCnn,
+    }
+}
+
+pub fn recipe(r: RecipeArg) -> Recipe {
+    match r {
+        RecipeArg::Paper => Recipe::Paper,
+        RecipeArg::Tuned => Recipe::Tuned,
     }
 }
 
@@ -64,14 +72,32 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     }
     let frac = a.test_fraction.unwrap_or(0.1);
     if let Some(k) = a.split {
-        c.data.split = super::split_kind(k, frac, 5, 0, 0);
+        c.data.split = super::split_kind(k, frac, a.folds.unwrap_or(5), a.fold.unwrap_or(0), 0);
     } else if let Some(f) = a.test_fraction {
         match &mut c.data.split {
             SplitKind::ImageWise { test_fraction, .. }
             | SplitKind::ObjectWise { test_fraction, .. }
             | SplitKind::Sorted { test_fraction } => *test_fraction = f,
-            SplitKind::KFold { .. } => bail!("--test-fraction does not apply to a k-fold split"),
+            SplitKind::KFold { .. } | SplitKind::LeaveOneObjectOut { .. } => {
+                bail!("--test-fraction does not apply to a fold split (use --fold)")
+            }
         }
+    }
+    if a.split.is_none() && (a.fold.is_some() || a.folds.is_some()) {
+        match &mut c.data.split {
+            SplitKind::KFold { folds, fold, .. } => {
+                *fold = a.fold.unwrap_or(*fold);
+                *folds = a.folds.unwrap_or(*folds);
+            }
+            SplitKind::LeaveOneObjectOut { fold } if a.folds.is_none() => *fold = a.fold.unwrap_or(*fold),
+            _ => bail!("--fold / --folds need --split k-fold or leave-one-object-out"),
+        }
+    }
+    if let Some(v) = a.val_fraction {
+        c.data.val_fraction = Some(v);
+    }
+    if let Some(m) = a.budget_minutes {
+        c.schedule.max_minutes = Some(m);
     }
     if let Some(p) = &a.split_file {
         c.data.split_file = Some(p.clone());
@@ -108,6 +134,13 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     }
     if let Some(p) = &a.frozen_encoder {
         c.strategy = Strategy::Frozen { encoder: p.clone() };
+    }
+    if let Some(p) = &a.init_from {
+        c.strategy = Strategy::FineTune { weights: p.clone() };
+    }
+    if let Some(r) = a.recipe {
+        let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));
+        recipe(r).apply(&mut c.optim, c.schedule.max_steps, gt);
     }
     if let Some(t) = a.threads {
         c.runtime.threads = Some(t);
@@ -166,9 +199,10 @@ impl Progress for Bars {
         if let Some(pb) = self.bar.take() {
             pb.finish_and_clear();
         }
-        let val = match row.val_top1 {
-            Some(a) => format!("val top-1 {:.1}%", 100.0 * a),
-            None => "not validated".into(),
+        let val = match (row.val_top1, row.val_strongest_peak) {
+            (Some(a), Some(p)) => format!("val top-1 {:.1}% (strongest peak {:.1}%)", 100.0 * a, 100.0 * p),
+            (Some(a), None) => format!("val top-1 {:.1}%", 100.0 * a),
+            _ => "not validated".into(),
         };
         let p = &row.phase_ms;
         println!(
@@ -218,6 +252,21 @@ pub fn run(a: TrainArgs) -> Result<()> {
             r.images.1
         ),
         None => println!("done: {} epochs, {} steps, not validated", r.epochs, r.steps),
+    }
+    if let Some(t) = &r.test {
+        let line = |name: &str, s: &gtpcl_learn::train::TestScore| {
+            println!(
+                "held-out test ({} images, never used for selection), {name} (epoch {}): top-1 {:.1}%, no grasp on {:.0}%",
+                t.images,
+                s.epoch + 1,
+                100.0 * s.top1(),
+                100.0 * s.no_grasp
+            )
+        };
+        if let Some(b) = &t.best {
+            line("best", b);
+        }
+        line("last", &t.last);
     }
     println!(
         "wrote {}/{{best,last}}.safetensors, metrics.jsonl, curves.png, model_card.json",

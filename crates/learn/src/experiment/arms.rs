@@ -1,0 +1,154 @@
+//! The arms of each experiment: one training config per cell of the paper's table
+//! (row × column), with the PCL encoder or synthetic pre-training it starts from.
+
+use crate::config::{Preset, Strategy, TrainConfig};
+use gtpcl_data::Modality;
+use gtpcl_nets::gt::{Attention, FeedForward, GtConfig};
+use gtpcl_nets::NetworkConfig;
+
+use super::{ExperimentConfig, Kind};
+
+/// One cell of the table.
+#[derive(Debug, Clone)]
+pub(super) struct Arm {
+    pub(super) row: String,
+    pub(super) column: String,
+    pub(super) cfg: TrainConfig,
+    /// PCL η when the arm starts from a PCL encoder, with how it uses it (frozen).
+    pub(super) pcl: Option<(f64, bool)>,
+    /// Whether the arm starts from supervised pre-training on synthetic scenes.
+    pub(super) synth: bool,
+}
+
+pub(super) fn gt_of(cfg: &TrainConfig) -> GtConfig {
+    match &cfg.network {
+        NetworkConfig::Gt(g) => g.clone(),
+        _ => GtConfig::default(),
+    }
+}
+
+fn with_gt(base: &TrainConfig, f: impl Fn(&mut GtConfig)) -> TrainConfig {
+    let mut c = base.clone();
+    let mut g = gt_of(base);
+    g.in_channels = c.data.modality.channels() as i64;
+    f(&mut g);
+    c.network = NetworkConfig::Gt(g);
+    c
+}
+
+fn with_modality(base: &TrainConfig, m: Modality) -> TrainConfig {
+    let mut c = with_gt(base, |_| {});
+    c.data.modality = m;
+    with_gt(&c, |g| g.in_channels = m.channels() as i64)
+}
+
+pub(super) fn ratio_label(r: f64) -> String {
+    format!("r = {r}")
+}
+
+pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
+    let b = &e.base;
+    let sparse = |c: &TrainConfig, r: f64| {
+        let mut c = c.clone();
+        c.data.label_ratio = r;
+        c
+    };
+    let arm = |row: &str, column: &str, cfg: TrainConfig, pcl: Option<(f64, bool)>| Arm {
+        row: row.into(),
+        column: column.into(),
+        cfg,
+        pcl,
+        synth: false,
+    };
+    let baseline = |c: &TrainConfig, p: Preset| {
+        let mut c = c.clone();
+        c.network = p.config(c.data.modality.channels() as i64);
+        c.strategy = Strategy::Scratch;
+        c
+    };
+    let mut out = Vec::new();
+    match e.kind {
+        Kind::Attention => {
+            for (col, r) in [("dense", 1.0), ("sparse", e.sparse_ratio)] {
+                out.push(arm("SSA", col, sparse(&with_gt(b, |g| g.attention = Attention::Ssa), r), None));
+                out.push(arm("GSA", col, sparse(&with_gt(b, |g| g.attention = Attention::Gsa), r), None));
+                out.push(arm(
+                    "GSA + PCL",
+                    col,
+                    sparse(&with_gt(b, |g| g.attention = Attention::Gsa), r),
+                    Some((0.4, true)),
+                ));
+            }
+        }
+        Kind::Components => {
+            for (att, an) in [(Attention::Vit, "ViT attention"), (Attention::Gsa, "shunted attention")] {
+                for (ffl, fname) in
+                    [(FeedForward::Plain, "plain FFN"), (FeedForward::CrossToken, "cross-token FFL")]
+                {
+                    let c = sparse(
+                        &with_gt(b, |g| {
+                            g.attention = att;
+                            g.ffl = ffl;
+                        }),
+                        e.sparse_ratio,
+                    );
+                    out.push(arm(an, fname, c, Some((0.4, true))));
+                }
+            }
+        }
+        Kind::Eta => {
+            for eta in [0.2, 0.3, 0.4, 0.5] {
+                out.push(arm(
+                    &format!("η = {eta}"),
+                    "GT-PCL",
+                    sparse(&with_gt(b, |_| {}), e.sparse_ratio),
+                    Some((eta, true)),
+                ));
+            }
+        }
+        Kind::Strategy => {
+            for (m, col) in [(Modality::Rgb, "RGB"), (Modality::Depth, "D"), (Modality::Rgbd, "RGB-D")] {
+                let c = sparse(&with_modality(b, m), e.sparse_ratio);
+                out.push(arm("GT", col, c.clone(), None));
+                out.push(arm("GT-PCL[J]", col, c.clone(), Some((0.4, false))));
+                out.push(arm("GT-PCL", col, c, Some((0.4, true))));
+            }
+        }
+        Kind::Ratio => {
+            for r in [1.0, 0.7, 0.5, 0.3, 0.1] {
+                let ch = b.data.modality.channels() as i64;
+                out.push(arm("GT-PCL", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), Some((0.4, true))));
+                let _ = ch;
+                out.push(arm("GT", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), None));
+                for (p, name) in [(Preset::GrConvNet, "GR-ConvNet"), (Preset::GgCnn, "GG-CNN")] {
+                    out.push(arm(name, &ratio_label(r), baseline(&sparse(b, r), p), None));
+                }
+            }
+        }
+        Kind::Arms => {
+            let c = sparse(&with_gt(b, |_| {}), e.sparse_ratio);
+            let real = "real labels only";
+            out.push(arm("GT-PCL", real, c.clone(), Some((0.4, true))));
+            out.push(arm("GT-PCL[J]", real, c.clone(), Some((0.4, false))));
+            out.push(arm("GT", real, c.clone(), None));
+            out.push(arm("GR-ConvNet", real, baseline(&c, Preset::GrConvNet), None));
+            out.push(arm("GG-CNN", real, baseline(&c, Preset::GgCnn), None));
+            if e.synth.is_some() {
+                let bridge = "synthetic pre-training → real";
+                for (row, cfg) in [
+                    ("GT", c.clone()),
+                    ("GR-ConvNet", baseline(&c, Preset::GrConvNet)),
+                    ("GG-CNN", baseline(&c, Preset::GgCnn)),
+                ] {
+                    out.push(Arm { synth: true, ..arm(row, bridge, cfg, None) });
+                }
+            }
+        }
+        Kind::Maps => {
+            let c = sparse(&with_gt(b, |_| {}), e.sparse_ratio);
+            out.push(arm("GT", "maps", c.clone(), None));
+            out.push(arm("GT-PCL", "maps", c, Some((0.4, true))));
+        }
+    }
+    out
+}

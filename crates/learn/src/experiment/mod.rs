@@ -1,0 +1,525 @@
+//! The paper's experiments (SPEC preamble tables) as repeatable sweeps: each arm (a row
+//! × column cell of a table) is trained with N seeds under a step budget, PCL encoders
+//! are pre-trained once per (architecture, modality, η, seed) and shared by the arms
+//! that use them, and the results are written as `results.md` (mean ± std over seeds),
+//! `runs.json` (every run) and PNG plots. Finished runs (a `report.json` in their
+//! folder) are skipped, so re-running an experiment resumes it.
+//!
+//! Two protocols. Without folds, accuracy is each run's best validation top-1 over its
+//! epochs on the base config's split (the usual way grasp papers report; the chosen
+//! checkpoint has seen the scored images' verdicts). With folds (`--folds
+//! leave-one-object-out` on Jacquard-style data, `--folds K` image-wise k-fold on
+//! Cornell crops), every arm × seed is trained once per fold; `best` is chosen on a
+//! validation part carved out of the fold's *training* images (whole objects where the
+//! fold holds out objects), and the held-out fold is scored once, by that checkpoint:
+//! the table is the mean ± std of those held-out scores over folds × seeds. Arms may get
+//! an equal wall-clock budget (`--budget-minutes`) instead of, or beside, a step budget,
+//! since on a CPU they cost very different time per step. With `--synth-data`, the
+//! `arms` experiment adds each network fine-tuned from supervised pre-training on
+//! synthetic scenes (one per network × modality × seed, shared by the folds).
+
+mod arms;
+mod maps;
+mod tables;
+
+use crate::config::{Recipe, Strategy, TrainConfig};
+use crate::error::{LearnError, Result};
+use crate::pcl::{pretrain, PclConfig, ENCODER_FILE};
+use crate::plot;
+use crate::run::{files, Progress};
+use crate::train::{train, Start, TrainReport};
+use arms::{arms, gt_of, Arm};
+use gtpcl_data::split::SplitKind;
+use gtpcl_nets::NetworkConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use tables::{axes, chart, table_markdown};
+
+pub use tables::mean_std;
+
+/// Which experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    /// SSA vs GSA vs GSA + PCL, dense and sparse (Table 2).
+    Attention,
+    /// ViT / shunted attention × plain FFN / cross-token FFL, with PCL (Table 3).
+    Components,
+    /// η ∈ {0.2, 0.3, 0.4, 0.5} for GT-PCL, sparse (Table 4).
+    Eta,
+    /// GT / GT-PCL[J] / GT-PCL × RGB / D / RGB-D, sparse (Table 5).
+    Strategy,
+    /// Accuracy against the annotation ratio for GT-PCL, GR-ConvNet, GG-CNN (Fig. 2).
+    Ratio,
+    /// Quality and angle maps of the same images without and with PCL (Fig. 3).
+    Maps,
+    /// The real-data yardstick: GT-PCL, GT-PCL[J], GT, GR-ConvNet and GG-CNN at the
+    /// sparse ratio, and with synthetic pre-training when it is given.
+    Arms,
+}
+
+impl Kind {
+    /// The experiment's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Attention => "attention",
+            Kind::Components => "components",
+            Kind::Eta => "eta",
+            Kind::Strategy => "strategy",
+            Kind::Ratio => "ratio",
+            Kind::Maps => "maps",
+            Kind::Arms => "arms",
+        }
+    }
+}
+
+/// Settings of an experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentConfig {
+    /// Which.
+    pub kind: Kind,
+    /// The base training config (data, split, network preset, optimiser); each arm
+    /// changes what it studies.
+    pub base: TrainConfig,
+    /// Seeds 0..seeds.
+    pub seeds: u64,
+    /// Optimiser steps per supervised run.
+    pub train_steps: u64,
+    /// Optimiser steps per PCL pre-training.
+    pub pcl_steps: u64,
+    /// Images for PCL (default: the base dataset's images, labels unused).
+    pub pcl_dir: Option<PathBuf>,
+    /// The sparse label ratio (0.3).
+    pub sparse_ratio: f64,
+    /// Cross-validation folds (each arm × seed trained once per fold, scored on the
+    /// held-out fold, chosen on a validation part of the training images).
+    #[serde(default)]
+    pub folds: Option<Folds>,
+    /// Wall-clock minutes per supervised run (beside `train_steps`).
+    #[serde(default)]
+    pub budget_minutes: Option<f64>,
+    /// Supervised pre-training on synthetic scenes for the bridge arms.
+    #[serde(default)]
+    pub synth: Option<SynthPretrain>,
+    /// The training recipe of every run (`None`: the base config's fields as they are).
+    #[serde(default)]
+    pub recipe: Option<Recipe>,
+}
+
+/// How the labelled data is folded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Folds {
+    /// One fold per object (objects sorted by id).
+    LeaveOneObjectOut,
+    /// `folds` image-wise folds (shuffled with seed 0).
+    KFold {
+        /// Number of folds.
+        folds: usize,
+    },
+}
+
+impl Folds {
+    /// The split of fold `fold`.
+    pub fn split(self, fold: usize) -> SplitKind {
+        match self {
+            Folds::LeaveOneObjectOut => SplitKind::LeaveOneObjectOut { fold },
+            Folds::KFold { folds } => SplitKind::KFold { folds, fold, seed: 0 },
+        }
+    }
+}
+
+/// Supervised pre-training on synthetic scenes (dense labels, image-wise 90/10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SynthPretrain {
+    /// Scenes written by `gtpcl synth`.
+    pub dir: PathBuf,
+    /// Optimiser steps.
+    pub steps: u64,
+    /// Wall-clock minutes (beside the steps).
+    #[serde(default)]
+    pub minutes: Option<f64>,
+}
+
+/// One finished run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    /// Table row.
+    pub row: String,
+    /// Table column.
+    pub column: String,
+    /// Seed.
+    pub seed: u64,
+    /// Fold, when the experiment has folds.
+    #[serde(default)]
+    pub fold: Option<usize>,
+    /// The reported accuracy: held-out top-1 of `best` with folds, best validation
+    /// top-1 without.
+    pub top1: f64,
+    /// Share of the scored images without any grasp.
+    #[serde(default)]
+    pub no_grasp: Option<f64>,
+    /// Held-out top-1 of the last weights (folds only).
+    #[serde(default)]
+    pub last_top1: Option<f64>,
+    /// Optimiser steps done.
+    #[serde(default)]
+    pub steps: u64,
+    /// Training wall-clock seconds.
+    #[serde(default)]
+    pub seconds: f64,
+    /// The run folder.
+    pub dir: PathBuf,
+}
+
+fn slug(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' }).collect()
+}
+
+fn hash_of(v: &impl Serialize) -> u64 {
+    gtpcl_data::sparse::keyed_seed(0, &serde_json::to_string(v).expect("serialises"))
+}
+
+fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> PclConfig {
+    let mut p = PclConfig::new(e.pcl_dir.clone().unwrap_or_else(|| arm.data.dir.clone()), arm.data.modality);
+    p.format = if e.pcl_dir.is_some() { None } else { arm.data.format };
+    p.jacquard_depth = arm.data.jacquard_depth;
+    p.size = arm.data.size;
+    p.encoder = gt_of(arm);
+    p.eta = eta;
+    p.optim = crate::config::OptimConfig { lr: arm.optim.lr.max(1e-4), ..Default::default() };
+    p.optim.batch_size = arm.optim.batch_size;
+    p.schedule =
+        crate::config::Schedule { epochs: 100_000, max_steps: Some(e.pcl_steps), ..Default::default() };
+    p.seed = seed;
+    p.runtime = arm.runtime;
+    p
+}
+
+/// The supervised pre-training on synthetic scenes of an arm's network: its network,
+/// modality, size, optimiser and recipe, on every label of the scenes.
+fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig {
+    let mut c = arm.clone();
+    c.data = crate::config::DataConfig {
+        modality: arm.data.modality,
+        size: arm.data.size,
+        augment: arm.data.augment,
+        ..crate::config::DataConfig::new(s.dir.clone())
+    };
+    c.strategy = Strategy::Scratch;
+    c.seed = seed;
+    c.schedule.max_steps = Some(s.steps);
+    c.schedule.max_minutes = s.minutes;
+    c.schedule.epochs = 100_000;
+    c.schedule.checkpoint_every = None;
+    c.eval.every = 1_000_000; // validated once, after the last step
+    c
+}
+
+/// What the experiment found.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ExperimentReport {
+    /// The settings.
+    pub config: ExperimentConfig,
+    /// Every run.
+    pub runs: Vec<RunResult>,
+    /// The table as markdown.
+    pub table: String,
+}
+
+/// Callbacks of an experiment (which run starts; each run's own progress).
+pub trait ExperimentProgress: Progress {
+    /// A run starts (`skipped` when it was already finished).
+    fn run_start(&mut self, _what: &str, _index: usize, _total: usize, _skipped: bool) {}
+}
+
+/// A finished run is reused only when it was made with the same settings (runtime
+/// aside); otherwise the output folder belongs to another experiment configuration.
+fn same_config(dir: &Path, cfg: &TrainConfig) -> Result<()> {
+    let path = dir.join(files::CONFIG);
+    let text = std::fs::read_to_string(&path).map_err(|e| LearnError::io(&path, e))?;
+    let old: TrainConfig = serde_json::from_str(&text)
+        .map_err(|e| LearnError::ConfigFile { path: path.clone(), msg: e.to_string() })?;
+    if (TrainConfig { runtime: cfg.runtime, ..old }) != *cfg {
+        return Err(LearnError::config(
+            "experiment",
+            format!(
+                "{} was trained with other settings (budget, network, data…); use a new --out",
+                dir.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn finished(dir: &Path) -> bool {
+    dir.join(files::REPORT).is_file()
+}
+
+/// Trains `cfg` in `dir` unless it already finished there (with the same settings);
+/// resumes a half-finished run. Returns its report.
+fn train_once(cfg: &TrainConfig, dir: &Path, progress: &mut dyn ExperimentProgress) -> Result<TrainReport> {
+    if finished(dir) {
+        same_config(dir, cfg)?;
+    } else {
+        let start =
+            if dir.join(files::LAST).is_file() { Start::Resume } else { Start::Fresh { force: true } };
+        train(cfg, dir, start, progress)?;
+    }
+    let path = dir.join(files::REPORT);
+    let text = std::fs::read_to_string(&path).map_err(|err| LearnError::io(&path, err))?;
+    serde_json::from_str(&text).map_err(|err| LearnError::ConfigFile { path, msg: err.to_string() })
+}
+
+/// The folds to run: `[None]` without folds.
+fn fold_list(e: &ExperimentConfig) -> Result<Vec<Option<usize>>> {
+    Ok(match e.folds {
+        None => vec![None],
+        Some(Folds::KFold { folds }) => (0..folds).map(Some).collect(),
+        Some(Folds::LeaveOneObjectOut) => {
+            let ds = crate::train::open_dataset(&e.base)?;
+            let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+            let n = gtpcl_data::split::objects(&items)
+                .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
+                .len();
+            (0..n).map(Some).collect()
+        }
+    })
+}
+
+/// Checks the settings before anything runs.
+fn check(e: &ExperimentConfig) -> Result<()> {
+    if e.seeds == 0 || e.train_steps == 0 || e.pcl_steps == 0 {
+        return Err(LearnError::config("experiment", "seeds, train steps and PCL steps must be at least 1"));
+    }
+    if let Some(m) = e.budget_minutes {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(LearnError::config("experiment.budget_minutes", format!("{m} must be positive")));
+        }
+    }
+    if e.folds.is_some() && e.pcl_dir.is_none() && arms(e).iter().any(|a| a.pcl.is_some()) {
+        return Err(LearnError::config(
+            "experiment.pcl_dir",
+            "with folds, PCL must pre-train on images outside the folds (--pcl-data): the base \
+             dataset's images include every held-out fold",
+        ));
+    }
+    if e.kind == Kind::Arms && e.synth.as_ref().is_some_and(|s| s.steps == 0) {
+        return Err(LearnError::config("experiment.synth.steps", "must be at least 1"));
+    }
+    Ok(())
+}
+
+/// Runs (or resumes) an experiment into `out`.
+pub fn run(
+    e: &ExperimentConfig,
+    out: &Path,
+    progress: &mut dyn ExperimentProgress,
+) -> Result<ExperimentReport> {
+    check(e)?;
+    let folds = fold_list(e)?;
+    std::fs::create_dir_all(out).map_err(|err| LearnError::io(out, err))?;
+    let json = serde_json::to_string_pretty(e).expect("serialises");
+    gtpcl_data::io::write_atomic(&out.join("experiment.json"), json.as_bytes())?;
+    let arms = arms(e);
+    let total = arms.len() * e.seeds as usize * folds.len();
+    let mut runs = Vec::new();
+    let mut k = 0;
+    for seed in 0..e.seeds {
+        for &fold in &folds {
+            for a in &arms {
+                k += 1;
+                let cfg = prepare(e, a, seed, fold, out, k, total, progress)?;
+                let dir = out.join("runs").join(format!("{}--{}", slug(&a.row), slug(&a.column))).join(
+                    match fold {
+                        Some(f) => format!("fold{f}-seed{seed}"),
+                        None => format!("seed{seed}"),
+                    },
+                );
+                let what = match fold {
+                    Some(f) => format!("{} / {} fold {f} seed {seed}", a.row, a.column),
+                    None => format!("{} / {} seed {seed}", a.row, a.column),
+                };
+                progress.run_start(&what, k, total, finished(&dir));
+                let r = train_once(&cfg, &dir, progress)?;
+                runs.push(result(a, seed, fold, &r, dir));
+            }
+        }
+    }
+    let (rows, cols) = axes(&arms);
+    let table = table_markdown(e, &runs, &rows, &cols);
+    gtpcl_data::io::write_atomic(&out.join("results.md"), table.as_bytes())?;
+    let report = ExperimentReport { config: e.clone(), runs, table };
+    let json = serde_json::to_string_pretty(&report).expect("serialises");
+    gtpcl_data::io::write_atomic(&out.join("runs.json"), json.as_bytes())?;
+    if e.kind == Kind::Maps {
+        let png = out.join("maps.png");
+        gtpcl_data::io::save_rgb_png(&png, &maps::maps_picture(&report.runs)?)?;
+        return Ok(report);
+    }
+    let chart = chart(e, &report.runs, &rows, &cols);
+    gtpcl_data::io::save_rgb_png(
+        &out.join(format!("{}.png", e.kind.name())),
+        &plot::render(&chart, 720, 420),
+    )?;
+    Ok(report)
+}
+
+/// The training config of one run of an arm, after any PCL or synthetic pre-training it
+/// starts from (run here, or found finished and reused).
+#[allow(clippy::too_many_arguments)]
+fn prepare(
+    e: &ExperimentConfig,
+    a: &Arm,
+    seed: u64,
+    fold: Option<usize>,
+    out: &Path,
+    k: usize,
+    total: usize,
+    progress: &mut dyn ExperimentProgress,
+) -> Result<TrainConfig> {
+    let mut cfg = a.cfg.clone();
+    cfg.seed = seed;
+    cfg.schedule.max_steps = Some(e.train_steps);
+    cfg.schedule.max_minutes = e.budget_minutes;
+    cfg.schedule.epochs = cfg.schedule.epochs.max(100_000);
+    cfg.schedule.checkpoint_every = None;
+    if let Some(r) = e.recipe {
+        r.apply(&mut cfg.optim, Some(e.train_steps), matches!(cfg.network, NetworkConfig::Gt(_)));
+    }
+    if let (Some(folds), Some(f)) = (e.folds, fold) {
+        cfg.data.split = folds.split(f);
+        cfg.data.split_file = None;
+        cfg.data.val_fraction = Some(cfg.data.val_fraction.unwrap_or(0.2));
+    }
+    if let Some((eta, frozen)) = a.pcl {
+        let p = pcl_config(e, &cfg, eta, seed);
+        let key = format!(
+            "{}-{}-eta{eta}-seed{seed}-{:016x}",
+            p.modality.name(),
+            slug(&format!("{:?}{:?}", p.encoder.attention, p.encoder.ffl)),
+            hash_of(&p)
+        );
+        let pdir = out.join("pcl").join(key);
+        let skip = finished(&pdir);
+        progress.run_start(&format!("PCL η {eta} for {} / {} seed {seed}", a.row, a.column), k, total, skip);
+        if !skip {
+            pretrain(&p, &pdir, true, progress)?;
+        }
+        let enc = pdir.join(ENCODER_FILE);
+        cfg.strategy =
+            if frozen { Strategy::Frozen { encoder: enc } } else { Strategy::Joint { encoder: enc } };
+    }
+    if let (true, Some(s)) = (a.synth, &e.synth) {
+        let sc = synth_config(s, &cfg, seed);
+        let name = match &sc.network {
+            NetworkConfig::Gt(_) => "gt",
+            NetworkConfig::GrConvNet { .. } => "gr-convnet",
+            NetworkConfig::GgCnn { .. } => "gg-cnn",
+        };
+        let sdir = out.join("synth").join(format!(
+            "{name}-{}-seed{seed}-{:016x}",
+            sc.data.modality.name(),
+            hash_of(&TrainConfig { runtime: Default::default(), ..sc.clone() })
+        ));
+        progress.run_start(
+            &format!("synthetic pre-training for {} seed {seed}", a.row),
+            k,
+            total,
+            finished(&sdir),
+        );
+        train_once(&sc, &sdir, progress)?;
+        cfg.strategy = Strategy::FineTune { weights: sdir.join(files::LAST) };
+    }
+    Ok(cfg)
+}
+
+fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf) -> RunResult {
+    let (top1, no_grasp, last_top1) = match &r.test {
+        Some(t) => {
+            let chosen = t.best.as_ref().unwrap_or(&t.last);
+            (chosen.top1(), Some(chosen.no_grasp), Some(t.last.top1()))
+        }
+        None => (r.best.map_or(0.0, |b| b.0), None, None),
+    };
+    RunResult {
+        row: a.row.clone(),
+        column: a.column.clone(),
+        seed,
+        fold,
+        top1,
+        no_grasp,
+        last_top1,
+        steps: r.steps,
+        seconds: r.train_seconds,
+        dir,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gtpcl_data::Modality;
+
+    fn base() -> ExperimentConfig {
+        ExperimentConfig {
+            kind: Kind::Strategy,
+            base: TrainConfig::new("d".into()),
+            seeds: 1,
+            train_steps: 1,
+            pcl_steps: 1,
+            pcl_dir: None,
+            sparse_ratio: 0.3,
+            folds: None,
+            budget_minutes: None,
+            synth: None,
+            recipe: None,
+        }
+    }
+
+    #[test]
+    fn every_experiment_has_the_papers_arms() {
+        let count = |k: Kind| arms(&ExperimentConfig { kind: k, ..base() }).len();
+        assert_eq!(count(Kind::Attention), 6);
+        assert_eq!(count(Kind::Components), 4);
+        assert_eq!(count(Kind::Eta), 4);
+        assert_eq!(count(Kind::Strategy), 9);
+        assert_eq!(count(Kind::Ratio), 20);
+        assert_eq!(count(Kind::Maps), 2);
+        assert_eq!(count(Kind::Arms), 5);
+        let with_synth = ExperimentConfig {
+            kind: Kind::Arms,
+            synth: Some(SynthPretrain { dir: "s".into(), steps: 1, minutes: None }),
+            ..base()
+        };
+        let all = arms(&with_synth);
+        assert_eq!(all.len(), 8);
+        assert_eq!(all.iter().filter(|a| a.synth).count(), 3);
+        for a in &all {
+            a.cfg.validate().unwrap_or_else(|e| panic!("{} / {}: {e}", a.row, a.column));
+        }
+        for a in arms(&base()) {
+            a.cfg.validate().unwrap_or_else(|e| panic!("{} / {}: {e}", a.row, a.column));
+            assert_eq!(a.cfg.data.label_ratio, 0.3);
+        }
+        let strat = arms(&base());
+        let d = strat.iter().find(|a| a.column == "D").unwrap();
+        assert_eq!(d.cfg.data.modality, Modality::Depth);
+        assert!(matches!(&d.cfg.network, NetworkConfig::Gt(g) if g.in_channels == 1));
+    }
+
+    #[test]
+    fn folds_need_pcl_images_outside_them() {
+        let e = ExperimentConfig { kind: Kind::Arms, folds: Some(Folds::LeaveOneObjectOut), ..base() };
+        let err = check(&e).unwrap_err().to_string();
+        assert!(err.contains("pcl_dir"), "{err}");
+        check(&ExperimentConfig { pcl_dir: Some("u".into()), ..e }).unwrap();
+        assert_eq!(Folds::KFold { folds: 5 }.split(3), SplitKind::KFold { folds: 5, fold: 3, seed: 0 });
+    }
+
+    #[test]
+    fn means_and_spreads() {
+        assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 2f64.sqrt()));
+        assert_eq!(mean_std(&[5.0]), (5.0, 0.0));
+    }
+}
