@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The main job: synthesise a small RGB-D grasp dataset, train GT on 30% of its labels,
-# evaluate the best checkpoint on the held-out scenes, and write runs/demo/REPORT.md
+# The main job: synthesise a small RGB-D grasp dataset, train GT on 30% of its labels
+# (best checkpoint chosen on a validation part of the training scenes), evaluate it on
+# held-out test scenes that never took part in the choice, and write runs/demo/REPORT.md
 # with the accuracy and the pictures. About 3–4 minutes on 2 cores after the build.
 # GT here is the `gt-small` preset (channels 32/64, one block per stage) at 128² input,
 # so that it trains on a CPU in minutes; `--network gt --size 224` is the paper's.
@@ -11,7 +12,7 @@ OUT=runs/demo
 mkdir -p "$OUT"
 $BIN synth --out "$OUT/scenes" --scenes 400 --size 512 --seed 0 --force
 $BIN train "$OUT/scenes" --out "$OUT/train" --force --network gt-small --size 128 \
-  --label-ratio 0.3 --epochs 15 --batch-size 8 --lr 1e-3 --seed 0
+  --label-ratio 0.3 --val-fraction 0.1 --epochs 15 --batch-size 8 --lr 1e-3 --seed 0
 $BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split \
   --json "$OUT/eval.json" --cases "$OUT/cases.png" | tee "$OUT/eval.txt"
 first=$(find "$OUT/scenes" -name '*_RGB.png' | sort | tail -1)
@@ -20,7 +21,7 @@ $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" \
 {
   sed 's|(curves.png)|(train/curves.png)|' "$OUT/train/report.md"
   echo
-  echo "## Evaluation of best.safetensors on the held-out scenes"
+  echo "## Evaluation of best.safetensors on the held-out test scenes (not the validation scenes that chose it)"
   echo
   echo '```'
   cat "$OUT/eval.txt"

@@ -621,6 +621,9 @@ pub struct ExperimentArgs {
     /// Wall-clock minutes of the synthetic pre-training (beside --synth-steps).
     #[arg(long)]
     pub synth_minutes: Option<f64>,
+    /// Learning rate of the fine-tuning after synthetic pre-training (default: --lr).
+    #[arg(long)]
+    pub finetune_lr: Option<f64>,
     /// Training recipe of every run.
     #[arg(long, value_enum)]
     pub recipe: Option<RecipeArg>,

@@ -659,7 +659,7 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
     let e = fails(&quick_train(&data, s(&t.path().join("x")), &["--frozen-encoder", &data]));
     assert!(e.contains("strategy") || e.contains("safetensors") || e.contains(&data), "{e}");
 
-    for name in ["attention", "components", "eta", "strategy", "ratio", "maps"] {
+    for name in ["attention", "components", "eta", "strategy", "ratio", "maps", "arms"] {
         let dir = t.path().join(format!("exp-{name}"));
         let args = [
             "experiment",
@@ -700,7 +700,7 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
         let n = runs["runs"].as_array().unwrap().len();
         assert_eq!(
             n,
-            [6, 4, 4, 9, 15, 2][["attention", "components", "eta", "strategy", "ratio", "maps"]
+            [6, 4, 4, 9, 20, 2, 5][["attention", "components", "eta", "strategy", "ratio", "maps", "arms"]
                 .iter()
                 .position(|x| *x == name)
                 .unwrap()]
@@ -711,6 +711,144 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
             assert_eq!(again, out);
         }
     }
+}
+
+#[test]
+fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 4); // one object per scene
+    let run = t.path().join("loo");
+    let out = ok(&quick_train(
+        &data,
+        s(&run),
+        &[
+            "--split",
+            "leave-one-object-out",
+            "--fold",
+            "2",
+            "--val-fraction",
+            "0.3",
+            "--max-steps",
+            "3",
+            "--recipe",
+            "tuned",
+        ],
+    ));
+    assert!(out.contains("held-out test (1 images, never used for selection)"), "{out}");
+    let split: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("split.json")).unwrap()).unwrap();
+    let ids = |k: &str| -> Vec<String> {
+        split[k].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect()
+    };
+    let (train, val, test) = (ids("train"), ids("val"), ids("test"));
+    assert_eq!((train.len(), val.len(), test.len()), (2, 1, 1), "{split}");
+    assert!(val.iter().chain(&test).all(|id| !train.contains(id)) && val[0] != test[0]);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["test"]["images"], 1);
+    assert!(report["test"]["best"]["topk"].is_array() && report["test"]["last"]["no_grasp"].is_number());
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["optim"]["decay"], "cosine");
+    assert_eq!(config["optim"]["init"], "trunc-normal");
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(
+        md.contains("held-out test top-1 (best / last)") && md.contains("1 held-out test images"),
+        "{md}"
+    );
+    // `eval --run-split` scores the held-out part, not the validation part.
+    let e = ok(&["eval", &data, "--checkpoint", s(&run.join("best.safetensors")), "--run-split"]);
+    assert!(e.contains("images          1"), "{e}");
+
+    // A minutes budget ends the run long before its epochs.
+    let quick = t.path().join("minutes");
+    ok(&quick_train(&data, s(&quick), &["--budget-minutes", "0.0001"]));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(quick.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r["steps"], 1, "{r}");
+
+    // The real-data yardstick in miniature: every arm on every fold, PCL and synthetic
+    // pre-training from other scenes, the zero-shot and fine-tuned bridge columns.
+    let other = t.path().join("other");
+    ok(&["synth", "--out", s(&other), "--scenes", "3", "--size", "192", "--seed", "6"]);
+    let exp = t.path().join("exp-arms");
+    let mut args = vec![
+        "experiment",
+        "arms",
+        &data,
+        "--out",
+        s(&exp),
+        "--folds",
+        "leave-one-object-out",
+        "--seeds",
+        "1",
+        "--budget-steps",
+        "1",
+        "--pcl-steps",
+        "1",
+        "--synth-data",
+        s(&other),
+        "--synth-steps",
+        "1",
+        "--network",
+        "gt-small",
+        "--size",
+        "64",
+        "--batch-size",
+        "4",
+        "--threads",
+        "2",
+    ];
+    let e = fails(&args);
+    assert!(e.contains("pcl_dir") && e.contains("--pcl-data"), "{e}");
+    args.extend(["--pcl-data", s(&other)]);
+    let out = ok(&args);
+    assert!(out.contains("held-out fold") && out.contains("synthetic only (zero-shot)"), "{out}");
+    let runs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(exp.join("runs.json")).unwrap()).unwrap();
+    let runs = runs["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 11 * 4);
+    for f in 0..4 {
+        assert_eq!(runs.iter().filter(|r| r["fold"] == f).count(), 11);
+    }
+    assert!(runs.iter().all(|r| r["no_grasp"].is_number()));
+    let md = std::fs::read_to_string(exp.join("results.md")).unwrap();
+    assert!(
+        md.contains("4 folds (leave-one-object-out) × 1 seed(s)") && md.contains("Images with no grasp"),
+        "{md}"
+    );
+
+    // Image-wise k-fold (the Cornell crops' protocol), without the synthetic columns.
+    let kf = t.path().join("exp-kfold");
+    ok(&[
+        "experiment",
+        "arms",
+        &data,
+        "--out",
+        s(&kf),
+        "--folds",
+        "2",
+        "--seeds",
+        "1",
+        "--budget-steps",
+        "1",
+        "--pcl-steps",
+        "1",
+        "--pcl-data",
+        s(&other),
+        "--network",
+        "gt-small",
+        "--size",
+        "64",
+        "--batch-size",
+        "4",
+        "--threads",
+        "2",
+    ]);
+    let md = std::fs::read_to_string(kf.join("results.md")).unwrap();
+    assert!(md.contains("2 folds (2-fold image-wise)") && !md.contains("zero-shot"), "{md}");
+    let e = fails(&["experiment", "arms", &data, "--out", s(&kf), "--folds", "one"]);
+    assert!(e.contains("--folds one"), "{e}");
 }
 
 /// A small tmpfs, unmounted when dropped; `None` where mounting is not permitted.

@@ -38,6 +38,11 @@ impl Adam {
         self.cfg.lr = lr;
     }
 
+    /// The learning rate of the next step.
+    pub fn lr(&self) -> f64 {
+        self.cfg.lr
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> u64 {
         self.step

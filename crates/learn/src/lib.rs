@@ -7,7 +7,8 @@
 //! [`checkpoint`]s (one safetensors file: weights, optimizer state, config, model card)
 //! atomically. [`infer::Predictor`] rebuilds a network from a checkpoint and turns images
 //! into grasps for `eval`, `predict` and the service. Nothing here prints: progress goes
-//! through [`train::Progress`].
+//! through [`run::Progress`]; [`run`] owns the run folder (files, typed metric rows) that
+//! training, PCL and the [`experiment`]s share.
 #![deny(missing_docs)]
 
 pub mod adam;

@@ -19,7 +19,7 @@ use crate::adam::Adam;
 use crate::config::{OptimConfig, Runtime, Schedule};
 use crate::error::{LearnError, Result};
 use crate::loader::{batches, epoch_order, Loader};
-use crate::run::{files, set_threads, EpochRow, PhaseMs, Progress};
+use crate::run::{files, set_threads, EpochRow, MetricRow, PhaseMs, Progress, StepRow};
 use gtpcl_data::image::RgbImage;
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::transform::{make_view, Affine, AugmentConfig, Augmentation, View};
@@ -342,10 +342,10 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     gtpcl_data::io::write_atomic(&dir.join(files::CONFIG), json.as_bytes())?;
     set_threads(cfg.runtime.threads);
     let device = cfg.runtime.device.resolve()?;
-    let ds = Arc::new(Dataset::open(
-        &cfg.dir,
-        ScanOptions { format: cfg.format, jacquard_depth: cfg.jacquard_depth },
-    )?);
+    let ds = Arc::new(
+        Dataset::open(&cfg.dir, ScanOptions { format: cfg.format, jacquard_depth: cfg.jacquard_depth })?
+            .with_cache(cfg.runtime.cache_mib << 20),
+    );
     if ds.samples.is_empty() {
         return Err(LearnError::config("dir", format!("{} has no images", cfg.dir.display())));
     }
@@ -363,7 +363,7 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     let per_epoch = n.div_ceil(cfg.optim.batch_size) as u64;
     let total = cfg.schedule.max_steps.unwrap_or(u64::MAX).min(per_epoch * cfg.schedule.epochs);
     let (s, ch, g) = (cfg.size as i64, cfg.modality.channels() as i64, (cfg.size / CELL) as i64);
-    let mut rows: Vec<serde_json::Value> = Vec::new();
+    let mut rows: Vec<MetricRow> = Vec::new();
     let mut step = 0u64;
     let (mut first, mut last, mut pos_sum, mut pos_n) = (None, 0.0, 0.0, 0.0);
     'epochs: for epoch in 0..cfg.schedule.epochs {
@@ -404,7 +404,13 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
             count += 1;
             progress.step(value);
             if step.is_multiple_of(cfg.schedule.log_every) {
-                rows.push(serde_json::json!({"kind": "step", "epoch": epoch, "step": step, "loss": value, "momentum": m}));
+                rows.push(MetricRow::Step(StepRow {
+                    epoch,
+                    step,
+                    loss: value,
+                    lr: Some(cfg.optim.lr),
+                    momentum: Some(m),
+                }));
             }
             if step >= total {
                 break;
@@ -425,13 +431,12 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
             phase_ms: PhaseMs::default(),
         };
         progress.epoch_end(&row);
-        rows.push(serde_json::json!({"kind": "epoch", "epoch": epoch, "step": step, "train_loss": mean}));
+        rows.push(MetricRow::Epoch(row));
         if step >= total {
             break 'epochs;
         }
     }
-    let metrics: String = rows.iter().map(|r| format!("{r}\n")).collect();
-    gtpcl_data::io::write_atomic(&dir.join(files::METRICS), metrics.as_bytes())?;
+    crate::run::write_metrics(&dir.join(files::METRICS), &rows)?;
     let encoder = dir.join(ENCODER_FILE);
     let mut tensors: Vec<(String, Tensor)> = online.vs.variables().into_iter().collect();
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
@@ -591,8 +596,12 @@ mod tests {
         cfg.schedule.epochs = 12;
         cfg.runtime.threads = Some(1);
         let t = tempfile::tempdir().unwrap();
-        let r = pretrain(&cfg, t.path(), false, &mut crate::train::Quiet).unwrap();
+        let r = pretrain(&cfg, t.path(), false, &mut crate::run::Quiet).unwrap();
         assert!(r.loss.1 < r.loss.0, "loss {:?}", r.loss);
+        // PCL's log is the same typed log as training's.
+        let rows = crate::run::read_metrics(&t.path().join(files::METRICS)).unwrap();
+        assert!(rows.iter().any(|r| matches!(r, MetricRow::Step(s) if s.momentum.is_some())));
+        assert_eq!(rows.iter().filter(|r| matches!(r, MetricRow::Epoch(_))).count(), 12);
         assert!(r.positives_per_cell >= 1.0);
         let enc = crate::checkpoint::load_tensors(&r.encoder).unwrap();
         assert!(enc.contains_key("stem.0.weight") && enc.contains_key("projector.0.weight"));

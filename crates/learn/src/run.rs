@@ -65,6 +65,12 @@ pub struct StepRow {
     pub step: u64,
     /// Loss of this step.
     pub loss: f64,
+    /// The learning rate of this step (absent in logs written before it was logged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr: Option<f64>,
+    /// PCL: the target branch's EMA momentum after this step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub momentum: Option<f64>,
 }
 
 /// The summary of an epoch.

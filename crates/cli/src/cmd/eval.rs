@@ -27,7 +27,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let ids: Vec<String> = match (&a.split, a.run_split, &a.checkpoint) {
         (Some(p), _, _) => split_ids(&ds, p)?,
         (None, true, Some(c)) => {
-            let p = c.parent().unwrap_or(Path::new(".")).join(gtpcl_learn::train::files::SPLIT);
+            let p = c.parent().unwrap_or(Path::new(".")).join(gtpcl_learn::run::files::SPLIT);
             split_ids(&ds, &p)?
         }
         (None, true, None) => bail!("--run-split needs --checkpoint"),

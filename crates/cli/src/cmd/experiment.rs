@@ -57,6 +57,7 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
 
 struct RunBar {
     bar: ProgressBar,
+    started: std::time::Instant,
 }
 
 impl Progress for RunBar {}
@@ -65,6 +66,15 @@ impl ExperimentProgress for RunBar {
         self.bar.set_length(total as u64);
         self.bar.set_position(index.saturating_sub(1) as u64);
         self.bar.set_message(format!("{}{what}", if skipped { "done: " } else { "" }));
+        if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            // No bar off a terminal (nohup, CI, a cluster job): one plain line per run.
+            let t = self.started.elapsed().as_secs_f64();
+            eprintln!(
+                "run {index}/{total} at {:.0} min: {}{what}",
+                t / 60.0,
+                if skipped { "already done: " } else { "" }
+            );
+        }
     }
 }
 
@@ -115,6 +125,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
             dir,
             steps: a.synth_steps,
             minutes: a.synth_minutes,
+            finetune_lr: a.finetune_lr,
         }),
         recipe: a.recipe.map(super::train::recipe),
     };
@@ -124,7 +135,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
             .expect("static template is valid")
             .progress_chars("=> "),
     );
-    let mut p = RunBar { bar };
+    let mut p = RunBar { bar, started: std::time::Instant::now() };
     let r = gtpcl_learn::experiment::run(&e, &a.out, &mut p)
         .with_context(|| format!("experiment {} in {} failed", kind.name(), a.out.display()))?;
     p.bar.finish_and_clear();

@@ -30,6 +30,8 @@ pub struct Dataset {
     pub format: Format,
     /// Samples sorted by id.
     pub samples: Vec<SampleRef>,
+    /// Decoded samples kept in memory (none unless [`Dataset::with_cache`]).
+    pub cache: Option<crate::cache::SampleCache>,
 }
 
 /// Options of a scan.
@@ -42,7 +44,7 @@ pub struct ScanOptions {
 }
 
 /// Whether a sample without labels is an error.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Labels {
     /// A missing or empty label file is an error (training, evaluation).
@@ -55,7 +57,7 @@ pub enum Labels {
 }
 
 /// What to decode of a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct LoadOptions {
     /// Decode RGB (a missing RGB file is then an error).
     pub rgb: bool,
@@ -122,12 +124,21 @@ impl Dataset {
                 });
             }
         }
-        Ok(Dataset { root: root.to_path_buf(), format, samples })
+        Ok(Dataset { root: root.to_path_buf(), format, samples, cache: None })
     }
 
-    /// Loads sample `i`.
+    /// The same dataset with a cache of decoded samples of at most `budget` bytes.
+    pub fn with_cache(mut self, budget: usize) -> Self {
+        self.cache = (budget > 0).then(|| crate::cache::SampleCache::new(budget));
+        self
+    }
+
+    /// Loads sample `i` (from the cache when it holds it).
     pub fn load(&self, i: usize, opts: &LoadOptions) -> Result<Sample> {
-        load_sample(&self.samples[i], opts)
+        match &self.cache {
+            Some(c) => c.get_or_load(i, opts, || load_sample(&self.samples[i], opts)),
+            None => load_sample(&self.samples[i], opts),
+        }
     }
 
     /// Index of the sample with this id.

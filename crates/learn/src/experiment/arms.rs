@@ -18,6 +18,8 @@ pub(super) struct Arm {
     pub(super) pcl: Option<(f64, bool)>,
     /// Whether the arm starts from supervised pre-training on synthetic scenes.
     pub(super) synth: bool,
+    /// Whether the arm is that pre-trained model scored as it is (no real labels).
+    pub(super) zero_shot: bool,
 }
 
 pub(super) fn gt_of(cfg: &TrainConfig) -> GtConfig {
@@ -59,6 +61,7 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         cfg,
         pcl,
         synth: false,
+        zero_shot: false,
     };
     let baseline = |c: &TrainConfig, p: Preset| {
         let mut c = c.clone();
@@ -134,12 +137,13 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
             out.push(arm("GR-ConvNet", real, baseline(&c, Preset::GrConvNet), None));
             out.push(arm("GG-CNN", real, baseline(&c, Preset::GgCnn), None));
             if e.synth.is_some() {
-                let bridge = "synthetic pre-training → real";
+                let (zero, bridge) = ("synthetic only (zero-shot)", "synthetic → real fine-tuned");
                 for (row, cfg) in [
                     ("GT", c.clone()),
                     ("GR-ConvNet", baseline(&c, Preset::GrConvNet)),
                     ("GG-CNN", baseline(&c, Preset::GgCnn)),
                 ] {
+                    out.push(Arm { synth: true, zero_shot: true, ..arm(row, zero, cfg.clone(), None) });
                     out.push(Arm { synth: true, ..arm(row, bridge, cfg, None) });
                 }
             }

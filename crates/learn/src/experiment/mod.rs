@@ -139,6 +139,9 @@ pub struct SynthPretrain {
     /// Wall-clock minutes (beside the steps).
     #[serde(default)]
     pub minutes: Option<f64>,
+    /// Learning rate of the fine-tuning on real labels (`None`: the base config's).
+    #[serde(default)]
+    pub finetune_lr: Option<f64>,
 }
 
 /// One finished run.
@@ -340,8 +343,12 @@ pub fn run(
                     Some(f) => format!("{} / {} fold {f} seed {seed}", a.row, a.column),
                     None => format!("{} / {} seed {seed}", a.row, a.column),
                 };
-                progress.run_start(&what, k, total, finished(&dir));
-                let r = train_once(&cfg, &dir, progress)?;
+                let r = if a.zero_shot {
+                    zero_shot(&cfg, &dir)?
+                } else {
+                    progress.run_start(&what, k, total, finished(&dir));
+                    train_once(&cfg, &dir, progress)?
+                };
                 runs.push(result(a, seed, fold, &r, dir));
             }
         }
@@ -430,8 +437,36 @@ fn prepare(
         );
         train_once(&sc, &sdir, progress)?;
         cfg.strategy = Strategy::FineTune { weights: sdir.join(files::LAST) };
+        if let Some(lr) = s.finetune_lr {
+            cfg.optim.lr = lr;
+        }
     }
     Ok(cfg)
+}
+
+/// The synthetic model of `cfg`'s strategy scored on the fold without any training on
+/// it; the report is written into `dir` like a training run's.
+fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
+    let Strategy::FineTune { weights } = &cfg.strategy else {
+        return Err(LearnError::config("experiment", "a zero-shot arm needs synthetic pre-training"));
+    };
+    let test = crate::train::score_checkpoint(cfg, weights)?;
+    let r = TrainReport {
+        dir: dir.to_path_buf(),
+        strategy: "zero-shot".into(),
+        epochs: 0,
+        steps: 0,
+        best: None,
+        last: None,
+        images: (0, 0),
+        seconds: 0.0,
+        train_seconds: 0.0,
+        test: Some(test),
+    };
+    std::fs::create_dir_all(dir).map_err(|err| LearnError::io(dir, err))?;
+    let json = serde_json::to_string_pretty(&r).expect("serialises");
+    gtpcl_data::io::write_atomic(&dir.join(files::REPORT), json.as_bytes())?;
+    Ok(r)
 }
 
 fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf) -> RunResult {
@@ -489,12 +524,13 @@ mod tests {
         assert_eq!(count(Kind::Arms), 5);
         let with_synth = ExperimentConfig {
             kind: Kind::Arms,
-            synth: Some(SynthPretrain { dir: "s".into(), steps: 1, minutes: None }),
+            synth: Some(SynthPretrain { dir: "s".into(), steps: 1, minutes: None, finetune_lr: None }),
             ..base()
         };
         let all = arms(&with_synth);
-        assert_eq!(all.len(), 8);
-        assert_eq!(all.iter().filter(|a| a.synth).count(), 3);
+        assert_eq!(all.len(), 11);
+        assert_eq!(all.iter().filter(|a| a.synth).count(), 6);
+        assert_eq!(all.iter().filter(|a| a.zero_shot).count(), 3);
         for a in &all {
             a.cfg.validate().unwrap_or_else(|e| panic!("{} / {}: {e}", a.row, a.column));
         }

@@ -11,20 +11,26 @@
 //! re-seeded per step from (seed, step). So on the CPU with a fixed thread count, a run
 //! killed and resumed from `last` logs the same numbers as one that was never stopped.
 
+mod heldout;
+mod report;
+
 use crate::adam::Adam;
 use crate::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
 use crate::config::{Init, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
-use crate::infer::{input_tensor, validate, ValReport};
+use crate::infer::{input_tensor, ValReport};
 use crate::loader::{batches, epoch_order, Loader};
-use crate::plot::{self, Chart, Series};
-pub use crate::run::{files, EpochRow, MetricRow, PhaseMs, Progress, Quiet, StepRow};
+use crate::run::{files, EpochRow, MetricRow, PhaseMs, Progress, StepRow};
 use crate::run::{ms, prepare_dir, read_metrics, set_threads, write_file, write_metrics};
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
 use gtpcl_nets::{GraspOutput, Network};
+use heldout::{score, score_test};
+pub use heldout::{score_checkpoint, TestReport, TestScore};
+pub use report::curves;
+use report::report_markdown;
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -58,52 +64,6 @@ pub struct TrainReport {
     /// part of its own.
     #[serde(default)]
     pub test: Option<TestReport>,
-}
-
-/// The held-out images scored once after training by the `best` checkpoint (chosen on
-/// the validation part) and by the last weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TestReport {
-    /// Held-out images.
-    pub images: usize,
-    /// `best.safetensors` (absent when no epoch was validated).
-    pub best: Option<TestScore>,
-    /// The weights at the end of training.
-    pub last: TestScore,
-}
-
-/// Accuracy on the held-out images.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TestScore {
-    /// Epoch of the weights (0-based).
-    pub epoch: u64,
-    /// Top-1 … top-k accuracy.
-    pub topk: Vec<f64>,
-    /// Share of images without any predicted grasp.
-    pub no_grasp: f64,
-    /// Top-1 if the strongest quality peak is always taken (no 0.2 threshold): a
-    /// diagnostic, not the metric.
-    #[serde(default)]
-    pub strongest_peak_top1: f64,
-    /// Per image: id and the rank of the first matching grasp (`None`: no match).
-    pub images: Vec<(String, Option<usize>)>,
-}
-
-impl TestScore {
-    /// Top-1 accuracy.
-    pub fn top1(&self) -> f64 {
-        self.topk.first().copied().unwrap_or(0.0)
-    }
-
-    fn of(v: &ValReport, epoch: u64, top_k: usize) -> Self {
-        TestScore {
-            epoch,
-            topk: (1..=top_k.max(1)).map(|k| v.summary.topk(k)).collect(),
-            no_grasp: v.summary.no_grasp_share(),
-            strongest_peak_top1: v.strongest_peak_top1(),
-            images: v.images.iter().map(|i| (i.id.clone(), i.result.first_match_rank)).collect(),
-        }
-    }
 }
 
 /// Whether validation loss `a` is lower than `b` (a missing loss never wins).
@@ -265,50 +225,6 @@ pub enum Start {
     Resume,
 }
 
-/// Draws the loss and accuracy curves of a metrics log.
-pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
-    let mut loss = Vec::new();
-    let mut epoch_loss = Vec::new();
-    let mut acc = Vec::new();
-    for r in rows {
-        match r {
-            MetricRow::Step(s) => loss.push((s.step as f64, s.loss)),
-            MetricRow::Epoch(e) => {
-                epoch_loss.push((e.step as f64, e.train_loss));
-                if let Some(a) = e.val_top1 {
-                    acc.push(((e.epoch + 1) as f64, 100.0 * a));
-                }
-            }
-        }
-    }
-    let l = plot::render(
-        &Chart {
-            title: format!("{title}: TRAINING LOSS"),
-            x_label: "STEP".into(),
-            y_label: "HUBER LOSS".into(),
-            series: vec![
-                Series { name: "STEP".into(), points: loss, spread: None },
-                Series { name: "EPOCH MEAN".into(), points: epoch_loss, spread: None },
-            ],
-            y_range: None,
-        },
-        640,
-        360,
-    );
-    let a = plot::render(
-        &Chart {
-            title: "VALIDATION ACCURACY".into(),
-            x_label: "EPOCH".into(),
-            y_label: "TOP-1 %".into(),
-            series: vec![Series { name: "TOP-1".into(), points: acc, spread: None }],
-            y_range: Some((0.0, 100.0)),
-        },
-        640,
-        360,
-    );
-    gtpcl_data::viz::vstack(&[l, a], 4)
-}
-
 struct Run {
     cfg: TrainConfig,
     dir: PathBuf,
@@ -387,7 +303,7 @@ pub fn train(
     cfg.validate()?;
     set_threads(cfg.runtime.threads);
     let device = cfg.runtime.device.resolve()?;
-    let ds = open_dataset(&cfg)?;
+    let ds = open_dataset(&cfg)?.with_cache(cfg.runtime.cache_mib << 20);
     let split = resolve_split(&ds, &cfg)?;
     let mut train_idx = positions(&ds, &split.train)?;
     if let Some(m) = cfg.data.max_train_images {
@@ -509,7 +425,13 @@ pub fn train(
             state.epoch_loss.1 += 1;
             progress.step(value);
             if state.step.is_multiple_of(s.log_every) {
-                rows.push(MetricRow::Step(StepRow { epoch, step: state.step, loss: value }));
+                rows.push(MetricRow::Step(StepRow {
+                    epoch,
+                    step: state.step,
+                    loss: value,
+                    lr: Some(model.adam.lr()),
+                    momentum: None,
+                }));
             }
             stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
             if stop {
@@ -598,118 +520,8 @@ pub fn train(
     Ok(report)
 }
 
-fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> String {
-    let net = match &cfg.network {
-        gtpcl_nets::NetworkConfig::Gt(g) => {
-            let paper = g.dims == [64, 128] && g.depths == [2, 2];
-            format!(
-                "GT ({:?} attention, {:?} FFL, channels {:?}, blocks {:?}, heads {:?}) — {}",
-                g.attention,
-                g.ffl,
-                g.dims,
-                g.depths,
-                g.heads,
-                if paper { "the paper's size" } else { "a reduced preset, not the paper's size" }
-            )
-        }
-        gtpcl_nets::NetworkConfig::GrConvNet { channels, .. } => format!("GR-ConvNet ({channels} channels)"),
-        gtpcl_nets::NetworkConfig::GgCnn { .. } => "GG-CNN".to_string(),
-    };
-    let pct = |v: Option<f64>| v.map_or("–".to_string(), |a| format!("{:.1}%", 100.0 * a));
-    let m = &cfg.eval.metric;
-    let rows = [
-        ("network", net),
-        ("strategy", r.strategy.clone()),
-        (
-            "data",
-            format!(
-                "`{}` ({:?}): {} training / {} validation images, split {}",
-                cfg.data.dir.display(),
-                run.ds.format,
-                r.images.0,
-                r.images.1,
-                serde_json::to_string(&run.split.kind).expect("serialises")
-            ),
-        ),
-        (
-            "input",
-            format!(
-                "{} at {}², labels kept {:.0}%",
-                cfg.data.modality.name(),
-                cfg.data.size,
-                100.0 * cfg.data.label_ratio
-            ),
-        ),
-        (
-            "optimiser",
-            format!(
-                "Adam lr {}, batch {}, Huber δ {}",
-                cfg.optim.lr, cfg.optim.batch_size, cfg.optim.huber_delta
-            ),
-        ),
-        ("schedule", format!("{} epochs, {} steps, seed {}", r.epochs, r.steps, cfg.seed)),
-        (
-            "best validation top-1",
-            format!(
-                "{} (epoch {})",
-                pct(r.best.map(|b| b.0)),
-                r.best.map_or("–".into(), |b| (b.1 + 1).to_string())
-            ),
-        ),
-        ("last validation top-1", pct(r.last.as_ref().and_then(|l| l.val_top1))),
-        ("wall clock", format!("{:.0} s (this invocation)", r.seconds)),
-    ];
-    let mut s = format!("# Training run `{}`\n\n| | |\n|---|---|\n", r.dir.display());
-    for (k, v) in rows {
-        s.push_str(&format!("| {k} | {v} |\n"));
-    }
-    s.push_str(&format!(
-        "\nRectangle metric: IoU > {} and angle difference < {}° with any ground-truth rectangle ({:?} IoU), \
-         top-1 grasp.\n\n![curves](curves.png)\n",
-        m.iou_threshold, m.angle_threshold_deg, m.iou_mode
-    ));
-    s
-}
-
 fn run_validation(run: &Run, model: &Model, progress: &mut dyn Progress) -> Result<ValReport> {
     score(run, &model.net, &run.val_idx, progress)
-}
-
-fn score(run: &Run, net: &Network, idx: &[usize], progress: &mut dyn Progress) -> Result<ValReport> {
-    let total = idx.len();
-    let forward = |x: &Tensor| net.forward_t(x, false);
-    let o = &run.cfg.optim;
-    validate(
-        &forward,
-        &run.ds,
-        idx,
-        &run.cfg.data.pipeline(run.cfg.seed, false),
-        &run.cfg.eval,
-        Some((o.huber_delta, o.map_weights)),
-        run.device,
-        run.cfg.runtime.workers,
-        &mut |done| progress.validating(done, total),
-    )
-}
-
-/// Scores the held-out images with `best.safetensors` and with the final weights.
-fn score_test(
-    run: &Run,
-    model: &Model,
-    state: &TrainState,
-    progress: &mut dyn Progress,
-) -> Result<TestReport> {
-    let k = run.cfg.eval.metric.top_k;
-    let last_epoch = state.epoch.saturating_sub(1);
-    let last = TestScore::of(&score(run, &model.net, &run.test_idx, progress)?, last_epoch, k);
-    let best = match state.best {
-        Some((_, epoch)) => {
-            let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
-            Some(TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k))
-        }
-        None => None,
-    };
-    Ok(TestReport { images: run.test_idx.len(), best, last })
 }
 
 /// Checks that two tensor maps hold bit-identical values for the names `keep` selects.
@@ -727,6 +539,7 @@ pub fn identical(
 mod tests {
     use super::*;
     use crate::config::Preset;
+    use crate::run::Quiet;
     use gtpcl_data::synth::{write_scene, SynthConfig};
 
     fn scenes(dir: &Path, n: usize) -> PathBuf {

@@ -1,0 +1,150 @@
+//! The loss and optimiser settings and the named training recipes: Adam, the Huber loss
+//! and its per-map weights, warm-up and decay of the learning rate, initialisation.
+
+use serde::{Deserialize, Serialize};
+
+/// Loss and Adam (SPEC §5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimConfig {
+    /// Learning rate (1e-4).
+    pub lr: f64,
+    /// Batch size (16).
+    pub batch_size: usize,
+    /// Adam β1 (0.9).
+    pub beta1: f64,
+    /// Adam β2 (0.999).
+    pub beta2: f64,
+    /// Adam ε (1e-8).
+    pub eps: f64,
+    /// L2 weight decay added to the gradient (0).
+    pub weight_decay: f64,
+    /// δ of the Huber loss (1: smooth-L1).
+    pub huber_delta: f64,
+    /// Weights of the quality, cos 2θ, sin 2θ and width losses in the sum (1, 1, 1, 1).
+    pub map_weights: [f64; 4],
+    /// Steps of linear learning-rate warm-up from lr/warmup to lr (0: none).
+    pub warmup_steps: u64,
+    /// Learning-rate decay after the warm-up.
+    pub decay: LrDecay,
+    /// Learning rate at the end of a cosine decay, as a share of `lr` (0.01).
+    pub min_lr_ratio: f64,
+    /// How the weights start (before any strategy loads some).
+    pub init: Init,
+}
+
+impl Default for OptimConfig {
+    fn default() -> Self {
+        OptimConfig {
+            lr: 1e-4,
+            batch_size: 16,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            huber_delta: 1.0,
+            map_weights: [1.0; 4],
+            warmup_steps: 0,
+            decay: LrDecay::Constant,
+            min_lr_ratio: 0.01,
+            init: Init::Default,
+        }
+    }
+}
+
+/// Learning-rate decay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LrDecay {
+    /// The paper's: constant.
+    #[default]
+    Constant,
+    /// Half a cosine from lr to lr·min_lr_ratio over the run (its step budget, epochs or
+    /// minutes, whichever ends it first).
+    Cosine,
+}
+
+/// Weight initialisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    /// libtorch's layer defaults (PyTorch's: Kaiming-uniform with a = √5), as the
+    /// reference baselines start.
+    #[default]
+    Default,
+    /// As transformer detectors start (PVT / Shunted Transformer `_init_weights`):
+    /// linear weights truncated-normal σ 0.02 with zero bias, convolutions normal with
+    /// σ = √(2 / fan-out) and zero bias, norms one and zero.
+    TruncNormal,
+}
+
+/// A named training recipe: the paper's, or the tuned one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Recipe {
+    /// SPEC §5 as written: constant learning rate, default initialisation.
+    Paper,
+    /// Warm-up (10% of the steps, at most 100) and cosine decay, truncated-normal init.
+    Tuned,
+}
+
+impl Recipe {
+    /// Sets the recipe's fields of `o` (`steps`: the run's step budget, if known; `gt`:
+    /// whether the network is GT — the baselines keep their reference initialisation).
+    pub fn apply(self, o: &mut OptimConfig, steps: Option<u64>, gt: bool) {
+        match self {
+            Recipe::Paper => {
+                o.warmup_steps = 0;
+                o.decay = LrDecay::Constant;
+                o.init = Init::Default;
+            }
+            Recipe::Tuned => {
+                o.warmup_steps = steps.map_or(50, |s| (s / 10).clamp(1, 100));
+                o.decay = LrDecay::Cosine;
+                o.init = if gt { Init::TruncNormal } else { Init::Default };
+            }
+        }
+    }
+}
+
+impl OptimConfig {
+    /// The learning rate of step `step` (0-based) at `progress` ∈ [0, 1] of the run.
+    pub fn lr_at(&self, step: u64, progress: f64) -> f64 {
+        let warm = if self.warmup_steps > 0 && step < self.warmup_steps {
+            (step + 1) as f64 / self.warmup_steps as f64
+        } else {
+            1.0
+        };
+        let decay = match self.decay {
+            LrDecay::Constant => 1.0,
+            LrDecay::Cosine => {
+                let p = progress.clamp(0.0, 1.0);
+                self.min_lr_ratio + (1.0 - self.min_lr_ratio) * 0.5 * (1.0 + (std::f64::consts::PI * p).cos())
+            }
+        };
+        self.lr * warm * decay
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn warm_up_and_cosine_decay() {
+        let mut o = OptimConfig { lr: 1.0, ..Default::default() };
+        assert_eq!(o.lr_at(0, 0.0), 1.0);
+        assert_eq!(o.lr_at(500, 0.7), 1.0, "the paper's lr is constant");
+        Recipe::Tuned.apply(&mut o, Some(200), true);
+        assert_eq!(o.warmup_steps, 20);
+        assert!((o.lr_at(0, 0.0) - 0.05).abs() < 1e-12);
+        assert!(
+            (o.lr_at(19, 0.1) - (0.01 + 0.99 * 0.5 * (1.0 + (0.1 * std::f64::consts::PI).cos()))).abs()
+                < 1e-12
+        );
+        assert!((o.lr_at(100, 0.5) - 0.505).abs() < 1e-12);
+        assert!((o.lr_at(199, 1.0) - 0.01).abs() < 1e-12);
+        Recipe::Paper.apply(&mut o, None, true);
+        assert_eq!(o.lr_at(3, 0.9), 1.0);
+    }
+}

@@ -1,0 +1,142 @@
+//! The held-out part of a split, scored once after training by the `best` checkpoint
+//! (chosen on the validation part) and by the last weights, or a checkpoint scored as
+//! it is on a run's held-out part (zero-shot transfer). Validation and these scores go
+//! through the same `infer::validate`.
+
+use super::{open_dataset, positions, resolve_split, Model, Run};
+use crate::checkpoint::TrainState;
+use crate::config::TrainConfig;
+use crate::error::{LearnError, Result};
+use crate::infer::{validate, ValReport};
+use crate::run::{files, set_threads, Progress, Quiet};
+use gtpcl_nets::Network;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+use tch::Tensor;
+
+/// The held-out images scored once after training by the `best` checkpoint (chosen on
+/// the validation part) and by the last weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestReport {
+    /// Held-out images.
+    pub images: usize,
+    /// `best.safetensors` (absent when no epoch was validated).
+    pub best: Option<TestScore>,
+    /// The weights at the end of training.
+    pub last: TestScore,
+}
+
+/// Accuracy on the held-out images.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TestScore {
+    /// Epoch of the weights (0-based).
+    pub epoch: u64,
+    /// Top-1 … top-k accuracy.
+    pub topk: Vec<f64>,
+    /// Share of images without any predicted grasp.
+    pub no_grasp: f64,
+    /// Top-1 if the strongest quality peak is always taken (no 0.2 threshold): a
+    /// diagnostic, not the metric.
+    #[serde(default)]
+    pub strongest_peak_top1: f64,
+    /// Per image: id and the rank of the first matching grasp (`None`: no match).
+    pub images: Vec<(String, Option<usize>)>,
+}
+
+impl TestScore {
+    /// Top-1 accuracy.
+    pub fn top1(&self) -> f64 {
+        self.topk.first().copied().unwrap_or(0.0)
+    }
+
+    pub(super) fn of(v: &ValReport, epoch: u64, top_k: usize) -> Self {
+        TestScore {
+            epoch,
+            topk: (1..=top_k.max(1)).map(|k| v.summary.topk(k)).collect(),
+            no_grasp: v.summary.no_grasp_share(),
+            strongest_peak_top1: v.strongest_peak_top1(),
+            images: v.images.iter().map(|i| (i.id.clone(), i.result.first_match_rank)).collect(),
+        }
+    }
+}
+
+pub(super) fn score(
+    run: &Run,
+    net: &Network,
+    idx: &[usize],
+    progress: &mut dyn Progress,
+) -> Result<ValReport> {
+    let total = idx.len();
+    let forward = |x: &Tensor| net.forward_t(x, false);
+    let o = &run.cfg.optim;
+    validate(
+        &forward,
+        &run.ds,
+        idx,
+        &run.cfg.data.pipeline(run.cfg.seed, false),
+        &run.cfg.eval,
+        Some((o.huber_delta, o.map_weights)),
+        run.device,
+        run.cfg.runtime.workers,
+        &mut |done| progress.validating(done, total),
+    )
+}
+
+/// Scores `checkpoint` as it is, without training, on the held-out part of `cfg`'s
+/// split (e.g. a model trained on synthetic scenes only, on real images: zero-shot
+/// transfer). The report's `best` and `last` are the same score, epoch 0.
+pub fn score_checkpoint(cfg: &TrainConfig, checkpoint: &Path) -> Result<TestReport> {
+    cfg.validate()?;
+    set_threads(cfg.runtime.threads);
+    let device = cfg.runtime.device.resolve()?;
+    let ds = open_dataset(cfg)?;
+    let split = resolve_split(&ds, cfg)?;
+    let test_idx = positions(&ds, &split.test)?;
+    let p = crate::infer::Predictor::load(checkpoint, device)?;
+    if p.card.modality != cfg.data.modality || p.card.input_size != cfg.data.size {
+        return Err(LearnError::checkpoint(
+            checkpoint,
+            format!(
+                "was trained on {} at {}², the run wants {} at {}²",
+                p.card.modality.name(),
+                p.card.input_size,
+                cfg.data.modality.name(),
+                cfg.data.size
+            ),
+        ));
+    }
+    let run = Run {
+        cfg: cfg.clone(),
+        dir: checkpoint.parent().unwrap_or(Path::new(".")).to_path_buf(),
+        ds: Arc::new(ds),
+        split,
+        train_idx: Vec::new(),
+        val_idx: Vec::new(),
+        test_idx,
+        device,
+    };
+    let v = score(&run, &p.net, &run.test_idx, &mut Quiet)?;
+    let s = TestScore::of(&v, 0, cfg.eval.metric.top_k);
+    Ok(TestReport { images: run.test_idx.len(), best: Some(s.clone()), last: s })
+}
+
+/// Scores the held-out images with `best.safetensors` and with the final weights.
+pub(super) fn score_test(
+    run: &Run,
+    model: &Model,
+    state: &TrainState,
+    progress: &mut dyn Progress,
+) -> Result<TestReport> {
+    let k = run.cfg.eval.metric.top_k;
+    let last_epoch = state.epoch.saturating_sub(1);
+    let last = TestScore::of(&score(run, &model.net, &run.test_idx, progress)?, last_epoch, k);
+    let best = match state.best {
+        Some((_, epoch)) => {
+            let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
+            Some(TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k))
+        }
+        None => None,
+    };
+    Ok(TestReport { images: run.test_idx.len(), best, last })
+}
