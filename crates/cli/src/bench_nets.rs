@@ -216,6 +216,18 @@ pub fn run(
             "MiB",
             reference.map(|r| format!("PyTorch {:.0} MiB, ratio {:.2}", mib(r.2), ours_mib / mib(r.2))),
         ));
+        // FLOPs from the layer shapes; a training step costs ≈ 3 forwards (forward, and the
+        // backward's gradients of inputs and of weights).
+        let gflop = gtpcl_nets::flops::forward_flops(&preset.config(4), 224) as f64 / 1e9;
+        let peak = peak_gflops(threads);
+        let of_peak = |g: f64| {
+            peak.as_ref().map(|(p, how)| format!("{:.0}% of the fp32 peak {p:.0} GFLOP/s ({how})", 100.0 * g / p))
+        };
+        figs.push(fig("GFLOP per forward (layer shapes)", (gflop, gflop, gflop), "GFLOP", None));
+        let g1 = gflop / (f.0 / 1e3);
+        figs.push(fig("forward b1 achieved", (g1, g1, g1), "GFLOP/s", of_peak(g1)));
+        let gs = 3.0 * 16.0 * gflop / (st.0 / 1e3);
+        figs.push(fig("train step b16 achieved (≈3× forward)", (gs, gs, gs), "GFLOP/s", of_peak(gs)));
         let cell = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |v| format!("{v:.p$}"));
         let (r0, r1, r2) = (reference.map(|r| r.0), reference.map(|r| r.1), reference.map(|r| mib(r.2)));
         md.push_str(&format!(
@@ -232,6 +244,26 @@ pub fn run(
         ));
     }
     Ok(md)
+}
+
+/// The machine's fp32 peak for `threads` cores, GFLOP/s, and how it was reckoned: vector
+/// lanes from the CPU flags (AVX-512: 16, AVX2: 8, else 4) × 2 (fused multiply-add) × 2
+/// FMA units per core (an assumption: server cores of the AVX-512 era have two) × the
+/// clock `/proc/cpuinfo` reports now (turbo may run higher). `None` off Linux.
+pub fn peak_gflops(threads: usize) -> Option<(f64, String)> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    let flags = info.lines().find(|l| l.starts_with("flags"))?;
+    let lanes = if flags.contains(" avx512f") {
+        16.0
+    } else if flags.contains(" avx2") {
+        8.0
+    } else {
+        4.0
+    };
+    let mhz: f64 = info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()?;
+    let peak = threads as f64 * lanes * 2.0 * 2.0 * mhz / 1e3;
+    let amx = if flags.contains(" amx_bf16") { "; AMX-BF16 present, bf16 peak far higher" } else { "" };
+    Some((peak, format!("{threads} cores × {lanes} lanes × 2 FMA × 2 units × {:.2} GHz{amx}", mhz / 1e3)))
 }
 
 /// The `predict` path on a real Jacquard sample (PNG + TIFF on disk → grasps), split

@@ -6,6 +6,7 @@
 #![deny(missing_docs)]
 
 pub mod baselines;
+pub mod flops;
 pub mod gt;
 pub mod init;
 pub mod weights;

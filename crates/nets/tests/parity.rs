@@ -82,3 +82,45 @@ fn ggcnn_matches_pytorch() {
 fn gt_matches_pytorch_at_another_size_and_rgb() {
     parity("gt", NetworkConfig::Gt(GtConfig { in_channels: 3, ..Default::default() }), 3, 160);
 }
+
+/// Our FLOP count per forward equals PyTorch's `FlopCounterMode` on the reference
+/// networks at 224² RGB-D (GT with GSA, GR-ConvNet, GG-CNN), less the attention products
+/// that its CPU attention kernel does not count.
+#[test]
+fn flop_counts_match_pytorchs_counter() {
+    let py = root().join(".venv/bin/python");
+    let script = r#"
+import importlib.util, sys, torch
+from torch.utils.flop_counter import FlopCounterMode
+spec = importlib.util.spec_from_file_location("r", sys.argv[1])
+r = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(r)
+for m in ["gt", "grconvnet", "ggcnn"]:
+    net = r.MODELS[m](4).eval()
+    with torch.no_grad(), FlopCounterMode(display=False) as c:
+        net(torch.zeros(1, 4, 224, 224))
+    print(m, c.get_total_flops())
+"#;
+    let reference = std::env::var_os("GTPCL_SHARED_DATA")
+        .map(|d| PathBuf::from(d).join("../bench/torch_reference.py"))
+        .unwrap_or_else(|| root().join("../shared/bench/torch_reference.py"));
+    let o =
+        std::process::Command::new(py).args(["-c", script]).arg(&reference).output().expect("python runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let theirs = |name: &str| -> u64 {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name).and_then(|v| v.strip_prefix(' ')))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no count for {name} in {text}"))
+    };
+    for (name, cfg) in [
+        ("gt", NetworkConfig::Gt(GtConfig::default())),
+        ("grconvnet", NetworkConfig::GrConvNet { in_channels: 4, channels: 32 }),
+        ("ggcnn", NetworkConfig::GgCnn { in_channels: 4 }),
+    ] {
+        let ours =
+            gtpcl_nets::flops::forward_flops(&cfg, 224) - gtpcl_nets::flops::attention_flops(&cfg, 224);
+        assert_eq!(ours, theirs(name), "{name}: ours {ours}, PyTorch {}", theirs(name));
+    }
+}
