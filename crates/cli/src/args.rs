@@ -347,8 +347,9 @@ pub struct TrainArgs {
     /// --max-steps; the steps done are in the report).
     #[arg(long)]
     pub budget_minutes: Option<f64>,
-    /// Training recipe (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up and
-    /// cosine decay, transformer-style init); fields set in --config or by flags win.
+    /// Training recipe (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up over
+    /// the first 10% of the run, cosine decay, transformer-style init for GT); it sets
+    /// those fields over --config's.
     #[arg(long, value_enum)]
     pub recipe: Option<RecipeArg>,
     /// Strategy: start every network weight from this checkpoint (e.g. supervised
@@ -498,7 +499,7 @@ pub struct PretrainArgs {
     #[arg(long, default_value_t = 224)]
     pub size: usize,
     /// Positive threshold η.
-    #[arg(long, default_value_t = 0.4)]
+    #[arg(long, default_value_t = gtpcl_learn::pcl::DEFAULT_ETA)]
     pub eta: f64,
     /// Temperature τ.
     #[arg(long, default_value_t = 0.3)]

@@ -221,7 +221,8 @@ pub fn run(
         let gflop = gtpcl_nets::flops::forward_flops(&preset.config(4), 224) as f64 / 1e9;
         let peak = peak_gflops(threads);
         let of_peak = |g: f64| {
-            peak.as_ref().map(|(p, how)| format!("{:.0}% of the fp32 peak {p:.0} GFLOP/s ({how})", 100.0 * g / p))
+            peak.as_ref()
+                .map(|(p, how)| format!("{:.0}% of the fp32 peak {p:.0} GFLOP/s ({how})", 100.0 * g / p))
         };
         figs.push(fig("GFLOP per forward (layer shapes)", (gflop, gflop, gflop), "GFLOP", None));
         let g1 = gflop / (f.0 / 1e3);

@@ -38,6 +38,9 @@ use tch::{Device, Kind, Tensor};
 /// Pixels per feature cell (the encoder's stride).
 pub const CELL: usize = 8;
 
+/// The positive threshold η of the normalised cell distance (SPEC §6: 0.4).
+pub const DEFAULT_ETA: f64 = 0.4;
+
 /// Everything that decides a PCL run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -96,7 +99,7 @@ impl PclConfig {
             encoder: GtConfig { in_channels: modality.channels() as i64, ..Default::default() },
             projector_hidden: 512,
             projector_out: 128,
-            eta: 0.4,
+            eta: DEFAULT_ETA,
             tau: 0.3,
             momentum: 0.99,
             optim: OptimConfig::default(),
@@ -113,9 +116,7 @@ impl PclConfig {
         if self.encoder.in_channels != self.modality.channels() as i64 {
             return bad("encoder.in_channels", format!("does not match modality {}", self.modality.name()));
         }
-        if self.size < 64 || !self.size.is_multiple_of(32) {
-            return bad("size", format!("{} must be a multiple of 32, at least 64", self.size));
-        }
+        crate::config::check_size(self.size).map_err(|m| LearnError::config("size", m))?;
         if !(self.eta.is_finite() && self.eta > 0.0) {
             return bad("eta", format!("{} must be positive", self.eta));
         }
@@ -132,9 +133,7 @@ impl PclConfig {
             return bad("projector", "widths must be at least 1".into());
         }
         self.augment.validate().map_err(|e| LearnError::config("augment", e.to_string()))?;
-        if !(self.optim.lr.is_finite() && self.optim.lr > 0.0) || self.optim.batch_size == 0 {
-            return bad("optim", "lr must be positive and batch_size at least 1".into());
-        }
+        self.optim.validate()?;
         if self.schedule.epochs == 0 {
             return bad("schedule.epochs", "must be at least 1".into());
         }
@@ -581,6 +580,17 @@ mod tests {
             (momentum_at(0.99, 0, 10) - 0.99).abs() < 1e-12
                 && (momentum_at(0.99, 10, 10) - 1.0).abs() < 1e-12
         );
+    }
+
+    #[test]
+    fn pcl_refuses_what_training_refuses() {
+        let ok = PclConfig::new("d".into(), Modality::Rgbd);
+        ok.validate().unwrap();
+        let big = PclConfig { size: 4096, ..ok.clone() };
+        assert!(big.validate().unwrap_err().to_string().contains("size"));
+        let mut bad = ok.clone();
+        bad.optim.beta2 = 1.0;
+        assert!(bad.validate().unwrap_err().to_string().contains("optim.beta2"));
     }
 
     #[test]

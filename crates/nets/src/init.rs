@@ -52,18 +52,18 @@ pub fn transformer_init(vs: &nn::VarStore) {
         for (name, mut t) in vars {
             let decoder = DECODER_PREFIXES.iter().any(|p| name.starts_with(p));
             let head = name.starts_with("heads.");
-            let Some(stem) = name.strip_suffix(".weight") else {
+            if !name.ends_with(".weight") {
                 if name.ends_with(".bias") && (head || !decoder) && !is_norm(&name, vs) {
                     let _ = t.zero_();
                 }
                 continue;
-            };
+            }
             let dims = t.size();
             match dims.len() {
                 2 => trunc_normal(&mut t, 0.02),
                 4 if head => trunc_normal(&mut t, 0.02),
                 4 if !decoder => {
-                    let groups = if depthwise(stem) { dims[0] } else { 1 };
+                    let groups = if depthwise(&name) { dims[0] } else { 1 };
                     let fan_out = (dims[0] * dims[2] * dims[3] / groups).max(1) as f64;
                     let _ = t.normal_(0.0, (2.0 / fan_out).sqrt());
                 }

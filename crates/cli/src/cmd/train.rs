@@ -140,7 +140,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     }
     if let Some(r) = a.recipe {
         let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));
-        recipe(r).apply(&mut c.optim, c.schedule.max_steps, gt);
+        recipe(r).apply(&mut c.optim, gt);
     }
     if let Some(t) = a.threads {
         c.runtime.threads = Some(t);

@@ -351,6 +351,16 @@ pub fn network_channels(n: &NetworkConfig) -> i64 {
 /// high-resolution experiments while refusing sizes no machine could train).
 pub const MAX_INPUT_SIZE: usize = 2048;
 
+/// Checks a network input side: a multiple of 32 in 64..=[`MAX_INPUT_SIZE`] (train
+/// and PCL alike).
+pub fn check_size(size: usize) -> std::result::Result<(), String> {
+    if (64..=MAX_INPUT_SIZE).contains(&size) && size.is_multiple_of(32) {
+        Ok(())
+    } else {
+        Err(format!("{size} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}"))
+    }
+}
+
 /// Largest base width of GR-ConvNet (32 in the paper).
 pub const MAX_GRCONVNET_CHANNELS: i64 = 512;
 
@@ -409,39 +419,9 @@ impl TrainConfig {
     /// Rejects impossible settings, naming the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |f: &str, m: String| Err(LearnError::config(f, m));
-        let o = &self.optim;
-        if !(o.lr.is_finite() && o.lr > 0.0) {
-            return bad("optim.lr", format!("{} must be a positive number", o.lr));
-        }
-        if o.batch_size == 0 {
-            return bad("optim.batch_size", "must be at least 1".into());
-        }
-        for (f, v) in [("optim.beta1", o.beta1), ("optim.beta2", o.beta2)] {
-            if !(0.0..1.0).contains(&v) {
-                return bad(f, format!("{v} is not in [0, 1)"));
-            }
-        }
-        if !(o.eps.is_finite() && o.eps > 0.0) {
-            return bad("optim.eps", format!("{} must be positive", o.eps));
-        }
-        if !(o.weight_decay.is_finite() && o.weight_decay >= 0.0) {
-            return bad("optim.weight_decay", format!("{} must be ≥ 0", o.weight_decay));
-        }
-        if !(o.huber_delta.is_finite() && o.huber_delta > 0.0) {
-            return bad("optim.huber_delta", format!("{} must be positive", o.huber_delta));
-        }
-        if o.map_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
-            || o.map_weights.iter().all(|w| *w == 0.0)
-        {
-            return bad("optim.map_weights", format!("{:?} must be ≥ 0, finite, not all 0", o.map_weights));
-        }
-        if !(o.min_lr_ratio.is_finite() && (0.0..=1.0).contains(&o.min_lr_ratio)) {
-            return bad("optim.min_lr_ratio", format!("{} is not in [0, 1]", o.min_lr_ratio));
-        }
+        self.optim.validate()?;
         let d = &self.data;
-        if !(64..=MAX_INPUT_SIZE).contains(&d.size) || !d.size.is_multiple_of(32) {
-            return bad("data.size", format!("{} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}", d.size));
-        }
+        check_size(d.size).map_err(|m| LearnError::config("data.size", m))?;
         d.split.validate().map_err(|e| match e {
             gtpcl_data::DataError::Invalid { field, msg } => {
                 LearnError::config(&format!("data.{field}"), msg)

@@ -25,6 +25,10 @@ pub struct OptimConfig {
     pub map_weights: [f64; 4],
     /// Steps of linear learning-rate warm-up from lr/warmup to lr (0: none).
     pub warmup_steps: u64,
+    /// Or a warm-up over this share of the run's progress (its steps or its minutes,
+    /// whichever ends it first), from lr/100 (0: none). A time-budgeted run does not know
+    /// its steps in advance, and arms that step at different rates warm up alike.
+    pub warmup_share: f64,
     /// Learning-rate decay after the warm-up.
     pub decay: LrDecay,
     /// Learning rate at the end of a cosine decay, as a share of `lr` (0.01).
@@ -45,6 +49,7 @@ impl Default for OptimConfig {
             huber_delta: 1.0,
             map_weights: [1.0; 4],
             warmup_steps: 0,
+            warmup_share: 0.0,
             decay: LrDecay::Constant,
             min_lr_ratio: 0.01,
             init: Init::Default,
@@ -84,22 +89,23 @@ pub enum Init {
 pub enum Recipe {
     /// SPEC §5 as written: constant learning rate, default initialisation.
     Paper,
-    /// Warm-up (10% of the steps, at most 100) and cosine decay, truncated-normal init.
+    /// Warm-up over the first 10% of the run and cosine decay, truncated-normal init.
     Tuned,
 }
 
 impl Recipe {
-    /// Sets the recipe's fields of `o` (`steps`: the run's step budget, if known; `gt`:
-    /// whether the network is GT — the baselines keep their reference initialisation).
-    pub fn apply(self, o: &mut OptimConfig, steps: Option<u64>, gt: bool) {
+    /// Sets the recipe's fields of `o` (`gt`: whether the network is GT — the baselines
+    /// keep their reference initialisation).
+    pub fn apply(self, o: &mut OptimConfig, gt: bool) {
+        o.warmup_steps = 0;
         match self {
             Recipe::Paper => {
-                o.warmup_steps = 0;
+                o.warmup_share = 0.0;
                 o.decay = LrDecay::Constant;
                 o.init = Init::Default;
             }
             Recipe::Tuned => {
-                o.warmup_steps = steps.map_or(50, |s| (s / 10).clamp(1, 100));
+                o.warmup_share = 0.1;
                 o.decay = LrDecay::Cosine;
                 o.init = if gt { Init::TruncNormal } else { Init::Default };
             }
@@ -108,10 +114,50 @@ impl Recipe {
 }
 
 impl OptimConfig {
+    /// Rejects impossible values, naming the field (`optim.…`); training and PCL share it.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        let bad = |f: &str, m: String| Err(crate::error::LearnError::config(f, m));
+        let o = self;
+        if !(o.lr.is_finite() && o.lr > 0.0) {
+            return bad("optim.lr", format!("{} must be a positive number", o.lr));
+        }
+        if o.batch_size == 0 {
+            return bad("optim.batch_size", "must be at least 1".into());
+        }
+        for (f, v) in [("optim.beta1", o.beta1), ("optim.beta2", o.beta2)] {
+            if !(0.0..1.0).contains(&v) {
+                return bad(f, format!("{v} is not in [0, 1)"));
+            }
+        }
+        if !(o.eps.is_finite() && o.eps > 0.0) {
+            return bad("optim.eps", format!("{} must be positive", o.eps));
+        }
+        if !(o.weight_decay.is_finite() && o.weight_decay >= 0.0) {
+            return bad("optim.weight_decay", format!("{} must be ≥ 0", o.weight_decay));
+        }
+        if !(o.huber_delta.is_finite() && o.huber_delta > 0.0) {
+            return bad("optim.huber_delta", format!("{} must be positive", o.huber_delta));
+        }
+        if o.map_weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+            || o.map_weights.iter().all(|w| *w == 0.0)
+        {
+            return bad("optim.map_weights", format!("{:?} must be ≥ 0, finite, not all 0", o.map_weights));
+        }
+        if !(o.warmup_share.is_finite() && (0.0..1.0).contains(&o.warmup_share)) {
+            return bad("optim.warmup_share", format!("{} is not in [0, 1)", o.warmup_share));
+        }
+        if !(o.min_lr_ratio.is_finite() && (0.0..=1.0).contains(&o.min_lr_ratio)) {
+            return bad("optim.min_lr_ratio", format!("{} is not in [0, 1]", o.min_lr_ratio));
+        }
+        Ok(())
+    }
+
     /// The learning rate of step `step` (0-based) at `progress` ∈ [0, 1] of the run.
     pub fn lr_at(&self, step: u64, progress: f64) -> f64 {
         let warm = if self.warmup_steps > 0 && step < self.warmup_steps {
             (step + 1) as f64 / self.warmup_steps as f64
+        } else if self.warmup_share > 0.0 {
+            (progress / self.warmup_share).clamp(0.01, 1.0)
         } else {
             1.0
         };
@@ -135,16 +181,21 @@ mod tests {
         let mut o = OptimConfig { lr: 1.0, ..Default::default() };
         assert_eq!(o.lr_at(0, 0.0), 1.0);
         assert_eq!(o.lr_at(500, 0.7), 1.0, "the paper's lr is constant");
-        Recipe::Tuned.apply(&mut o, Some(200), true);
-        assert_eq!(o.warmup_steps, 20);
-        assert!((o.lr_at(0, 0.0) - 0.05).abs() < 1e-12);
-        assert!(
-            (o.lr_at(19, 0.1) - (0.01 + 0.99 * 0.5 * (1.0 + (0.1 * std::f64::consts::PI).cos()))).abs()
-                < 1e-12
-        );
+        Recipe::Tuned.apply(&mut o, true);
+        assert_eq!(o.init, Init::TruncNormal);
+        assert!((o.lr_at(0, 0.0) - 0.01).abs() < 1e-12, "warm-up starts at lr / 100");
+        let cos = |p: f64| 0.01 + 0.99 * 0.5 * (1.0 + (p * std::f64::consts::PI).cos());
+        assert!((o.lr_at(7, 0.05) - 0.5 * cos(0.05)).abs() < 1e-12);
+        assert!((o.lr_at(19, 0.1) - cos(0.1)).abs() < 1e-12);
         assert!((o.lr_at(100, 0.5) - 0.505).abs() < 1e-12);
         assert!((o.lr_at(199, 1.0) - 0.01).abs() < 1e-12);
-        Recipe::Paper.apply(&mut o, None, true);
+        // Warm-up by steps, when given.
+        let s = OptimConfig { lr: 1.0, warmup_steps: 20, ..Default::default() };
+        assert!((s.lr_at(0, 0.0) - 0.05).abs() < 1e-12 && s.lr_at(20, 0.0) == 1.0);
+        Recipe::Paper.apply(&mut o, true);
         assert_eq!(o.lr_at(3, 0.9), 1.0);
+        let mut b = OptimConfig::default();
+        Recipe::Tuned.apply(&mut b, false);
+        assert_eq!(b.init, Init::Default, "the baselines keep their reference init");
     }
 }

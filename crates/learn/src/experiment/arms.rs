@@ -2,6 +2,7 @@
 //! (row × column), with the PCL encoder or synthetic pre-training it starts from.
 
 use crate::config::{Preset, Strategy, TrainConfig};
+use crate::pcl::DEFAULT_ETA;
 use gtpcl_data::Modality;
 use gtpcl_nets::gt::{Attention, FeedForward, GtConfig};
 use gtpcl_nets::NetworkConfig;
@@ -79,7 +80,7 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                     "GSA + PCL",
                     col,
                     sparse(&with_gt(b, |g| g.attention = Attention::Gsa), r),
-                    Some((0.4, true)),
+                    Some((DEFAULT_ETA, true)),
                 ));
             }
         }
@@ -95,12 +96,12 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                         }),
                         e.sparse_ratio,
                     );
-                    out.push(arm(an, fname, c, Some((0.4, true))));
+                    out.push(arm(an, fname, c, Some((DEFAULT_ETA, true))));
                 }
             }
         }
         Kind::Eta => {
-            for eta in [0.2, 0.3, 0.4, 0.5] {
+            for eta in [0.2, 0.3, DEFAULT_ETA, 0.5] {
                 out.push(arm(
                     &format!("η = {eta}"),
                     "GT-PCL",
@@ -113,14 +114,19 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
             for (m, col) in [(Modality::Rgb, "RGB"), (Modality::Depth, "D"), (Modality::Rgbd, "RGB-D")] {
                 let c = sparse(&with_modality(b, m), e.sparse_ratio);
                 out.push(arm("GT", col, c.clone(), None));
-                out.push(arm("GT-PCL[J]", col, c.clone(), Some((0.4, false))));
-                out.push(arm("GT-PCL", col, c, Some((0.4, true))));
+                out.push(arm("GT-PCL[J]", col, c.clone(), Some((DEFAULT_ETA, false))));
+                out.push(arm("GT-PCL", col, c, Some((DEFAULT_ETA, true))));
             }
         }
         Kind::Ratio => {
             for r in [1.0, 0.7, 0.5, 0.3, 0.1] {
                 let ch = b.data.modality.channels() as i64;
-                out.push(arm("GT-PCL", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), Some((0.4, true))));
+                out.push(arm(
+                    "GT-PCL",
+                    &ratio_label(r),
+                    sparse(&with_gt(b, |_| {}), r),
+                    Some((DEFAULT_ETA, true)),
+                ));
                 let _ = ch;
                 out.push(arm("GT", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), None));
                 for (p, name) in [(Preset::GrConvNet, "GR-ConvNet"), (Preset::GgCnn, "GG-CNN")] {
@@ -131,8 +137,8 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         Kind::Arms => {
             let c = sparse(&with_gt(b, |_| {}), e.sparse_ratio);
             let real = "real labels only";
-            out.push(arm("GT-PCL", real, c.clone(), Some((0.4, true))));
-            out.push(arm("GT-PCL[J]", real, c.clone(), Some((0.4, false))));
+            out.push(arm("GT-PCL", real, c.clone(), Some((DEFAULT_ETA, true))));
+            out.push(arm("GT-PCL[J]", real, c.clone(), Some((DEFAULT_ETA, false))));
             out.push(arm("GT", real, c.clone(), None));
             out.push(arm("GR-ConvNet", real, baseline(&c, Preset::GrConvNet), None));
             out.push(arm("GG-CNN", real, baseline(&c, Preset::GgCnn), None));
@@ -151,7 +157,7 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         Kind::Maps => {
             let c = sparse(&with_gt(b, |_| {}), e.sparse_ratio);
             out.push(arm("GT", "maps", c.clone(), None));
-            out.push(arm("GT-PCL", "maps", c, Some((0.4, true))));
+            out.push(arm("GT-PCL", "maps", c, Some((DEFAULT_ETA, true))));
         }
     }
     out

@@ -49,7 +49,7 @@ pub enum Kind {
     Eta,
     /// GT / GT-PCL[J] / GT-PCL × RGB / D / RGB-D, sparse (Table 5).
     Strategy,
-    /// Accuracy against the annotation ratio for GT-PCL, GR-ConvNet, GG-CNN (Fig. 2).
+    /// Accuracy against the annotation ratio for GT-PCL, GT, GR-ConvNet, GG-CNN (Fig. 2).
     Ratio,
     /// Quality and angle maps of the same images without and with PCL (Fig. 3).
     Maps,
@@ -392,7 +392,7 @@ fn prepare(
     cfg.schedule.epochs = cfg.schedule.epochs.max(100_000);
     cfg.schedule.checkpoint_every = None;
     if let Some(r) = e.recipe {
-        r.apply(&mut cfg.optim, Some(e.train_steps), matches!(cfg.network, NetworkConfig::Gt(_)));
+        r.apply(&mut cfg.optim, matches!(cfg.network, NetworkConfig::Gt(_)));
     }
     if let (Some(folds), Some(f)) = (e.folds, fold) {
         cfg.data.split = folds.split(f);

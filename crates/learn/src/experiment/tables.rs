@@ -105,9 +105,11 @@ pub(super) fn table_markdown(
         e.recipe.map_or(String::new(), |r| format!(", recipe {r:?}")),
         e.pcl_steps,
         e.synth.as_ref().map_or(String::new(), |s| format!(
-            ", {} steps of supervised pre-training on `{}`",
+            ", supervised pre-training on `{}` for at most {} steps{} per network (every label), fine-tuned at lr {}",
+            s.dir.display(),
             s.steps,
-            s.dir.display()
+            s.minutes.map_or(String::new(), |m| format!(" or {m} minutes")),
+            s.finetune_lr.unwrap_or(b.optim.lr),
         )),
         b.data.dir.display(),
         b.data.size,
