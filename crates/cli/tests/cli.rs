@@ -276,6 +276,9 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     };
     let mut child = spawn(&args);
     let mut kills = 0;
+    // The uninterrupted run's time is only an estimate (tests run side by side); when a
+    // run ends before its first kill, it is started afresh with the kill points halved.
+    let mut scale = 1.0;
     // Kill points drawn at random over the run (its start-up included), a new draw on
     // every test run; the seed is printed so that a failing sequence can be replayed.
     use rand::{Rng, SeedableRng};
@@ -284,10 +287,15 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     });
     eprintln!("kill points from seed {seed} (GTPCL_KILL_SEED={seed} replays them)");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    for _ in 0..4 {
-        std::thread::sleep(uninterrupted.mul_f64(rng.gen_range(0.2..0.5)));
+    while kills < 4 {
+        std::thread::sleep(uninterrupted.mul_f64(scale * rng.gen_range(0.2..0.5)));
         if child.try_wait().unwrap().is_some() {
-            break;
+            if kills > 0 || scale < 0.1 {
+                break;
+            }
+            scale /= 2.0;
+            child = spawn(&[args.clone(), vec!["--force"]].concat());
+            continue;
         }
         child.kill().unwrap();
         child.wait().unwrap();
