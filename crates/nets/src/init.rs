@@ -46,14 +46,24 @@ fn libm_erf(x: f64) -> f64 {
 /// Re-initialises a GT network's variables in `vs` transformer-style (see the module
 /// doc). Uses libtorch's generator, so `tch::manual_seed` before it makes it repeatable.
 pub fn transformer_init(vs: &nn::VarStore) {
-    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    let all = vs.variables();
+    // Norm layers: their `.weight` is 1-D (their `.bias` keeps libtorch's zero).
+    let norms: std::collections::HashSet<String> = all
+        .iter()
+        .filter(|(n, t)| t.dim() == 1 && n.ends_with(".weight"))
+        .map(|(n, _)| n.trim_end_matches(".weight").to_string())
+        .collect();
+    let mut vars: Vec<(String, Tensor)> = all.into_iter().collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     tch::no_grad(|| {
         for (name, mut t) in vars {
             let decoder = DECODER_PREFIXES.iter().any(|p| name.starts_with(p));
             let head = name.starts_with("heads.");
             if !name.ends_with(".weight") {
-                if name.ends_with(".bias") && (head || !decoder) && !is_norm(&name, vs) {
+                if name.ends_with(".bias")
+                    && (head || !decoder)
+                    && !norms.contains(name.trim_end_matches(".bias"))
+                {
                     let _ = t.zero_();
                 }
                 continue;
@@ -71,12 +81,6 @@ pub fn transformer_init(vs: &nn::VarStore) {
             }
         }
     });
-}
-
-/// Whether `name` (a `.bias`) belongs to a norm layer (its `.weight` is 1-D).
-fn is_norm(name: &str, vs: &nn::VarStore) -> bool {
-    let w = format!("{}.weight", name.trim_end_matches(".bias"));
-    vs.variables().get(&w).is_some_and(|t| t.dim() == 1)
 }
 
 #[cfg(test)]

@@ -120,14 +120,12 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         }
         Kind::Ratio => {
             for r in [1.0, 0.7, 0.5, 0.3, 0.1] {
-                let ch = b.data.modality.channels() as i64;
                 out.push(arm(
                     "GT-PCL",
                     &ratio_label(r),
                     sparse(&with_gt(b, |_| {}), r),
                     Some((DEFAULT_ETA, true)),
                 ));
-                let _ = ch;
                 out.push(arm("GT", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), None));
                 for (p, name) in [(Preset::GrConvNet, "GR-ConvNet"), (Preset::GgCnn, "GG-CNN")] {
                     out.push(arm(name, &ratio_label(r), baseline(&sparse(b, r), p), None));
