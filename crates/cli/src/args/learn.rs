@@ -1,0 +1,269 @@
+//! Flags of the learning subcommands: `train`, `pretrain` and `experiment`.
+
+use super::{DeviceArg, ModalityArg, NetworkArg, SplitKindArg};
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+/// `gtpcl train`
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Dataset folder (overrides the config file's data.dir).
+    pub dir: Option<PathBuf>,
+    /// Run folder: config, metrics, checkpoints, curves.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// A TOML config file; flags given here override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run in --out from its last checkpoint (its own config is used).
+    #[arg(long)]
+    pub resume: bool,
+    /// Replace an existing run in --out.
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
+    /// Network preset.
+    #[arg(long, value_enum)]
+    pub network: Option<NetworkArg>,
+    /// Input channels.
+    #[arg(long, value_enum)]
+    pub modality: Option<ModalityArg>,
+    /// Share of each training image's rectangles kept (0.3 = the paper's sparse setting).
+    #[arg(long)]
+    pub label_ratio: Option<f64>,
+    /// View side in pixels (a multiple of 32).
+    #[arg(long)]
+    pub size: Option<usize>,
+    /// Split kind (object-wise holds out whole objects).
+    #[arg(long, value_enum)]
+    pub split: Option<SplitKindArg>,
+    /// Held-out share of the split.
+    #[arg(long)]
+    pub test_fraction: Option<f64>,
+    /// A split file from `gtpcl dataset split` instead of --split.
+    #[arg(long)]
+    pub split_file: Option<PathBuf>,
+    /// Held-out fold of a k-fold or leave-one-object-out split (0).
+    #[arg(long)]
+    pub fold: Option<usize>,
+    /// Number of folds of a k-fold split (5).
+    #[arg(long)]
+    pub folds: Option<usize>,
+    /// Carve this share of the training images (whole objects where the split holds
+    /// out objects) into a validation part that chooses `best`; the held-out part is
+    /// then scored once, at the end, by `best` and by `last`.
+    #[arg(long)]
+    pub val_fraction: Option<f64>,
+    /// Stop training after this many minutes of wall clock (beside --epochs and
+    /// --max-steps; the steps done are in the report).
+    #[arg(long)]
+    pub budget_minutes: Option<f64>,
+    /// Training recipe (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up over
+    /// the first 10% of the run, cosine decay, transformer-style init for GT); it sets
+    /// those fields over --config's.
+    #[arg(long, value_enum)]
+    pub recipe: Option<RecipeArg>,
+    /// Strategy: start every network weight from this checkpoint (e.g. supervised
+    /// pre-training on synthetic scenes) and fine-tune all of them.
+    #[arg(long, conflicts_with_all = ["init_encoder", "frozen_encoder"])]
+    pub init_from: Option<PathBuf>,
+    /// Epochs.
+    #[arg(long)]
+    pub epochs: Option<u64>,
+    /// Stop after this many optimiser steps.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Also save `last` every this many steps (resume points within an epoch).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Batch size.
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Strategy: start the encoder from this safetensors file and train jointly (GT-PCL[J]).
+    #[arg(long, conflicts_with = "frozen_encoder")]
+    pub init_encoder: Option<PathBuf>,
+    /// Strategy: load the encoder from this file and freeze it (GT-PCL).
+    #[arg(long)]
+    pub frozen_encoder: Option<PathBuf>,
+    /// Train without augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Use at most this many training images.
+    #[arg(long)]
+    pub max_train_images: Option<usize>,
+    /// libtorch threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Data-loading worker threads.
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Compute device.
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceArg>,
+    /// Read Jacquard's stereo depth.
+    #[arg(long)]
+    pub stereo: bool,
+}
+
+/// Training recipes.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RecipeArg {
+    /// The paper's: Adam at a constant learning rate, PyTorch's default initialisation.
+    Paper,
+    /// Linear warm-up, cosine decay, truncated-normal(0.02) linear layers, fan-out convs.
+    Tuned,
+}
+
+/// `gtpcl pretrain`
+#[derive(Debug, Args)]
+pub struct PretrainArgs {
+    /// Image folder (any supported layout; labels are not read).
+    pub dir: PathBuf,
+    /// Run folder.
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Input channels.
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
+    /// Encoder preset (gt or gt-small; gt-ssa for the SSA encoder).
+    #[arg(long, value_enum, default_value = "gt")]
+    pub network: NetworkArg,
+    /// View side.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+    /// Positive threshold η.
+    #[arg(long, default_value_t = gtpcl_learn::pcl::DEFAULT_ETA)]
+    pub eta: f64,
+    /// Temperature τ.
+    #[arg(long, default_value_t = 0.3)]
+    pub tau: f64,
+    /// Epochs.
+    #[arg(long, default_value_t = 30)]
+    pub epochs: u64,
+    /// Stop after this many steps.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Batch size.
+    #[arg(long, default_value_t = 16)]
+    pub batch_size: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// libtorch threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub device: DeviceArg,
+    /// Replace an existing run.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Experiments.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ExperimentArg {
+    /// SSA vs GSA vs GSA + PCL, dense and sparse (Table 2).
+    Attention,
+    /// ViT / shunted × plain FFN / cross-token FFL (Table 3).
+    Components,
+    /// η sweep (Table 4).
+    Eta,
+    /// GT / GT-PCL[J] / GT-PCL × RGB / D / RGB-D (Table 5).
+    Strategy,
+    /// Accuracy against annotation ratio (Fig. 2).
+    Ratio,
+    /// Maps with and without PCL (Fig. 3).
+    Maps,
+    /// The real-data yardstick: GT-PCL, GT-PCL[J], GT, GR-ConvNet, GG-CNN (and, with
+    /// --synth-data, each network fine-tuned from synthetic pre-training).
+    Arms,
+}
+
+/// `gtpcl experiment`
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Which experiment.
+    #[arg(value_enum)]
+    pub name: ExperimentArg,
+    /// Labelled dataset folder.
+    pub dir: PathBuf,
+    /// Output folder (re-running resumes: finished runs are skipped).
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// Seeds per arm.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Optimiser steps per supervised run.
+    #[arg(long, default_value_t = 200)]
+    pub budget_steps: u64,
+    /// Optimiser steps per PCL pre-training.
+    #[arg(long, default_value_t = 200)]
+    pub pcl_steps: u64,
+    /// Images for PCL (default: the dataset's own images, labels unused).
+    #[arg(long)]
+    pub pcl_data: Option<PathBuf>,
+    /// GT preset of the arms (gt, gt-small).
+    #[arg(long, value_enum, default_value = "gt")]
+    pub network: NetworkArg,
+    /// View side.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+    /// Input channels (where the experiment does not vary them).
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
+    /// Split kind.
+    #[arg(long, value_enum, default_value = "object-wise")]
+    pub split: SplitKindArg,
+    /// Held-out share.
+    #[arg(long, default_value_t = 0.17)]
+    pub test_fraction: f64,
+    /// Sparse label ratio.
+    #[arg(long, default_value_t = 0.3)]
+    pub sparse_ratio: f64,
+    /// Batch size.
+    #[arg(long, default_value_t = 8)]
+    pub batch_size: usize,
+    /// Learning rate (supervised and PCL).
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// libtorch threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Cross-validation: `leave-one-object-out` or a number of image-wise folds; each run
+    /// is then scored on its held-out fold, chosen on a validation part of its training
+    /// images (--val-fraction).
+    #[arg(long)]
+    pub folds: Option<String>,
+    /// Share of each fold's training images (whole objects for leave-one-object-out)
+    /// that validates and chooses `best`.
+    #[arg(long, default_value_t = 0.2)]
+    pub val_fraction: f64,
+    /// Wall-clock minutes per supervised run (beside --budget-steps): an equal time budget.
+    #[arg(long)]
+    pub budget_minutes: Option<f64>,
+    /// Synthetic scenes (`gtpcl synth`) for supervised pre-training of every network before
+    /// it fine-tunes on the real labels (the `arms` experiment's bridge column).
+    #[arg(long)]
+    pub synth_data: Option<PathBuf>,
+    /// Optimiser steps of the synthetic pre-training.
+    #[arg(long, default_value_t = 300)]
+    pub synth_steps: u64,
+    /// Wall-clock minutes of the synthetic pre-training (beside --synth-steps).
+    #[arg(long)]
+    pub synth_minutes: Option<f64>,
+    /// Learning rate of the fine-tuning after synthetic pre-training (default: --lr).
+    #[arg(long)]
+    pub finetune_lr: Option<f64>,
+    /// Training recipe of every run.
+    #[arg(long, value_enum)]
+    pub recipe: Option<RecipeArg>,
+}
