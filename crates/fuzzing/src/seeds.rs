@@ -184,6 +184,7 @@ pub fn checkpoint_bytes(preset: Preset, modality: Modality) -> Result<Vec<u8>> {
             split: serde_json::to_value(config.data.split)?,
         },
         metric: CardMetric { config: MetricConfig::default(), val_top1: Some(0.9), epoch: 12 },
+        source: None,
     };
     let state = TrainState {
         epoch: 12,

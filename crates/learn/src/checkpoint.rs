@@ -27,6 +27,34 @@ pub const CARD_KEY: &str = "gtpcl.model_card";
 /// Metadata key of the training state.
 pub const STATE_KEY: &str = "gtpcl.state";
 
+/// The input normalisation of every gtpcl checkpoint (SPEC §3), in words; the GR-ConvNet
+/// and GG-CNN authors' code normalises the same way, so imported weights share it.
+pub const NORMALISATION: &str =
+    "depth in metres minus its mean, clipped to [-1, 1]; RGB x/255 minus the image's mean; \
+     RGB-D stacks D, R, G, B (SPEC §3)";
+
+/// Where imported weights came from: what `gtpcl import` read and how their authors fed
+/// them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardSource {
+    /// The file as given.
+    pub file: String,
+    /// Its SHA-256, hex.
+    pub sha256: String,
+    /// How it was stored (`torch-legacy`, `torch-zip`, `safetensors`).
+    pub format: String,
+    /// The pickled module's class, for a whole module.
+    pub class: Option<String>,
+    /// The authors' code the names and layers were mapped from.
+    pub code: String,
+    /// The authors' preprocessing the weights expect, in words, and how gtpcl's framing
+    /// and normalisation reproduce it.
+    pub preprocessing: String,
+    /// Tensors of the file that were not kept.
+    pub dropped: Vec<String>,
+}
+
 /// What a user of a checkpoint needs to know to feed it and trust it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -51,6 +79,9 @@ pub struct ModelCard {
     pub data: CardData,
     /// How it was scored, and its score.
     pub metric: CardMetric,
+    /// Where imported weights came from (absent for weights gtpcl trained).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<CardSource>,
 }
 
 /// Training data of a model card.

@@ -15,6 +15,9 @@ pub enum LearnError {
     /// A network construction or weight error.
     #[error(transparent)]
     Net(#[from] gtpcl_nets::NetError),
+    /// A published checkpoint could not be imported.
+    #[error(transparent)]
+    Import(#[from] gtpcl_import::ImportError),
     /// A configuration value is impossible.
     #[error("config `{field}`: {msg}")]
     Config {

@@ -116,7 +116,7 @@ impl PclConfig {
         if self.encoder.in_channels != self.modality.channels() as i64 {
             return bad("encoder.in_channels", format!("does not match modality {}", self.modality.name()));
         }
-        crate::config::check_size(self.size).map_err(|m| LearnError::config("size", m))?;
+        crate::config::check_size(self.size, 32).map_err(|m| LearnError::config("size", m))?;
         if !(self.eta.is_finite() && self.eta > 0.0) {
             return bad("eta", format!("{} must be positive", self.eta));
         }

@@ -11,6 +11,7 @@
 //! Module names follow the reference's `nn.Sequential` indices (`body.3.c1`, `body.10`).
 
 use crate::{GraspOutput, NetError};
+use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
 
@@ -124,6 +125,19 @@ impl GrConvNet {
     }
 }
 
+/// How GG-CNN's transposed convolutions are padded (the weights are the same shapes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GgCnnLayout {
+    /// gtpcl's, sized so that a 224² input gives 224² maps (SPEC §4).
+    #[default]
+    Spec224,
+    /// The GG-CNN authors' (`dougsm/ggcnn`, also in GR-ConvNet's repository): padding /
+    /// output padding (1, 1), (2, 1), (3, 1), so that a 300² input gives 300² maps. What
+    /// their published weights were trained with (`gtpcl import`).
+    Published,
+}
+
 /// GG-CNN sized for a 224 input.
 #[derive(Debug)]
 pub struct GgCnn {
@@ -133,10 +147,14 @@ pub struct GgCnn {
 }
 
 impl GgCnn {
-    /// Builds GG-CNN.
-    pub fn new(p: &nn::Path, in_channels: i64) -> Result<Self, NetError> {
+    /// Builds GG-CNN with the given padding layout.
+    pub fn new(p: &nn::Path, in_channels: i64, layout: GgCnnLayout) -> Result<Self, NetError> {
         check_in(in_channels)?;
         let b = p / "body";
+        let (op1, pad3) = match layout {
+            GgCnnLayout::Spec224 => (0, 2),
+            GgCnnLayout::Published => (1, 3),
+        };
         Ok(GgCnn {
             convs: vec![
                 conv(&b / 0, in_channels, 32, 9, 3, 3),
@@ -144,9 +162,9 @@ impl GgCnn {
                 conv(&b / 4, 16, 8, 3, 2, 1),
             ],
             ups: vec![
-                tconv(&b / 6, 8, 8, 3, 2, 1, 0),
+                tconv(&b / 6, 8, 8, 3, 2, 1, op1),
                 tconv(&b / 8, 8, 16, 5, 2, 2, 1),
-                tconv(&b / 10, 16, 32, 9, 3, 2, 1),
+                tconv(&b / 10, 16, 32, 9, 3, pad3, 1),
             ],
             heads: (0..4).map(|i| conv(p / "heads" / i, 32, 1, 2, 1, 0)).collect(),
         })
@@ -154,7 +172,8 @@ impl GgCnn {
 
     /// # Shapes
     /// `x`: `(B, C_in, 224, 224)` → four maps `(B, 1, 224, 224)` (224 → 74 → 37 → 19 →
-    /// 37 → 74 → 225, then 2×2 heads).
+    /// 37 → 74 → 225, then 2×2 heads); in the published layout `(B, C_in, 300, 300)` →
+    /// `(B, 1, 300, 300)` (100 → 50 → 25 → 50 → 100 → 301, then 2×2 heads).
     pub fn forward_t(&self, x: &Tensor, _train: bool) -> GraspOutput {
         let mut y = crate::channels_last(x);
         for c in &self.convs {

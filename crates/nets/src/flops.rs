@@ -7,6 +7,7 @@
 //! path of `scaled_dot_product_attention` does not count: about 9% of GT's FLOPs at
 //! 224). `gtpcl bench` divides the count by the measured time.
 
+use crate::baselines::GgCnnLayout;
 use crate::gt::{Attention, FeedForward, GtConfig};
 use crate::NetworkConfig;
 
@@ -105,14 +106,18 @@ fn grconvnet(cin: i64, c: i64, s: i64) -> u64 {
 }
 
 /// FLOPs of GG-CNN for an `s × s` input.
-fn ggcnn(cin: i64, s: i64) -> u64 {
+fn ggcnn(cin: i64, layout: GgCnnLayout, s: i64) -> u64 {
+    let (op1, pad3) = match layout {
+        GgCnnLayout::Spec224 => (0, 2),
+        GgCnnLayout::Published => (1, 3),
+    };
     let a = out(s, 9, 3, 3);
     let b = out(a, 5, 2, 2);
     let c = out(b, 3, 2, 1);
     let mut f = conv(a, a, 9, cin, 32, 1) + conv(b, b, 5, 32, 16, 1) + conv(c, c, 3, 16, 8, 1);
-    let u1 = out_t(c, 3, 2, 1, 0);
+    let u1 = out_t(c, 3, 2, 1, op1);
     let u2 = out_t(u1, 5, 2, 2, 1);
-    let u3 = out_t(u2, 9, 3, 2, 1);
+    let u3 = out_t(u2, 9, 3, pad3, 1);
     f += conv_t(c, c, 3, 8, 8) + conv_t(u1, u1, 5, 8, 16) + conv_t(u2, u2, 9, 16, 32);
     let o = out(u3, 2, 1, 0);
     f + 4 * conv(o, o, 2, 32, 1, 1)
@@ -131,7 +136,7 @@ pub fn forward_flops(cfg: &NetworkConfig, size: i64) -> u64 {
     match cfg {
         NetworkConfig::Gt(g) => gt(g, size),
         NetworkConfig::GrConvNet { in_channels, channels } => grconvnet(*in_channels, *channels, size),
-        NetworkConfig::GgCnn { in_channels } => ggcnn(*in_channels, size),
+        NetworkConfig::GgCnn { in_channels, layout } => ggcnn(*in_channels, *layout, size),
     }
 }
 
@@ -150,5 +155,8 @@ mod tests {
         assert_eq!((out_t(19, 3, 2, 1, 0), out_t(37, 5, 2, 2, 1), out_t(74, 9, 3, 2, 1)), (37, 74, 225));
         // GR-ConvNet's 56 → 113 → 225.
         assert_eq!((out_t(56, 4, 2, 1, 1), out_t(113, 4, 2, 2, 1)), (113, 225));
+        // The GG-CNN authors' 300 → 100 → 50 → 25 → 50 → 100 → 301 → 300.
+        assert_eq!((out(300, 9, 3, 3), out(100, 5, 2, 2), out(50, 3, 2, 1)), (100, 50, 25));
+        assert_eq!((out_t(25, 3, 2, 1, 1), out_t(50, 5, 2, 2, 1), out_t(100, 9, 3, 3, 1)), (50, 100, 301));
     }
 }

@@ -104,7 +104,32 @@ pub enum NetworkConfig {
     GgCnn {
         /// Input channels.
         in_channels: i64,
+        /// Padding of the transposed convolutions (gtpcl's unless imported).
+        #[serde(default)]
+        layout: baselines::GgCnnLayout,
     },
+}
+
+impl NetworkConfig {
+    /// Input channels.
+    pub fn in_channels(&self) -> i64 {
+        match self {
+            NetworkConfig::Gt(c) => c.in_channels,
+            NetworkConfig::GrConvNet { in_channels, .. } | NetworkConfig::GgCnn { in_channels, .. } => {
+                *in_channels
+            }
+        }
+    }
+
+    /// What the input side must be a multiple of: GT's patch embedding and two
+    /// downsamplings need 32; the CNNs' two stride-2 stages need 4 (GG-CNN's maps are
+    /// fitted to any side; the authors' layout runs at 300).
+    pub fn input_multiple(&self) -> usize {
+        match self {
+            NetworkConfig::Gt(_) => 32,
+            NetworkConfig::GrConvNet { .. } | NetworkConfig::GgCnn { .. } => 4,
+        }
+    }
 }
 
 fn grconvnet_width() -> i64 {
@@ -130,7 +155,9 @@ impl Network {
             NetworkConfig::GrConvNet { in_channels, channels } => {
                 Network::GrConvNet(baselines::GrConvNet::new(p, *in_channels, *channels)?)
             }
-            NetworkConfig::GgCnn { in_channels } => Network::GgCnn(baselines::GgCnn::new(p, *in_channels)?),
+            NetworkConfig::GgCnn { in_channels, layout } => {
+                Network::GgCnn(baselines::GgCnn::new(p, *in_channels, *layout)?)
+            }
         })
     }
 
@@ -186,7 +213,7 @@ mod tests {
         }
         for cfg in [
             NetworkConfig::GrConvNet { in_channels: 3, channels: 8 },
-            NetworkConfig::GgCnn { in_channels: 3 },
+            NetworkConfig::GgCnn { in_channels: 3, layout: Default::default() },
         ] {
             for s in [224, 64, 96] {
                 for m in run(&cfg, 3, s).maps() {
@@ -235,6 +262,6 @@ mod tests {
         assert!(e.contains("dims[1]") && e.contains("100 channels do not divide into 8 heads"), "{e}");
         let odd = GtConfig { dims: [63, 128], heads: [3, 8], ..Default::default() };
         assert!(gt::Gt::new(&vs.root(), &odd).unwrap_err().to_string().contains("granularity"));
-        assert!(baselines::GgCnn::new(&vs.root(), 0).is_err());
+        assert!(baselines::GgCnn::new(&vs.root(), 0, Default::default()).is_err());
     }
 }

@@ -75,7 +75,7 @@ fn grconvnet_matches_pytorch() {
 
 #[test]
 fn ggcnn_matches_pytorch() {
-    parity("ggcnn", NetworkConfig::GgCnn { in_channels: 4 }, 4, 224);
+    parity("ggcnn", NetworkConfig::GgCnn { in_channels: 4, layout: Default::default() }, 4, 224);
 }
 
 #[test]
@@ -117,7 +117,7 @@ for m in ["gt", "grconvnet", "ggcnn"]:
     for (name, cfg) in [
         ("gt", NetworkConfig::Gt(GtConfig::default())),
         ("grconvnet", NetworkConfig::GrConvNet { in_channels: 4, channels: 32 }),
-        ("ggcnn", NetworkConfig::GgCnn { in_channels: 4 }),
+        ("ggcnn", NetworkConfig::GgCnn { in_channels: 4, layout: Default::default() }),
     ] {
         let ours =
             gtpcl_nets::flops::forward_flops(&cfg, 224) - gtpcl_nets::flops::attention_flops(&cfg, 224);

@@ -30,7 +30,7 @@ pub struct TrainArgs {
     /// Share of each training image's rectangles kept (0.3 = the paper's sparse setting).
     #[arg(long)]
     pub label_ratio: Option<f64>,
-    /// View side in pixels (a multiple of 32).
+    /// View side in pixels (a multiple of 32 for GT, of 4 for GR-ConvNet and GG-CNN).
     #[arg(long)]
     pub size: Option<usize>,
     /// Split kind (object-wise holds out whole objects).

@@ -38,6 +38,10 @@ pub enum Command {
     Eval(EvalArgs),
     /// Detect grasps in one image with a checkpoint: JSON and an overlay PNG.
     Predict(PredictArgs),
+    /// Import a published GR-ConvNet or GG-CNN checkpoint (a pickled whole module or a
+    /// state dict: .pt, .pth, safetensors) as a gtpcl checkpoint; nothing in the file is
+    /// executed.
+    Import(ImportArgs),
     /// Serve a checkpoint over HTTP: POST /v1/grasps, GET /v1/model, GET /healthz.
     Serve(ServeArgs),
     /// (Internal) the child process of `bench`'s memory figure.
@@ -367,6 +371,27 @@ pub struct LoadtestArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+/// `gtpcl import`
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The published file (`torch.save(net)` or a state dict; legacy or zip format, or
+    /// safetensors).
+    pub file: PathBuf,
+    /// The gtpcl checkpoint to write (.safetensors).
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// What the input channels are (default: from their count; 4 = RGB-D as D, R, G, B).
+    #[arg(long, value_enum)]
+    pub modality: Option<ModalityArg>,
+    /// Input side the weights were trained at (default: the authors', 224 for
+    /// GR-ConvNet, 300 for GG-CNN).
+    #[arg(long)]
+    pub input_size: Option<usize>,
+    /// Replace OUT if it exists.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl predict`

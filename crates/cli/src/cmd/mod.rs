@@ -4,6 +4,7 @@
 mod dataset;
 mod eval;
 mod experiment;
+mod import;
 mod predict;
 mod serve;
 mod synth;
@@ -25,6 +26,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Experiment(a) => experiment::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Predict(a) => predict::run(a),
+        Command::Import(a) => import::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Loadtest(a) => serve::loadtest(a),
         Command::Bench(a) => crate::bench::run(a),

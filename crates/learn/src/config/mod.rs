@@ -334,30 +334,28 @@ impl Preset {
                 ..Default::default()
             }),
             Preset::GrConvNet => NetworkConfig::GrConvNet { in_channels: channels, channels: 32 },
-            Preset::GgCnn => NetworkConfig::GgCnn { in_channels: channels },
+            Preset::GgCnn => NetworkConfig::GgCnn { in_channels: channels, layout: Default::default() },
         }
     }
 }
 
 /// The input channels a network config expects.
 pub fn network_channels(n: &NetworkConfig) -> i64 {
-    match n {
-        NetworkConfig::Gt(c) => c.in_channels,
-        NetworkConfig::GrConvNet { in_channels, .. } | NetworkConfig::GgCnn { in_channels } => *in_channels,
-    }
+    n.in_channels()
 }
 
 /// Largest network input side, pixels (the paper trains at 224; 2048 leaves room for
 /// high-resolution experiments while refusing sizes no machine could train).
 pub const MAX_INPUT_SIZE: usize = 2048;
 
-/// Checks a network input side: a multiple of 32 in 64..=[`MAX_INPUT_SIZE`] (train
-/// and PCL alike).
-pub fn check_size(size: usize) -> std::result::Result<(), String> {
-    if (64..=MAX_INPUT_SIZE).contains(&size) && size.is_multiple_of(32) {
+/// Checks a network input side: in 64..=[`MAX_INPUT_SIZE`] and a multiple of what the
+/// network needs ([`NetworkConfig::input_multiple`]: 32 for GT, so for PCL too; 4 for
+/// the CNNs); train and PCL alike.
+pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), String> {
+    if (64..=MAX_INPUT_SIZE).contains(&size) && size.is_multiple_of(multiple) {
         Ok(())
     } else {
-        Err(format!("{size} must be a multiple of 32 in 64..={MAX_INPUT_SIZE}"))
+        Err(format!("{size} must be a multiple of {multiple} in 64..={MAX_INPUT_SIZE}"))
     }
 }
 
@@ -421,7 +419,7 @@ impl TrainConfig {
         let bad = |f: &str, m: String| Err(LearnError::config(f, m));
         self.optim.validate()?;
         let d = &self.data;
-        check_size(d.size).map_err(|m| LearnError::config("data.size", m))?;
+        check_size(d.size, self.network.input_multiple()).map_err(|m| LearnError::config("data.size", m))?;
         d.split.validate().map_err(|e| match e {
             gtpcl_data::DataError::Invalid { field, msg } => {
                 LearnError::config(&format!("data.{field}"), msg)

@@ -247,10 +247,7 @@ impl Run {
             modality: c.data.modality,
             input_size: c.data.size,
             framing: self.ds.format.framing(),
-            normalisation:
-                "depth in metres minus its mean, clipped to [-1, 1]; RGB x/255 minus the image's mean; \
-                            RGB-D stacks D, R, G, B (SPEC §3)"
-                    .to_string(),
+            normalisation: checkpoint::NORMALISATION.to_string(),
             data: CardData {
                 dir: c.data.dir.clone(),
                 format: self.ds.format,
@@ -260,6 +257,7 @@ impl Run {
                 split: serde_json::to_value(self.split.kind).expect("serialises"),
             },
             metric: CardMetric { config: c.eval.metric, val_top1, epoch },
+            source: None,
         }
     }
 

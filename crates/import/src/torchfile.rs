@@ -1,0 +1,628 @@
+//! PyTorch checkpoint files read without PyTorch: the legacy format (`torch.save`
+//! before 1.6, and `_use_new_zipfile_serialization=False`: five pickles, then every
+//! storage as an 8-byte element count and its bytes), the zip format (`archive/data.pkl`
+//! plus one `archive/data/<key>` entry per storage), and safetensors state dicts.
+//!
+//! Whole pickled modules (`torch.save(net)`) are walked through their `_modules`,
+//! `_parameters` and `_buffers` into the state dict `net.state_dict()` would give, with
+//! each module's class and plain attributes (kernel sizes, strides, paddings) kept for
+//! the architecture checks. Only tensor and parameter rebuilds and `OrderedDict` are
+//! interpreted; nothing named in the file is imported or called.
+
+use crate::pickle::{self, Id, Pickle, Value};
+use crate::ImportError;
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+
+/// How the file was stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceFormat {
+    /// `torch.save`'s legacy (pre-1.6) format.
+    TorchLegacy,
+    /// `torch.save`'s zip format.
+    TorchZip,
+    /// A safetensors file.
+    Safetensors,
+}
+
+/// A tensor's values: floating types widened or narrowed to f32, integer and bool
+/// types to i64.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TensorData {
+    /// Floating point.
+    F32(Vec<f32>),
+    /// Integer or bool.
+    I64(Vec<i64>),
+}
+
+/// One tensor, contiguous, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawTensor {
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Values.
+    pub data: TensorData,
+}
+
+impl RawTensor {
+    /// Element count.
+    pub fn numel(&self) -> usize {
+        match &self.data {
+            TensorData::F32(v) => v.len(),
+            TensorData::I64(v) => v.len(),
+        }
+    }
+}
+
+/// A module of a pickled whole network: its path (`res1.conv1`), class
+/// (`torch.nn.modules.conv.Conv2d`) and plain attributes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModuleInfo {
+    /// Dotted path from the root ("" for the root).
+    pub path: String,
+    /// `module.Class`.
+    pub class: String,
+    /// Ints, floats, bools, strs and tuples of them (`stride: [2, 2]`).
+    pub attrs: BTreeMap<String, serde_json::Value>,
+}
+
+/// What a checkpoint file holds.
+#[derive(Debug, Clone)]
+pub struct TorchFile {
+    /// Its format.
+    pub format: SourceFormat,
+    /// The state dict, in file order.
+    pub tensors: Vec<(String, RawTensor)>,
+    /// The modules, when the file is a whole pickled network (root first).
+    pub modules: Vec<ModuleInfo>,
+}
+
+const LEGACY_MAGIC: [u8; 10] = [0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19];
+
+/// Reads a checkpoint file's bytes; `name` is the file, for errors.
+pub fn read(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
+    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    if bytes.starts_with(b"PK\x03\x04") {
+        read_zip(name, bytes)
+    } else if bytes.first() == Some(&0x80) {
+        read_legacy(name, bytes)
+    } else if bytes.len() >= 9 && bytes[8] == b'{' {
+        read_safetensors(name, bytes)
+    } else {
+        Err(bad("neither a PyTorch file (zip or legacy pickle) nor safetensors".into()))
+    }
+}
+
+fn read_legacy(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
+    let pk = |start: usize, what: &str| {
+        pickle::read(bytes, start)
+            .map_err(|e| ImportError::Format { file: name.into(), msg: format!("{what}: {e}") })
+    };
+    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let magic = pk(0, "magic number")?;
+    if magic.get(magic.root) != &Value::BigInt(LEGACY_MAGIC.to_vec()) {
+        return Err(bad("a pickle, but not a PyTorch file (no torch.save magic number)".into()));
+    }
+    let version = pk(magic.end, "protocol version")?;
+    if version.int(version.root) != Some(1001) {
+        return Err(bad(format!("torch.save protocol {} (1001 is read)", version.describe(version.root))));
+    }
+    let info = pk(version.end, "system info")?;
+    if let Some(items) = dict_items(&info, info.root) {
+        for &(k, v) in items {
+            if info.str(k) == Some("little_endian") && info.int(v) == Some(0) {
+                return Err(bad("written on a big-endian machine".into()));
+            }
+        }
+    }
+    let obj = pk(info.end, "the saved object")?;
+    let keys = pk(obj.end, "the storage keys")?;
+    let key_list = keys.seq(keys.root).ok_or_else(|| bad("the storage keys are not a list".into()))?;
+    let refs = storage_refs(&obj, name)?;
+    let mut storages = HashMap::new();
+    let mut pos = keys.end;
+    for &k in key_list {
+        let key = keys.str(k).ok_or_else(|| bad("a storage key is not a str".into()))?.to_string();
+        let dtype =
+            refs.get(&key).ok_or_else(|| bad(format!("storage {key:?} is not used by any tensor")))?;
+        let n = bytes.get(pos..pos + 8).ok_or_else(|| bad(format!("truncated at storage {key:?}")))?;
+        let numel = u64::from_le_bytes(n.try_into().expect("8 bytes"));
+        pos += 8;
+        let len =
+            numel.checked_mul(dtype.size() as u64).filter(|&l| l <= (bytes.len() - pos) as u64).ok_or_else(
+                || bad(format!("storage {key:?}: {numel} elements, but the file is shorter: truncated")),
+            )? as usize;
+        storages.insert(key, (*dtype, &bytes[pos..pos + len]));
+        pos += len;
+    }
+    let mut r = Rebuild { p: &obj, file: name, storages };
+    let (tensors, modules) = r.state_dict(obj.root)?;
+    Ok(TorchFile { format: SourceFormat::TorchLegacy, tensors, modules })
+}
+
+fn read_zip(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
+    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let mut z =
+        zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| bad(format!("bad zip: {e}")))?;
+    let pkl = z
+        .file_names()
+        .find(|n| n.ends_with("data.pkl") && n.matches('/').count() == 1)
+        .ok_or_else(|| bad("a zip without <archive>/data.pkl: not a torch.save file".into()))?
+        .to_string();
+    let prefix = pkl.trim_end_matches("data.pkl").to_string();
+    let mut entry = |n: &str, limit: u64| -> Result<Vec<u8>, ImportError> {
+        let f = z.by_name(n).map_err(|e| bad(format!("entry {n}: {e}")))?;
+        if f.size() > limit {
+            return Err(bad(format!("entry {n} is {} bytes, more than the {limit} expected", f.size())));
+        }
+        let mut out = Vec::with_capacity(f.size() as usize);
+        f.take(limit).read_to_end(&mut out).map_err(|e| bad(format!("entry {n}: {e}")))?;
+        Ok(out)
+    };
+    let data = entry(&pkl, bytes.len() as u64 * 4)?;
+    let obj = pickle::read(&data, 0).map_err(|e| bad(format!("{pkl}: {e}")))?;
+    let refs = storage_refs(&obj, name)?;
+    let mut raw = HashMap::new();
+    for (key, dtype) in &refs {
+        raw.insert(key.clone(), (*dtype, entry(&format!("{prefix}data/{key}"), bytes.len() as u64 * 4)?));
+    }
+    let storages = raw.iter().map(|(k, (d, b))| (k.clone(), (*d, b.as_slice()))).collect();
+    let mut r = Rebuild { p: &obj, file: name, storages };
+    let (tensors, modules) = r.state_dict(obj.root)?;
+    Ok(TorchFile { format: SourceFormat::TorchZip, tensors, modules })
+}
+
+fn read_safetensors(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
+    use safetensors::tensor::{Dtype as D, SafeTensors};
+    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let st = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not a safetensors file: {e:?}")))?;
+    let mut tensors = Vec::new();
+    for (n, v) in st.tensors() {
+        let dtype = match v.dtype() {
+            D::F16 => DType::F16,
+            D::BF16 => DType::Bf16,
+            D::F32 => DType::F32,
+            D::F64 => DType::F64,
+            D::I64 => DType::I64,
+            D::I32 => DType::I32,
+            D::I16 => DType::I16,
+            D::I8 => DType::I8,
+            D::U8 => DType::U8,
+            D::BOOL => DType::Bool,
+            d => return Err(bad(format!("`{n}` has dtype {d:?}, which is not read"))),
+        };
+        let shape = v.shape().to_vec();
+        let numel: usize = shape.iter().product();
+        let data = dtype
+            .decode(v.data(), 0, &shape, &contiguous_strides(&shape), numel)
+            .ok_or_else(|| bad(format!("`{n}`: byte length does not match its shape")))?;
+        tensors.push((n, RawTensor { shape, data }));
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(TorchFile { format: SourceFormat::Safetensors, tensors, modules: Vec::new() })
+}
+
+/// Element types of storages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DType {
+    /// float16.
+    F16,
+    /// bfloat16.
+    Bf16,
+    /// float32.
+    F32,
+    /// float64.
+    F64,
+    /// uint8.
+    U8,
+    /// int8.
+    I8,
+    /// int16.
+    I16,
+    /// int32.
+    I32,
+    /// int64.
+    I64,
+    /// bool.
+    Bool,
+}
+
+impl DType {
+    fn from_storage(name: &str) -> Option<DType> {
+        Some(match name.rsplit('.').next()? {
+            "HalfStorage" => DType::F16,
+            "BFloat16Storage" => DType::Bf16,
+            "FloatStorage" => DType::F32,
+            "DoubleStorage" => DType::F64,
+            "ByteStorage" => DType::U8,
+            "CharStorage" => DType::I8,
+            "ShortStorage" => DType::I16,
+            "IntStorage" => DType::I32,
+            "LongStorage" => DType::I64,
+            "BoolStorage" => DType::Bool,
+            _ => return None,
+        })
+    }
+
+    /// Bytes per element.
+    pub fn size(self) -> usize {
+        match self {
+            DType::U8 | DType::I8 | DType::Bool => 1,
+            DType::F16 | DType::Bf16 | DType::I16 => 2,
+            DType::F32 | DType::I32 => 4,
+            DType::F64 | DType::I64 => 8,
+        }
+    }
+
+    /// The strided view `(offset, shape, strides)` of little-endian `bytes`, gathered
+    /// contiguously; `None` when it reaches past the end.
+    fn decode(
+        self,
+        bytes: &[u8],
+        offset: usize,
+        shape: &[usize],
+        strides: &[usize],
+        numel: usize,
+    ) -> Option<TensorData> {
+        let n = bytes.len() / self.size();
+        let last = shape.iter().zip(strides).try_fold(offset, |a, (&d, &s)| {
+            if d == 0 {
+                Some(a)
+            } else {
+                a.checked_add((d - 1).checked_mul(s)?)
+            }
+        })?;
+        if numel > 0 && (last >= n || numel > n) {
+            return None;
+        }
+        let mut idx = Vec::with_capacity(numel);
+        let mut counter = vec![0usize; shape.len()];
+        for _ in 0..numel {
+            idx.push(offset + counter.iter().zip(strides).map(|(c, s)| c * s).sum::<usize>());
+            for d in (0..shape.len()).rev() {
+                counter[d] += 1;
+                if counter[d] < shape[d] {
+                    break;
+                }
+                counter[d] = 0;
+            }
+        }
+        let at = |i: usize| &bytes[i * self.size()..(i + 1) * self.size()];
+        Some(match self {
+            DType::F32 => TensorData::F32(
+                idx.iter().map(|&i| f32::from_le_bytes(at(i).try_into().expect("4"))).collect(),
+            ),
+            DType::F64 => TensorData::F32(
+                idx.iter().map(|&i| f64::from_le_bytes(at(i).try_into().expect("8")) as f32).collect(),
+            ),
+            DType::Bf16 => TensorData::F32(
+                idx.iter()
+                    .map(|&i| f32::from_bits((u16::from_le_bytes(at(i).try_into().expect("2")) as u32) << 16))
+                    .collect(),
+            ),
+            DType::F16 => TensorData::F32(
+                idx.iter().map(|&i| f16_to_f32(u16::from_le_bytes(at(i).try_into().expect("2")))).collect(),
+            ),
+            DType::U8 | DType::Bool => TensorData::I64(idx.iter().map(|&i| at(i)[0] as i64).collect()),
+            DType::I8 => TensorData::I64(idx.iter().map(|&i| at(i)[0] as i8 as i64).collect()),
+            DType::I16 => TensorData::I64(
+                idx.iter().map(|&i| i16::from_le_bytes(at(i).try_into().expect("2")) as i64).collect(),
+            ),
+            DType::I32 => TensorData::I64(
+                idx.iter().map(|&i| i32::from_le_bytes(at(i).try_into().expect("4")) as i64).collect(),
+            ),
+            DType::I64 => TensorData::I64(
+                idx.iter().map(|&i| i64::from_le_bytes(at(i).try_into().expect("8"))).collect(),
+            ),
+        })
+    }
+}
+
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h >> 15) as u32) << 31;
+    let exp = ((h >> 10) & 0x1f) as u32;
+    let frac = (h & 0x3ff) as u32;
+    let bits = match exp {
+        0 if frac == 0 => sign,
+        0 => return if sign != 0 { -1.0 } else { 1.0 } * frac as f32 * 2f32.powi(-24),
+        31 => sign | 0x7f80_0000 | (frac << 13),
+        e => sign | ((e + 112) << 23) | (frac << 13),
+    };
+    f32::from_bits(bits)
+}
+
+fn contiguous_strides(shape: &[usize]) -> Vec<usize> {
+    let mut s = vec![1usize; shape.len()];
+    for d in (0..shape.len().saturating_sub(1)).rev() {
+        s[d] = s[d + 1] * shape[d + 1];
+    }
+    s
+}
+
+/// The entries of a dict or an `OrderedDict` call.
+fn dict_items(p: &Pickle, id: Id) -> Option<&[(Id, Id)]> {
+    match p.get(id) {
+        Value::Dict(d) => Some(d),
+        Value::Call { func, items, .. } if p.global(*func).as_deref() == Some("collections.OrderedDict") => {
+            Some(items)
+        }
+        _ => None,
+    }
+}
+
+/// Every storage the pickle refers to: key → element type.
+fn storage_refs(p: &Pickle, file: &str) -> Result<HashMap<String, DType>, ImportError> {
+    let mut out = HashMap::new();
+    for v in &p.nodes {
+        if let Value::Persistent(t) = v {
+            let Some(items) = p.seq(*t) else { continue };
+            if items.first().and_then(|&i| p.str(i)) != Some("storage") {
+                continue;
+            }
+            let (ty, key) =
+                match (items.get(1).and_then(|&i| p.global(i)), items.get(2).and_then(|&i| p.str(i))) {
+                    (Some(t), Some(k)) => (t, k.to_string()),
+                    _ => {
+                        return Err(ImportError::Format {
+                            file: file.into(),
+                            msg: "a storage reference without type and key".into(),
+                        })
+                    }
+                };
+            let d = DType::from_storage(&ty).ok_or_else(|| ImportError::Format {
+                file: file.into(),
+                msg: format!("storage type {ty} is not read"),
+            })?;
+            out.insert(key, d);
+        }
+    }
+    Ok(out)
+}
+
+struct Rebuild<'a> {
+    p: &'a Pickle,
+    file: &'a str,
+    storages: HashMap<String, (DType, &'a [u8])>,
+}
+
+type StateDict = (Vec<(String, RawTensor)>, Vec<ModuleInfo>);
+
+impl Rebuild<'_> {
+    fn err(&self, msg: String) -> ImportError {
+        ImportError::Format { file: self.file.to_string(), msg }
+    }
+
+    /// The root object as a state dict: a module, a dict of tensors, or a dict holding
+    /// one under a usual key (`state_dict`, `model_state_dict`, `model`, `net`).
+    fn state_dict(&mut self, root: Id) -> Result<StateDict, ImportError> {
+        let p = self.p;
+        if self.module_state(root).is_some() {
+            let mut out = (Vec::new(), Vec::new());
+            self.walk(root, "", &mut out, 0)?;
+            return Ok(out);
+        }
+        let Some(items) = dict_items(p, root) else {
+            return Err(
+                self.err(format!("expected a PyTorch module or a state dict, found {}", p.describe(root)))
+            );
+        };
+        if items.iter().all(|&(_, v)| self.is_tensor(v)) && !items.is_empty() {
+            let mut t = Vec::new();
+            for &(k, v) in items {
+                let name =
+                    p.str(k).ok_or_else(|| self.err(format!("a state-dict key is {}", p.describe(k))))?;
+                t.push((name.to_string(), self.tensor(v, name)?));
+            }
+            return Ok((t, Vec::new()));
+        }
+        for key in ["state_dict", "model_state_dict", "model", "net", "network"] {
+            if let Some(&(_, v)) = items.iter().find(|&&(k, _)| p.str(k) == Some(key)) {
+                return self.state_dict(v);
+            }
+        }
+        let keys: Vec<String> = items.iter().take(8).map(|&(k, _)| p.describe(k)).collect();
+        Err(self.err(format!("a dict without tensors or a state dict (keys {})", keys.join(", "))))
+    }
+
+    /// A module's `__dict__` (the state its `BUILD` set), if `id` is a module.
+    fn module_state(&self, id: Id) -> Option<&[(Id, Id)]> {
+        let Value::Call { state: Some(s), .. } = self.p.get(id) else { return None };
+        let items = dict_items(self.p, *s)?;
+        items.iter().any(|&(k, _)| self.p.str(k) == Some("_modules")).then_some(items)
+    }
+
+    fn class_name(&self, id: Id) -> String {
+        let p = self.p;
+        let Value::Call { func, args, .. } = p.get(id) else { return p.describe(id) };
+        let mut f = *func;
+        if p.global(f).as_deref() == Some("copyreg._reconstructor") {
+            if let Some(&c) = p.seq(*args).and_then(|a| a.first()) {
+                f = c;
+            }
+        }
+        if let Value::Persistent(t) = p.get(f) {
+            // The legacy format saves a module class as ('module', class, file, source).
+            if let Some(&c) = p.seq(*t).and_then(|s| s.get(1)) {
+                f = c;
+            }
+        }
+        p.global(f).unwrap_or_else(|| p.describe(f))
+    }
+
+    fn walk(&mut self, id: Id, prefix: &str, out: &mut StateDict, depth: usize) -> Result<(), ImportError> {
+        if depth > 64 {
+            return Err(self.err("modules nested more than 64 deep".into()));
+        }
+        let p = self.p;
+        let state = self.module_state(id).expect("checked by the caller").to_vec();
+        let mut attrs = BTreeMap::new();
+        let mut subs = Vec::new();
+        for &(k, v) in &state {
+            let Some(key) = p.str(k) else { continue };
+            match key {
+                "_parameters" | "_buffers" => {
+                    let Some(items) = dict_items(p, v) else { continue };
+                    for &(n, t) in items {
+                        if matches!(p.get(t), Value::None) {
+                            continue;
+                        }
+                        let n = p.str(n).ok_or_else(|| {
+                            self.err(format!("module {prefix:?}: a tensor name is {}", p.describe(n)))
+                        })?;
+                        let name = format!("{prefix}{n}");
+                        let t = self.tensor(t, &name)?;
+                        out.0.push((name, t));
+                    }
+                }
+                "_modules" => subs = dict_items(p, v).map(|i| i.to_vec()).unwrap_or_default(),
+                _ => {
+                    if let Some(j) = self.plain(v, 0) {
+                        attrs.insert(key.to_string(), j);
+                    }
+                }
+            }
+        }
+        out.1.push(ModuleInfo {
+            path: prefix.trim_end_matches('.').to_string(),
+            class: self.class_name(id),
+            attrs,
+        });
+        for (k, m) in subs {
+            if matches!(p.get(m), Value::None) {
+                continue;
+            }
+            let n = p.str(k).ok_or_else(|| self.err(format!("a submodule name is {}", p.describe(k))))?;
+            if self.module_state(m).is_none() {
+                return Err(self.err(format!("submodule {prefix}{n} is {}, not a module", p.describe(m))));
+            }
+            self.walk(m, &format!("{prefix}{n}."), out, depth + 1)?;
+        }
+        Ok(())
+    }
+
+    /// An attribute as JSON when it is plain data.
+    fn plain(&self, id: Id, depth: usize) -> Option<serde_json::Value> {
+        use serde_json::Value as J;
+        Some(match self.p.get(id) {
+            Value::None => J::Null,
+            Value::Bool(b) => J::Bool(*b),
+            Value::Int(i) => J::from(*i),
+            Value::Float(f) => J::from(*f),
+            Value::Str(s) => J::String(s.clone()),
+            Value::Tuple(v) | Value::List(v) if depth < 4 && v.len() <= 16 => {
+                J::Array(v.iter().map(|&x| self.plain(x, depth + 1)).collect::<Option<_>>()?)
+            }
+            _ => return None,
+        })
+    }
+
+    fn is_tensor(&self, id: Id) -> bool {
+        match self.p.get(id) {
+            Value::Call { func, .. } => matches!(
+                self.p.global(*func).as_deref(),
+                Some(
+                    "torch._utils._rebuild_tensor_v2"
+                        | "torch._utils._rebuild_tensor"
+                        | "torch._utils._rebuild_parameter"
+                        | "torch._utils._rebuild_parameter_with_state"
+                )
+            ),
+            _ => false,
+        }
+    }
+
+    fn tensor(&mut self, id: Id, name: &str) -> Result<RawTensor, ImportError> {
+        let p = self.p;
+        let Value::Call { func, args, .. } = p.get(id) else {
+            return Err(self.err(format!("`{name}` is {}, not a tensor", p.describe(id))));
+        };
+        let f = p.global(*func).unwrap_or_else(|| p.describe(*func));
+        let a = p
+            .seq(*args)
+            .ok_or_else(|| self.err(format!("`{name}`: the arguments of {f} are not a tuple")))?;
+        match f.as_str() {
+            "torch._utils._rebuild_parameter" | "torch._utils._rebuild_parameter_with_state" => {
+                let &inner = a.first().ok_or_else(|| self.err(format!("`{name}`: {f} without data")))?;
+                self.tensor(inner, name)
+            }
+            "torch._utils._rebuild_tensor_v2" | "torch._utils._rebuild_tensor" => {
+                let bad = || {
+                    self.err(format!(
+                        "`{name}`: {f} with arguments that are not (storage, offset, size, stride)"
+                    ))
+                };
+                if a.len() < 4 {
+                    return Err(bad());
+                }
+                let Value::Persistent(s) = p.get(a[0]) else { return Err(bad()) };
+                let s = p.seq(*s).ok_or_else(bad)?;
+                let key = s.get(2).and_then(|&k| p.str(k)).ok_or_else(bad)?;
+                // Legacy views: ('storage', type, root_key, location, size, (view_key, offset, size)).
+                let view_offset = s
+                    .get(5)
+                    .and_then(|&v| p.seq(v))
+                    .and_then(|v| v.get(1))
+                    .and_then(|&o| p.int(o))
+                    .unwrap_or(0);
+                let offset = p.int(a[1]).ok_or_else(bad)?;
+                let dims = |i: usize| -> Option<Vec<usize>> {
+                    p.seq(a[i])?.iter().map(|&d| p.int(d).and_then(|d| usize::try_from(d).ok())).collect()
+                };
+                let (shape, strides) = (dims(2).ok_or_else(bad)?, dims(3).ok_or_else(bad)?);
+                if shape.len() != strides.len() || shape.len() > 8 {
+                    return Err(bad());
+                }
+                let numel = shape
+                    .iter()
+                    .try_fold(1usize, |a, &d| a.checked_mul(d))
+                    .filter(|&n| n < 1 << 31)
+                    .ok_or_else(bad)?;
+                let &(dtype, bytes) = self
+                    .storages
+                    .get(key)
+                    .ok_or_else(|| self.err(format!("`{name}`: storage {key:?} is missing from the file")))?;
+                let start = usize::try_from(offset + view_offset).map_err(|_| bad())?;
+                let data = dtype.decode(bytes, start, &shape, &strides, numel).ok_or_else(|| {
+                    self.err(format!(
+                        "`{name}` reaches past the end of storage {key:?}: the file is truncated or damaged"
+                    ))
+                })?;
+                Ok(RawTensor { shape, data })
+            }
+            _ => Err(self.err(format!(
+                "`{name}` is made by {f}, which gtpcl does not run (only tensor rebuilds are read)"
+            ))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_floats_and_strided_views_decode() {
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x0001), 2f32.powi(-24));
+        assert!(f16_to_f32(0x7e00).is_nan());
+        let bytes: Vec<u8> = (0..6).flat_map(|i| (i as f32).to_le_bytes()).collect();
+        // A transposed 2×3 → 3×2 view.
+        let t = DType::F32.decode(&bytes, 0, &[3, 2], &[1, 3], 6).unwrap();
+        assert_eq!(t, TensorData::F32(vec![0.0, 3.0, 1.0, 4.0, 2.0, 5.0]));
+        assert!(DType::F32.decode(&bytes, 1, &[2, 3], &[3, 1], 6).is_none(), "past the end");
+        assert_eq!(contiguous_strides(&[2, 3, 4]), vec![12, 4, 1]);
+    }
+
+    #[test]
+    fn foreign_bytes_are_refused_by_name() {
+        for b in [&b"hello"[..], b"", b"\x80\x02cposix\nsystem\n(Vls\ntR."] {
+            let e = read("x.pt", b).unwrap_err().to_string();
+            assert!(e.contains("x.pt"), "{e}");
+        }
+        let e = read("x.pt", b"\x80\x02cposix\nsystem\n(Vls\ntR.").unwrap_err().to_string();
+        assert!(e.contains("not a PyTorch file"), "{e}");
+    }
+}

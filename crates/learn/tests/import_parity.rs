@@ -1,0 +1,61 @@
+//! The GR-ConvNet authors' published Cornell model (`../shared/weights`, see its README)
+//! imported by `gtpcl import`, fed through gtpcl's own prediction path: on both real
+//! Cornell frames our input tensor is the authors' `.input`, and our four raw maps are
+//! the maps their module returned in PyTorch, to 1e-4.
+
+use gtpcl_data::transform::{make_view, Augmentation};
+use gtpcl_learn::import::{import_checkpoint, ImportOptions};
+use gtpcl_learn::infer::Predictor;
+use gtpcl_learn::request::{decode_inputs, DetectOptions};
+use std::path::PathBuf;
+use tch::{Device, Tensor};
+
+fn shared(rel: &str) -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared").join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} is not here", p.display());
+        None
+    }
+}
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+    assert_eq!(a.size(), b.size());
+    (a - b).abs().max().double_value(&[])
+}
+
+#[test]
+fn published_grconvnet_reproduces_the_authors_maps_on_real_frames() {
+    let (Some(w), Some(frames)) = (shared("weights"), shared("data/cornell-raw-frames/01")) else { return };
+    let reference: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(w.join("grconvnet3-cornell-rgbd-ch16.reference-outputs.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    let dir = tempfile::tempdir().unwrap();
+    for src in ["grconvnet3-cornell-rgbd-ch16.pt", "grconvnet3-cornell-rgbd-ch16.state_dict.safetensors"] {
+        let out = dir.path().join(format!("{src}.gtpcl.safetensors"));
+        let r = import_checkpoint(&w.join(src), &out, &ImportOptions::default()).unwrap();
+        assert_eq!(r.card.parameters, 479_156);
+        let p = Predictor::load(&out, Device::Cpu).unwrap();
+        let c = &p.card;
+        for frame in ["pcd0100", "pcd0101"] {
+            let rgb = std::fs::read(frames.join(format!("{frame}r.png"))).unwrap();
+            let depth = std::fs::read(frames.join(format!("{frame}d.tiff"))).unwrap();
+            let d = decode_inputs(c.modality, Some(&rgb), Some(&depth), &DetectOptions::default()).unwrap();
+            let view = make_view(&d.sample, c.framing, &Augmentation::NONE, c.input_size).unwrap();
+            let s = c.input_size as i64;
+            let x = Tensor::from_slice(&view.input(c.modality).unwrap()).view([1, 4, s, s]);
+            let dx = max_diff(&x, &reference[&format!("{frame}.input")]);
+            eprintln!("{src} {frame}: input max abs diff {dx:.2e}");
+            assert!(dx < 1e-5, "{src} {frame}: input differs by {dx}");
+            let y = p.forward(&x);
+            for (name, map) in ["quality", "cos", "sin", "width"].into_iter().zip(y.maps()) {
+                let dm = max_diff(map, &reference[&format!("{frame}.{name}")]);
+                eprintln!("  {name} max abs diff {dm:.2e}");
+                assert!(dm < 1e-4, "{src} {frame} {name}: differs by {dm}");
+            }
+        }
+    }
+}
