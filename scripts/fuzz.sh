@@ -17,7 +17,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 TARGETS=(cornell_cpos cornell_pcd jacquard_grasps ivalab_annotations regrad_grasps images
-         train_config checkpoint split service_request)
+         train_config checkpoint torch_checkpoint split service_request)
 FUZZ_FLAGS=(-timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=1048576)
 
 build() { cargo fuzz build -s none; }

@@ -48,6 +48,9 @@ pub enum Target {
     TrainConfig,
     /// Checkpoint files: safetensors header, tensors, config / model card / state.
     Checkpoint,
+    /// Published PyTorch checkpoints (`gtpcl import`): legacy and zip `torch.save`
+    /// files, their pickles, and the authors' names.
+    TorchCheckpoint,
     /// Saved split JSON.
     Split,
     /// The service's `POST /v1/grasps` body, up to the network's input.
@@ -56,7 +59,7 @@ pub enum Target {
 
 impl Target {
     /// Every target.
-    pub const ALL: [Target; 10] = [
+    pub const ALL: [Target; 11] = [
         Target::CornellCpos,
         Target::CornellPcd,
         Target::JacquardGrasps,
@@ -65,6 +68,7 @@ impl Target {
         Target::Images,
         Target::TrainConfig,
         Target::Checkpoint,
+        Target::TorchCheckpoint,
         Target::Split,
         Target::ServiceRequest,
     ];
@@ -80,6 +84,7 @@ impl Target {
             Target::Images => "images",
             Target::TrainConfig => "train_config",
             Target::Checkpoint => "checkpoint",
+            Target::TorchCheckpoint => "torch_checkpoint",
             Target::Split => "split",
             Target::ServiceRequest => "service_request",
         }
@@ -125,6 +130,7 @@ impl Target {
             Target::Images => images(data),
             Target::TrainConfig => train_config(data),
             Target::Checkpoint => checkpoint_file(data),
+            Target::TorchCheckpoint => torch_checkpoint(data),
             Target::Split => split(data),
             Target::ServiceRequest => service_request(data),
         }
@@ -258,6 +264,22 @@ fn checkpoint_file(data: &[u8]) {
             for (name, bytes) in sizes {
                 let t = &tensors[&name];
                 assert_eq!(t.numel() * t.kind().elt_size_in_bytes(), bytes, "{name}");
+            }
+        }
+    }
+}
+
+fn torch_checkpoint(data: &[u8]) {
+    let file = "fuzz/published.pt";
+    match gtpcl_import::torchfile::read(file, data) {
+        Err(e) => names(&e.to_string(), Path::new(file)),
+        Ok(f) => {
+            for (name, t) in &f.tensors {
+                assert_eq!(t.numel(), t.shape.iter().product::<usize>(), "{name}");
+            }
+            match gtpcl_import::published::map(file, &f) {
+                Err(e) => names(&e.to_string(), Path::new(file)),
+                Ok(m) => assert!(m.tensors.len() + m.dropped.len() <= f.tensors.len()),
             }
         }
     }

@@ -34,6 +34,40 @@ fn seed(target: Target, name: &str, bytes: impl Into<Vec<u8>>) -> Seed {
     Seed { target, name: name.to_string(), bytes: bytes.into() }
 }
 
+/// Published-style checkpoints in both `torch.save` formats: GG-CNN's and GR-ConvNet's
+/// names on tiny tensors (the names and the first conv's shape are what `import` reads
+/// to recognise a network; loading the weights is not part of this target).
+fn torch_checkpoints() -> Vec<Seed> {
+    use gtpcl_import::fixture::{legacy_state_dict, zip_state_dict};
+    let w: &[f32] = &[0.5, -0.25, 1.0, 2.0];
+    let gg: Vec<(&str, &[usize], &[f32])> = [
+        "conv1.weight",
+        "conv2.weight",
+        "conv3.weight",
+        "convt1.weight",
+        "convt2.weight",
+        "convt3.weight",
+        "pos_output.weight",
+    ]
+    .into_iter()
+    .map(|n| (n, &[1usize, 1, 2, 2][..], w))
+    .collect();
+    let gr: Vec<(&str, &[usize], &[f32])> = vec![
+        ("conv1.weight", &[1, 1, 2, 2], w),
+        ("bn1.running_mean", &[4], w),
+        ("res1.conv1.weight", &[1, 1, 2, 2], w),
+        ("conv6.weight", &[1, 1, 2, 2], w),
+        ("pos_output.weight", &[1, 1, 2, 2], w),
+        ("pos_output.bias", &[1], &w[..1]),
+    ];
+    vec![
+        seed(Target::TorchCheckpoint, "ggcnn-legacy.pt", legacy_state_dict(&gg)),
+        seed(Target::TorchCheckpoint, "ggcnn-zip.pt", zip_state_dict(&gg)),
+        seed(Target::TorchCheckpoint, "grconvnet-legacy.pt", legacy_state_dict(&gr)),
+        seed(Target::TorchCheckpoint, "grconvnet-zip.pth", zip_state_dict(&gr)),
+    ]
+}
+
 /// A small depth scene in metres: a raised box on a tilted table, one NaN hole at (0, 0).
 pub fn depth_image(w: usize, h: usize) -> DepthImage {
     let mut d = Vec::with_capacity(w * h);
@@ -299,6 +333,7 @@ pub fn seeds(shared: Option<&Path>) -> Result<Vec<Seed>> {
     .map(jacquard::format_grasp)
     .collect();
     out.push(seed(JacquardGrasps, "synth-grasps.txt", grasps.join("\n") + "\n"));
+    out.extend(torch_checkpoints());
     let d = depth_image(24, 16);
     out.push(seed(Images, "rgb.png", encode_rgb_png(&rgb_image(24, 16))?));
     out.push(seed(Images, "depth-mm.png", encode_depth_png(&d, 0.001)?));
@@ -355,6 +390,10 @@ mod tests {
         for s in of(Target::Checkpoint) {
             let p = Path::new(&s.name);
             checkpoint::parse(p, &s.bytes).unwrap().decode(p).unwrap();
+        }
+        for s in of(Target::TorchCheckpoint) {
+            let f = gtpcl_import::torchfile::read(&s.name, &s.bytes).unwrap();
+            gtpcl_import::published::map(&s.name, &f).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         }
         let known: HashSet<&str> = SPLIT_IDS.into_iter().collect();
         for s in of(Target::Split) {

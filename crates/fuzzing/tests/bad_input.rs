@@ -14,10 +14,14 @@ use gtpcl_data::split::Split;
 use gtpcl_data::{DataError, Modality};
 use gtpcl_fuzzing::seeds::{checkpoint_bytes, depth_image, rgb_image};
 use gtpcl_fuzzing::SPLIT_IDS;
+use gtpcl_import::fixture::{legacy_state_dict, zip_state_dict};
+use gtpcl_import::ImportError;
 use gtpcl_learn::checkpoint;
 use gtpcl_learn::config::{Preset, TrainConfig};
+use gtpcl_learn::import::import_checkpoint;
 use gtpcl_learn::request::decode_inputs;
 use gtpcl_learn::LearnError;
+use gtpcl_nets::NetError;
 use gtpcl_serve::{parse_request, ServeConfig};
 use std::collections::HashSet;
 use std::fmt;
@@ -84,6 +88,12 @@ fn learn(e: LearnError) -> Report {
         LearnError::ConfigFile { path, .. } => ("ConfigFile", path.display().to_string()),
         LearnError::Checkpoint { path, .. } => ("Checkpoint", path.display().to_string()),
         LearnError::Io { path, .. } => ("Io", path.display().to_string()),
+        LearnError::Import(
+            ImportError::Io { file, .. }
+            | ImportError::Format { file, .. }
+            | ImportError::Architecture { file, .. },
+        ) => ("Import", file),
+        LearnError::Net(NetError::Weights { path, .. }) => ("Weights", path),
         other => ("Other", format!("{other:?}")),
     };
     Report { variant, names, msg }
@@ -104,6 +114,56 @@ const CONFIG: &str = "train.toml";
 const CKPT: &str = "run/best.safetensors";
 const SPLIT: &str = "split.json";
 const REQUEST: &str = "request.json";
+const PUBLISHED: &str = "published/ggcnn.pt";
+
+/// GG-CNN's state dict under its authors' names (every tensor at its real shape, small
+/// values), with `conv1.weight` shaped `conv1` and its first value `first`.
+fn ggcnn_state_dict(conv1: &[usize], first: f32) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let mut t: Vec<(String, Vec<usize>)> =
+        vec![("conv1.weight".into(), conv1.to_vec()), ("conv1.bias".into(), vec![32])];
+    for (m, w) in [
+        ("conv2", [16, 32, 5, 5]),
+        ("conv3", [8, 16, 3, 3]),
+        ("convt1", [8, 8, 3, 3]),
+        ("convt2", [8, 16, 5, 5]),
+        ("convt3", [16, 32, 9, 9]),
+    ] {
+        let bias = if m.starts_with("convt") { w[1] } else { w[0] };
+        t.push((format!("{m}.weight"), w.to_vec()));
+        t.push((format!("{m}.bias"), vec![bias]));
+    }
+    for h in ["pos", "cos", "sin", "width"] {
+        t.push((format!("{h}_output.weight"), vec![1, 32, 2, 2]));
+        t.push((format!("{h}_output.bias"), vec![1]));
+    }
+    t.into_iter()
+        .map(|(n, s)| {
+            let mut v: Vec<f32> = (0..s.iter().product::<usize>()).map(|i| (i % 7) as f32 * 0.01).collect();
+            if n == "conv1.weight" {
+                v[0] = first;
+            }
+            (n, s, v)
+        })
+        .collect()
+}
+
+fn torch_file(t: &[(String, Vec<usize>, Vec<f32>)], zip: bool) -> Vec<u8> {
+    let refs: Vec<(&str, &[usize], &[f32])> =
+        t.iter().map(|(n, s, v)| (n.as_str(), &s[..], &v[..])).collect();
+    if zip {
+        zip_state_dict(&refs)
+    } else {
+        legacy_state_dict(&refs)
+    }
+}
+
+/// `bytes` with the first `from` replaced by `to` (same length).
+fn patched(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    let i = bytes.windows(from.len()).position(|w| w == from).expect("pattern in fixture");
+    let mut b = bytes.to_vec();
+    b[i..i + to.len()].copy_from_slice(to);
+    b
+}
 
 const PCD_HEADER: &str = "# .PCD v.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z rgb index\n\
                           SIZE 4 4 4 4 4\nTYPE F F F F U\nCOUNT 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n";
@@ -181,6 +241,7 @@ fn fixtures(root: &Path) {
         "",
     );
     put(root, REQUEST, &req);
+    put(root, PUBLISHED, &torch_file(&ggcnn_state_dict(&[32, 1, 9, 9], 0.5), false));
 }
 
 fn load_dataset(root: &Path, sub: &str, id: Option<&str>, opts: LoadOptions) -> Result<(), Report> {
@@ -224,6 +285,11 @@ fn load(kind: &str, root: &Path) -> Result<(), Report> {
                 }
             })
         }
+        "published checkpoint" => {
+            import_checkpoint(&root.join(PUBLISHED), &root.join("imported.safetensors"), &Default::default())
+                .map(|_| ())
+                .map_err(learn)
+        }
         k => panic!("unknown kind {k}"),
     }
 }
@@ -261,7 +327,7 @@ fn na(kind: &'static str, fault: Fault, why: &'static str) -> NotApplicable {
     NotApplicable { kind, fault, why }
 }
 
-const KINDS: [&str; 12] = [
+const KINDS: [&str; 13] = [
     "jacquard grasps",
     "jacquard rgb",
     "jacquard depth",
@@ -272,6 +338,7 @@ const KINDS: [&str; 12] = [
     "depth png",
     "train config",
     "checkpoint",
+    "published checkpoint",
     "split",
     "request",
 ];
@@ -410,6 +477,21 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         }, "Request", "depth", "needs a depth image"),
         cell("request", NonUtf8, |r| put(r, REQUEST, b"{\"rgb\": \"\xff\xfe\"}"), "Http400", "rgb", "invalid unicode"),
         cell("request", Huge, |r| put(r, REQUEST, &request(&png(1100, 1000), &tiff(1100, 1000), "")), "TooLarge", "rgb", "limit"),
+        // Published PyTorch checkpoints (`gtpcl import`), GG-CNN as a legacy-format state dict.
+        cell("published checkpoint", Truncated, |r| half(r, PUBLISHED), "Import", "ggcnn.pt", "truncated"),
+        cell("published checkpoint", Empty, |r| put(r, PUBLISHED, b""), "Import", "ggcnn.pt", "neither a PyTorch file"),
+        cell("published checkpoint", WrongType, |r| put(r, PUBLISHED, &png(8, 8)), "Import", "ggcnn.pt", "neither a PyTorch file"),
+        cell("published checkpoint", WrongSize, |r| put(r, PUBLISHED, &torch_file(&ggcnn_state_dict(&[32, 1, 9, 8], 0.5), false)), "Weights", "ggcnn.pt", "has shape"),
+        cell("published checkpoint", NonFinite, |r| put(r, PUBLISHED, &torch_file(&ggcnn_state_dict(&[32, 1, 9, 9], f32::NAN), false)), "Import", "ggcnn.pt", "NaN"),
+        cell("published checkpoint", MissingCompanion, |r| {
+            let z = torch_file(&ggcnn_state_dict(&[32, 1, 9, 9], 0.5), true);
+            put(r, PUBLISHED, &patched(&patched(&z, b"archive/data/0", b"archive/data/X"), b"archive/data/0", b"archive/data/X"))
+        }, "Import", "ggcnn.pt", "archive/data/0"),
+        cell("published checkpoint", NonUtf8, |r| {
+            let b = std::fs::read(r.join(PUBLISHED)).unwrap();
+            put(r, PUBLISHED, &patched(&b, b"conv1.weight", b"conv\xff.weight"))
+        }, "Import", "ggcnn.pt", "not UTF-8"),
+        cell("published checkpoint", Huge, |r| put(r, PUBLISHED, &torch_file(&[("conv1.weight".into(), vec![1 << 20, 1 << 20, 9, 9], vec![0.5])], false)), "Import", "ggcnn.pt", "elements"),
     ];
     let na = vec![
         na("jacquard rgb", NonFinite, "8-bit integer pixels hold no NaN or inf"),

@@ -6,6 +6,7 @@
 //! its model card is `gtpcl_learn::import`.
 #![deny(missing_docs)]
 
+pub mod fixture;
 pub mod pickle;
 pub mod published;
 pub mod torchfile;

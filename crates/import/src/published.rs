@@ -228,6 +228,14 @@ pub fn map(file: &str, f: &TorchFile) -> Result<Mapped, ImportError> {
     let mut out = Vec::new();
     let mut dropped = Vec::new();
     for (k, t) in tensors {
+        if let crate::TensorData::F32(v) = &t.data {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(ImportError::Format {
+                    file: file.into(),
+                    msg: format!("`{k}` holds NaN or infinite values"),
+                });
+            }
+        }
         if k.ends_with(".num_batches_tracked") {
             dropped.push(k);
             continue;

@@ -79,7 +79,11 @@ pub struct TorchFile {
     pub modules: Vec<ModuleInfo>,
 }
 
-const LEGACY_MAGIC: [u8; 10] = [0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19];
+/// Most elements one tensor of a checkpoint may have (2³¹; the largest GR-ConvNet has
+/// a few million).
+pub const MAX_ELEMENTS: usize = 1 << 31;
+
+pub(crate) const LEGACY_MAGIC: [u8; 10] = [0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19];
 
 /// Reads a checkpoint file's bytes; `name` is the file, for errors.
 pub fn read(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
@@ -577,8 +581,10 @@ impl Rebuild<'_> {
                 let numel = shape
                     .iter()
                     .try_fold(1usize, |a, &d| a.checked_mul(d))
-                    .filter(|&n| n < 1 << 31)
-                    .ok_or_else(bad)?;
+                    .filter(|&n| n < MAX_ELEMENTS)
+                    .ok_or_else(|| {
+                        self.err(format!("`{name}` has shape {shape:?}: more than {MAX_ELEMENTS} elements"))
+                    })?;
                 let &(dtype, bytes) = self
                     .storages
                     .get(key)

@@ -69,6 +69,9 @@ pub enum LearnError {
     /// libtorch failed.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    /// `gtpcl export` failed (the Python side, or the ONNX check).
+    #[error("export: {0}")]
+    Export(String),
     /// The user asked for a device that is not there.
     #[error("device: {0}")]
     Device(String),

@@ -16,6 +16,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod experiment;
+pub mod export;
 pub mod import;
 pub mod infer;
 pub mod loader;

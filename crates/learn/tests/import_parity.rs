@@ -59,3 +59,57 @@ fn published_grconvnet_reproduces_the_authors_maps_on_real_frames() {
         }
     }
 }
+
+fn python() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python")
+}
+
+/// GG-CNN as its authors ship it, written by `import_formats.py` with PyTorch: every
+/// way of saving imports to the authors' padding layout and gives their maps at 300²;
+/// a pickle that would run a command is refused and the command never runs.
+#[test]
+fn published_ggcnn_files_import_in_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/import_formats.py");
+    let st = std::process::Command::new(python()).arg(&script).arg(dir.path()).status().unwrap();
+    assert!(st.success(), "import_formats.py failed (run scripts/setup.sh)");
+    let reference: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(dir.path().join("ggcnn.outputs.safetensors")).unwrap().into_iter().collect();
+    for (file, format) in [
+        ("ggcnn-module-zip.pt", "torch-zip"),
+        ("ggcnn-module-legacy.pt", "torch-legacy"),
+        ("ggcnn-state-dict.pth", "torch-zip"),
+        ("ggcnn-training.pt", "torch-zip"),
+    ] {
+        let out = dir.path().join(format!("{file}.gtpcl.safetensors"));
+        let r = import_checkpoint(&dir.path().join(file), &out, &ImportOptions::default()).unwrap();
+        let src = r.card.source.as_ref().unwrap();
+        assert_eq!(src.format, format, "{file}");
+        assert_eq!((r.card.input_size, r.card.modality), (300, gtpcl_data::Modality::Depth), "{file}");
+        assert_eq!(
+            r.card.network,
+            gtpcl_nets::NetworkConfig::GgCnn {
+                in_channels: 1,
+                layout: gtpcl_nets::baselines::GgCnnLayout::Published
+            }
+        );
+        if file.contains("module") {
+            assert_eq!(src.class.as_deref(), Some("__main__.GGCNN"), "{file}");
+        }
+        let p = Predictor::load(&out, Device::Cpu).unwrap();
+        let y = p.forward(&reference["input"]);
+        for (name, map) in ["quality", "cos", "sin", "width"].into_iter().zip(y.maps()) {
+            let dm = max_diff(map, &reference[name]);
+            assert!(dm < 1e-5, "{file} {name}: differs by {dm}");
+        }
+    }
+    let e = import_checkpoint(
+        &dir.path().join("shell.pt"),
+        &dir.path().join("x.safetensors"),
+        &Default::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("shell.pt") && e.contains("not a PyTorch file"), "{e}");
+    assert!(!dir.path().join("MARKER").exists() && !dir.path().join("x.safetensors").exists());
+}

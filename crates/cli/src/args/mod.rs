@@ -42,6 +42,9 @@ pub enum Command {
     /// state dict: .pt, .pth, safetensors) as a gtpcl checkpoint; nothing in the file is
     /// executed.
     Import(ImportArgs),
+    /// Export a checkpoint as ONNX (and TorchScript), checked by ONNX Runtime against
+    /// gtpcl's maps; for ONNX Runtime, TensorRT or a Jetson.
+    Export(ExportArgs),
     /// Serve a checkpoint over HTTP: POST /v1/grasps, GET /v1/model, GET /healthz.
     Serve(ServeArgs),
     /// (Internal) the child process of `bench`'s memory figure.
@@ -390,6 +393,33 @@ pub struct ImportArgs {
     #[arg(long)]
     pub input_size: Option<usize>,
     /// Replace OUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// `gtpcl export`
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The checkpoint.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// The ONNX file to write (input `(1, C, S, S)`, outputs quality, cos, sin, width).
+    #[arg(long)]
+    pub onnx: PathBuf,
+    /// Also keep the traced TorchScript module here.
+    #[arg(long)]
+    pub torchscript: Option<PathBuf>,
+    /// Python with torch, onnx and onnxruntime (default: $GTPCL_PYTHON, the project's
+    /// .venv, python3).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// ONNX opset.
+    #[arg(long, default_value_t = 17)]
+    pub opset: u32,
+    /// Largest allowed |ONNX Runtime − gtpcl| over the maps.
+    #[arg(long, default_value_t = 1e-4)]
+    pub tolerance: f64,
+    /// Replace the ONNX file if it exists.
     #[arg(long)]
     pub force: bool,
 }

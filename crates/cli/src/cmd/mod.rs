@@ -4,6 +4,7 @@
 mod dataset;
 mod eval;
 mod experiment;
+mod export;
 mod import;
 mod predict;
 mod serve;
@@ -27,6 +28,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Predict(a) => predict::run(a),
         Command::Import(a) => import::run(a),
+        Command::Export(a) => export::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Loadtest(a) => serve::loadtest(a),
         Command::Bench(a) => crate::bench::run(a),

@@ -1,0 +1,33 @@
+//! `gtpcl export`: a checkpoint → ONNX (and TorchScript), checked by ONNX Runtime.
+
+use crate::args::ExportArgs;
+use anyhow::{bail, Context, Result};
+use gtpcl_learn::export::{default_python, export, ExportOptions};
+
+pub fn run(a: ExportArgs) -> Result<()> {
+    if a.onnx.exists() && !a.force {
+        bail!("{} exists; pass --force to replace it", a.onnx.display());
+    }
+    let opts = ExportOptions {
+        onnx: a.onnx.clone(),
+        torchscript: a.torchscript.clone(),
+        python: a.python.clone().unwrap_or_else(default_python),
+        opset: a.opset,
+        tolerance: a.tolerance,
+    };
+    let r =
+        export(&a.checkpoint, &opts).with_context(|| format!("cannot export {}", a.checkpoint.display()))?;
+    let shape = |v: &[(String, Vec<serde_json::Value>)]| {
+        v.iter()
+            .map(|(n, s)| format!("{n} {}", serde_json::to_string(s).unwrap_or_default()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!("wrote {} (opset {}): {} → {}", a.onnx.display(), r.opset, shape(&r.inputs), shape(&r.outputs));
+    let diffs: Vec<String> = r.max_abs_diff.iter().map(|(k, v)| format!("{k} {v:.1e}")).collect();
+    println!("checked with ONNX Runtime {}: max |ONNX − gtpcl| {}", r.onnxruntime, diffs.join(", "));
+    if let Some(ts) = &a.torchscript {
+        println!("wrote {}", ts.display());
+    }
+    Ok(())
+}
