@@ -909,3 +909,63 @@ fn a_full_disk_fails_the_run_with_a_clear_error_and_keeps_the_last_good_checkpoi
     assert!(leftovers.is_empty(), "partial files left: {leftovers:?}");
     ok(&["eval", &data, "--checkpoint", s(&run.join("last.safetensors")), "--top-k", "1"]);
 }
+
+/// The README's path for weights people already have: the GR-ConvNet authors' published
+/// Cornell model (`../shared/weights`) imported with one command, then `predict` and
+/// `serve` find the same grasp on a real Cornell frame, the overlay is readable, and the
+/// imported model exports to ONNX.
+#[test]
+fn the_published_grconvnet_imports_predicts_serves_and_exports() {
+    let weights = PathBuf::from(shared("")).join("../weights/grconvnet3-cornell-rgbd-ch16.pt");
+    if !weights.exists() {
+        eprintln!("skipped: {} is not here", weights.display());
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let ckpt = t.path().join("grconvnet3.safetensors");
+    let out = ok(&["import", s(&weights), "-o", s(&ckpt)]);
+    assert!(
+        out.contains("torch-legacy") && out.contains("479156 parameters") && out.contains("D, R, G, B"),
+        "{out}"
+    );
+    assert!(fails(&["import", s(&weights), "-o", s(&ckpt)]).contains("--force"));
+    let frames = PathBuf::from(shared("cornell-raw-frames/01"));
+    let (rgb, depth) = (frames.join("pcd0100r.png"), frames.join("pcd0100d.tiff"));
+    let png = t.path().join("overlay.png");
+    let json = t.path().join("grasps.json");
+    ok(&[
+        "predict",
+        "--checkpoint",
+        s(&ckpt),
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--png",
+        s(&png),
+        "--json",
+        s(&json),
+    ]);
+    let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let best = &p["grasps"][0];
+    // The remote control lies near (300, 280) in the 640×480 frame.
+    let (x, y, q) =
+        (best["x"].as_f64().unwrap(), best["y"].as_f64().unwrap(), best["quality"].as_f64().unwrap());
+    assert!((250.0..350.0).contains(&x) && (230.0..330.0).contains(&y) && q > 0.5, "{best}");
+    let (w, h) = png_size(&png);
+    assert!(w >= 1280 && h >= 960 + 512, "the overlay is {w}×{h}");
+
+    let srv = Server::start(&ckpt, &[]);
+    let body = serde_json::json!({"rgb": b64(&std::fs::read(&rgb).unwrap()), "depth": b64(&std::fs::read(&depth).unwrap())});
+    let r = post(&srv.addr, &body);
+    assert_eq!(r.status, 200, "{}", r.json());
+    let g = &r.json()["grasps"][0];
+    assert_eq!((g["x"].as_f64(), g["y"].as_f64()), (Some(x), Some(y)), "serve and predict agree: {g}");
+    let m = gtpcl_serve::client::get(&srv.addr, "/v1/model").unwrap();
+    assert_eq!(m.status, 200, "{}", m.json());
+    drop(srv);
+
+    let onnx = t.path().join("grconvnet3.onnx");
+    let out = ok(&["export", "--checkpoint", s(&ckpt), "--onnx", s(&onnx)]);
+    assert!(out.contains("checked with ONNX Runtime") && onnx.exists(), "{out}");
+}

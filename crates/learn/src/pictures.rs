@@ -1,11 +1,12 @@
-//! Pictures of predictions: the overlay `predict` writes (the view with its grasps, then
-//! the decoded quality, angle and width maps) and the grid of worst and best cases that
-//! `eval` writes. No tensor engine.
+//! Pictures of predictions: the overlay `predict` writes (the source image at its own
+//! resolution with the ranked grasps, then the decoded quality, angle and width maps at
+//! ≥ 512 px), the compact view sheet, and the grid of worst and best cases that `eval`
+//! writes. No tensor engine.
 
 use gtpcl_data::font::draw_text;
 use gtpcl_data::image::RgbImage;
 use gtpcl_data::transform::View;
-use gtpcl_data::viz::{colour_map, diverging, draw_rect, hstack, viridis, vstack};
+use gtpcl_data::viz::{colour_map, diverging, draw_line, draw_rect, hstack, viridis, vstack};
 use gtpcl_grasp::encoding::WIDTH_SCALE;
 use gtpcl_grasp::postprocess::{decode_maps, GraspMaps, PostprocessConfig};
 use gtpcl_grasp::Grasp;
@@ -51,6 +52,96 @@ pub fn prediction_sheet(
         draw_text(p, 4, 4, t, [255, 255, 255], 1);
     }
     hstack(&panels, 4)
+}
+
+/// Smallest side of each panel of [`source_overlay`], pixels.
+pub const MIN_PANEL: usize = 512;
+
+/// `img` enlarged `k` times (nearest neighbour: map pixels stay visible as pixels).
+fn upscale(img: &RgbImage, k: usize) -> RgbImage {
+    if k <= 1 {
+        return img.clone();
+    }
+    let (w, h) = (img.width * k, img.height * k);
+    let mut data = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        for x in 0..w {
+            let i = 3 * ((y / k) * img.width + x / k);
+            data.extend_from_slice(&img.data[i..i + 3]);
+        }
+    }
+    RgbImage::from_raw(w, h, data)
+}
+
+/// The sample as a person sees it: its RGB, else its depth in grey.
+pub fn sample_display(sample: &gtpcl_data::Sample) -> Option<RgbImage> {
+    if let Some(rgb) = &sample.rgb {
+        return Some(rgb.clone());
+    }
+    let d = sample.depth.as_ref()?;
+    let g = gtpcl_data::viz::depth_to_gray(&d.data);
+    Some(RgbImage::from_raw(d.width, d.height, g.iter().flat_map(|&v| [v, v, v]).collect()))
+}
+
+/// The picture `predict` writes: on top the source image (enlarged to at least
+/// [`MIN_PANEL`] px on its shorter side when smaller) with the window the network saw
+/// (white) and every grasp (source pixels, best first) drawn thick and labelled with its
+/// rank and quality; below it the smoothed quality (viridis 0…1), angle (blue −90° …
+/// red +90°) and opening (viridis 0 … 150 px) maps of the view, each enlarged to at
+/// least [`MIN_PANEL`] px and titled.
+pub fn source_overlay(
+    source: &RgbImage,
+    view: &View,
+    maps: &GraspMaps,
+    grasps: &[Grasp],
+    post: &PostprocessConfig,
+) -> RgbImage {
+    let k = MIN_PANEL.div_ceil(source.width.min(source.height).max(1));
+    let kf = k as f64;
+    let mut top = upscale(source, k);
+    let scaled = |p: [f64; 2]| [p[0] * kf + (kf - 1.0) / 2.0, p[1] * kf + (kf - 1.0) / 2.0];
+    // The view window's corners in source pixels.
+    let inv = view.affine.inverse();
+    let e = view.size as f64 - 0.5;
+    let win = [[-0.5, -0.5], [e, -0.5], [e, e], [-0.5, e]].map(|c| scaled(inv.apply(c)));
+    for i in 0..4 {
+        draw_line(&mut top, win[i], win[(i + 1) % 4], [255, 255, 255], 1);
+    }
+    let text_scale = if top.width >= 1000 { 3 } else { 2 };
+    for (i, g) in grasps.iter().enumerate().rev() {
+        let c = if i == 0 { BEST } else { OTHER };
+        let r = g.to_rect();
+        let cs = r.corners.map(scaled);
+        for j in 0..4 {
+            // Jaw edges (1→2, 3→0) thick, opening edges thinner.
+            let thick = if j % 2 == 1 { 3 } else { 2 };
+            draw_line(&mut top, cs[j], cs[(j + 1) % 4], c, thick);
+        }
+        let at = scaled([g.x, g.y]);
+        let label = format!("{} {:.2}", i + 1, g.quality);
+        let (lx, ly) = (at[0] as i64 + 6, at[1] as i64 - 6 - 7 * text_scale as i64);
+        draw_text(&mut top, lx + 1, ly + 1, &label, [0, 0, 0], text_scale);
+        draw_text(&mut top, lx, ly, &label, c, text_scale);
+    }
+    let title =
+        format!("{} GRASPS (RANK QUALITY), SOURCE {}X{} PX", grasps.len(), source.width, source.height);
+    draw_text(&mut top, 9, 9, &title, [0, 0, 0], text_scale);
+    draw_text(&mut top, 8, 8, &title, [255, 255, 255], text_scale);
+    let s = view.size;
+    let d = decode_maps(maps, post);
+    let angle: Vec<f32> = d.angle.iter().map(|a| a / std::f32::consts::FRAC_PI_2).collect();
+    let width: Vec<f32> = d.opening.iter().map(|w| w / WIDTH_SCALE).collect();
+    let km = MIN_PANEL.div_ceil(s.max(1));
+    let mut panels = vec![
+        upscale(&colour_map(&d.quality, s, viridis), km),
+        upscale(&colour_map(&angle, s, diverging), km),
+        upscale(&colour_map(&width, s, viridis), km),
+    ];
+    for (p, t) in panels.iter_mut().zip(["QUALITY 0 - 1", "ANGLE -90 - +90 DEG", "OPENING 0 - 150 PX"]) {
+        draw_text(p, 9, 9, t, [0, 0, 0], 2);
+        draw_text(p, 8, 8, t, [255, 255, 255], 2);
+    }
+    vstack(&[top, hstack(&panels, 4)], 4)
 }
 
 /// One case of an evaluation grid.

@@ -88,6 +88,8 @@ pub struct Detection {
     pub image_size: (usize, usize),
     /// The network's view, maps and grasps (for pictures).
     pub prediction: Prediction,
+    /// The decoded (and cropped) input the grasps of `prediction` refer to.
+    pub sample: Sample,
 }
 
 fn check_size(field: &str, bytes: &[u8], max_pixels: u64) -> Result<(ImageKind, u32, u32), RequestError> {
@@ -264,7 +266,7 @@ pub fn detect(
             DetectedGrasp { grasp: full_g, pose }
         })
         .collect();
-    Ok(Detection { grasps, image_size: full, prediction })
+    Ok(Detection { grasps, image_size: full, prediction, sample })
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@ use gtpcl_data::io::{read_bytes, save_rgb_png};
 use gtpcl_grasp::camera::Intrinsics;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_learn::infer::Predictor;
-use gtpcl_learn::pictures::prediction_sheet;
+use gtpcl_learn::pictures::{prediction_sheet, sample_display, source_overlay};
 use gtpcl_learn::request::{detect, DetectOptions, DetectedGrasp};
 use serde::Serialize;
 
@@ -53,7 +53,11 @@ pub fn run(a: PredictArgs) -> Result<()> {
     let post = PostprocessConfig::default();
     if let Some(png) = &a.png {
         let pr = &d.prediction;
-        save_rgb_png(png, &prediction_sheet(&pr.view, &pr.maps, &pr.view_grasps, &post))?;
+        let sheet = match sample_display(&d.sample) {
+            Some(src) => source_overlay(&src, &pr.view, &pr.maps, &pr.grasps, &post),
+            None => prediction_sheet(&pr.view, &pr.maps, &pr.view_grasps, &post),
+        };
+        save_rgb_png(png, &sheet)?;
         eprintln!("wrote {}", png.display());
     }
     if d.grasps.is_empty() {
