@@ -1,7 +1,21 @@
 //! Puts libtorch's folder into the rpath of this crate's test binaries, so they run
-//! without LD_LIBRARY_PATH. torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB.
+//! without LD_LIBRARY_PATH (torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB), and
+//! compiles `csrc/autocast.cpp`, the CPU-autocast switch tch does not expose, against
+//! libtorch's headers beside that folder.
 fn main() {
-    if let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
-    }
+    println!("cargo:rerun-if-changed=csrc/autocast.cpp");
+    let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") else {
+        panic!("torch-sys did not report libtorch's folder (DEP_TCH_LIBTORCH_LIB); run scripts/setup.sh")
+    };
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    let include = std::path::Path::new(&dir).parent().expect("libtorch/lib has a parent").join("include");
+    cc::Build::new()
+        .cpp(true)
+        .std("c++17")
+        .include(&include)
+        .include(include.join("torch/csrc/api/include"))
+        .define("_GLIBCXX_USE_CXX11_ABI", "1")
+        .flag_if_supported("-w")
+        .file("csrc/autocast.cpp")
+        .compile("gtpcl_autocast");
 }

@@ -87,7 +87,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
             anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
         }
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
-        table = Some(crate::bench_nets::run(&mut figs, t, runs, reference.as_ref(), device)?);
+        table = Some(crate::bench_nets::run(&mut figs, t, runs, reference.as_ref(), device, a.precision)?);
     }
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {

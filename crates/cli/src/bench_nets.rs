@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use gtpcl_learn::adam::Adam;
 use gtpcl_learn::config::{OptimConfig, Preset};
 use gtpcl_learn::train::grasp_loss;
+use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::Network;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -42,13 +43,16 @@ fn time_ms(device: Device, runs: usize, warmup: usize, mut f: impl FnMut()) -> V
         .collect()
 }
 
-/// Our forward (batch 1 and 8) and training-step (batch `train_batch`) times in ms.
+/// Our forward (batch 1 and 8) and training-step (batch `train_batch`) times in ms, in
+/// `precision` (bf16: autocast around forward and loss, the loss on fp32 maps, backward
+/// and Adam on fp32 weights — as `gtpcl train --precision bf16`).
 pub fn ours(
     preset: Preset,
     size: i64,
     runs: usize,
     train_batch: i64,
     device: Device,
+    precision: Precision,
 ) -> Result<[Vec<f64>; 3]> {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
@@ -56,11 +60,11 @@ pub fn ours(
     let opts = (Kind::Float, device);
     let x1 = Tensor::randn([1, 4, size, size], opts);
     let fwd = time_ms(device, runs, 3, || {
-        let _ = tch::no_grad(|| net.forward_t(&x1, false));
+        let _ = tch::no_grad(|| with_precision(precision, device, || net.forward_t(&x1, false).float()));
     });
     let x8 = Tensor::randn([8, 4, size, size], opts);
     let fwd8 = time_ms(device, (runs / 2).max(3), 1, || {
-        let _ = tch::no_grad(|| net.forward_t(&x8, false));
+        let _ = tch::no_grad(|| with_precision(precision, device, || net.forward_t(&x8, false).float()));
     });
     let params: Vec<(String, Tensor)> =
         vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
@@ -69,7 +73,9 @@ pub fn ours(
     let ys = [(); 4].map(|_| Tensor::rand([train_batch, 1, size, size], opts));
     let step = time_ms(device, (runs / 2).max(3), 1, || {
         adam.zero_grad();
-        let loss = grasp_loss(&net.forward_t(&xb, true), &ys, 1.0, &[1.0; 4]);
+        let loss = with_precision(precision, device, || {
+            grasp_loss(&net.forward_t(&xb, true).float(), &ys, 1.0, &[1.0; 4])
+        });
         loss.backward();
         adam.step();
     });
@@ -78,9 +84,9 @@ pub fn ours(
 
 /// The child process of the memory figure: the reference's workload (forward at batch
 /// 1, then training steps at batch 16) and nothing else.
-pub fn memory_child(preset: Preset, runs: usize, threads: usize) -> Result<()> {
+pub fn memory_child(preset: Preset, runs: usize, threads: usize, precision: Precision) -> Result<()> {
     tch::set_num_threads(threads as i32);
-    ours(preset, 224, runs, 16, Device::Cpu)?;
+    ours(preset, 224, runs, 16, Device::Cpu, precision)?;
     println!("{}", serde_json::json!({ "peak_rss_bytes": peak_rss() }));
     Ok(())
 }
@@ -123,13 +129,14 @@ pub fn reference(
     model: &str,
     threads: usize,
     runs: usize,
+    precision: Precision,
 ) -> Result<(f64, f64, u64)> {
     let (stdout, rss) = run_measured(
         std::process::Command::new(python)
             .args(["-c", PY_MEASURED])
             .arg(script)
             .args(["--model", model, "--channels", "4", "--size", "224", "--threads", &threads.to_string()])
-            .args(["--runs", &runs.to_string()]),
+            .args(["--runs", &runs.to_string(), "--precision", precision.name()]),
     )?;
     let (mut fwd, mut step) = (None, None);
     for line in stdout.lines() {
@@ -155,39 +162,56 @@ pub struct Reference {
     pub script: PathBuf,
 }
 
-/// Measures every network, ours and (when `reference` is given) PyTorch's; figures
-/// are appended to `figs`, and the ratio table is returned as markdown.
+/// Measures every network, ours in `precision` and (when `reference` is given)
+/// PyTorch's in fp32 and in bf16 autocast, in this session; figures are appended to
+/// `figs`, and the ratio table (ours against PyTorch's faster mode) is returned as
+/// markdown.
 pub fn run(
     figs: &mut Vec<Figure>,
     threads: usize,
     runs: usize,
     reference_of: Option<&Reference>,
     device: Device,
+    precision: Precision,
 ) -> Result<String> {
     tch::set_num_threads(threads as i32);
-    let mut md = String::from(
-        "| network | forward b1 ours (ms) | PyTorch | ratio | forward b8 ours (ms) | train step b16 ours (ms) | \
-         PyTorch | ratio | peak memory ours (MiB) | PyTorch | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    let p = precision.name();
+    let mut md = format!(
+        "| network | forward b1 ours {p} (ms) | PyTorch fp32 | PyTorch bf16 | ratio to the faster | forward b8 ours (ms) | \
+         train step b16 ours {p} (ms) | PyTorch fp32 | PyTorch bf16 | ratio to the faster | peak memory ours (MiB) | \
+         PyTorch (faster mode) | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let exe = std::env::current_exe()?;
     let mib = |b: u64| b as f64 / 1048576.0;
     for (preset, model, name) in NETWORKS {
-        let [fwd, fwd8, step] = ours(preset, 224, runs, 16, device)?;
+        let [fwd, fwd8, step] = ours(preset, 224, runs, 16, device, precision)?;
         let f = stats(fwd);
         let f8 = stats(fwd8);
         let st = stats(step);
         let (_, our_rss) = run_measured(
             std::process::Command::new(&exe)
                 .args(["bench-memory-child", "--network", model, "--runs", &runs.to_string()])
-                .args(["--threads", &threads.to_string()]),
+                .args(["--threads", &threads.to_string(), "--precision", p]),
         )?; // host memory of a CPU run (the PyTorch reference is CPU-only)
-        let reference = match reference_of {
-            Some(r) => Some(reference(&r.python, &r.script, model, threads, runs)?),
-            None => None,
+        let (pt32, pt16) = match reference_of {
+            Some(r) => (
+                Some(reference(&r.python, &r.script, model, threads, runs, Precision::Fp32)?),
+                Some(reference(&r.python, &r.script, model, threads, runs, Precision::Bf16)?),
+            ),
+            None => (None, None),
+        };
+        let faster = |pick: fn(&(f64, f64, u64)) -> f64| match (pt32, pt16) {
+            (Some(a), Some(b)) => Some(pick(&a).min(pick(&b))),
+            _ => None,
+        };
+        let (fwd_best, step_best) = (faster(|r| r.0), faster(|r| r.1));
+        let mem_best = match (pt32, pt16) {
+            (Some(a), Some(b)) => Some(if b.1 < a.1 { b.2 } else { a.2 }),
+            _ => None,
         };
         let fig = |what: &str, (median, min, max): (f64, f64, f64), unit: &str, aim: Option<String>| Figure {
             name: format!(
-                "{name} {what} 224² RGB-D ({})",
+                "{name} {what} 224² RGB-D ({}, {p})",
                 if device.is_cuda() { "cuda".to_string() } else { format!("{threads} thr") }
             ),
             median,
@@ -196,33 +220,32 @@ pub fn run(
             unit: unit.into(),
             aim,
         };
+        let vs = |t: Option<f64>, ours: f64, digits: usize| {
+            t.zip(pt32.zip(pt16)).map(|(best, (a, b))| {
+                let (a, b) = if digits == 1 { (a.0, b.0) } else { (a.1, b.1) };
+                format!(
+                    "PyTorch fp32 {a:.digits$} / bf16 {b:.digits$} ms, ratio to the faster {:.2}",
+                    ours / best
+                )
+            })
+        };
         let ours_mib = mib(our_rss);
-        figs.push(fig(
-            "forward b1",
-            f,
-            "ms",
-            reference.map(|r| format!("PyTorch {:.1} ms, ratio {:.2}", r.0, f.0 / r.0)),
-        ));
+        figs.push(fig("forward b1", f, "ms", vs(fwd_best, f.0, 1)));
         figs.push(fig("forward b8", f8, "ms", None));
-        figs.push(fig(
-            "train step b16",
-            st,
-            "ms",
-            reference.map(|r| format!("PyTorch {:.0} ms, ratio {:.2}", r.1, st.0 / r.1)),
-        ));
+        figs.push(fig("train step b16", st, "ms", vs(step_best, st.0, 0)));
         figs.push(fig(
             "peak memory, fwd b1 + train b16",
             (ours_mib, ours_mib, ours_mib),
             "MiB",
-            reference.map(|r| format!("PyTorch {:.0} MiB, ratio {:.2}", mib(r.2), ours_mib / mib(r.2))),
+            mem_best.map(|m| format!("PyTorch {:.0} MiB, ratio {:.2}", mib(m), ours_mib / mib(m))),
         ));
         // FLOPs from the layer shapes; a training step costs ≈ 3 forwards (forward, and the
         // backward's gradients of inputs and of weights).
         let gflop = gtpcl_nets::flops::forward_flops(&preset.config(4), 224) as f64 / 1e9;
-        let peak = peak_gflops(threads);
+        let peak = peak_gflops(threads, precision);
         let of_peak = |g: f64| {
             peak.as_ref()
-                .map(|(p, how)| format!("{:.0}% of the fp32 peak {p:.0} GFLOP/s ({how})", 100.0 * g / p))
+                .map(|(pk, how)| format!("{:.0}% of the {p} peak {pk:.0} GFLOP/s ({how})", 100.0 * g / pk))
         };
         figs.push(fig("GFLOP per forward (layer shapes)", (gflop, gflop, gflop), "GFLOP", None));
         let g1 = gflop / (f.0 / 1e3);
@@ -230,28 +253,32 @@ pub fn run(
         let gs = 3.0 * 16.0 * gflop / (st.0 / 1e3);
         figs.push(fig("train step b16 achieved (≈3× forward)", (gs, gs, gs), "GFLOP/s", of_peak(gs)));
         let cell = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |v| format!("{v:.p$}"));
-        let (r0, r1, r2) = (reference.map(|r| r.0), reference.map(|r| r.1), reference.map(|r| mib(r.2)));
         md.push_str(&format!(
-            "| {name} | {:.1} | {} | {} | {:.1} | {:.0} | {} | {} | {ours_mib:.0} | {} | {} |\n",
+            "| {name} | {:.1} | {} | {} | {} | {:.1} | {:.0} | {} | {} | {} | {ours_mib:.0} | {} | {} |\n",
             f.0,
-            cell(r0, 1),
-            cell(r0.map(|t| f.0 / t), 2),
+            cell(pt32.map(|r| r.0), 1),
+            cell(pt16.map(|r| r.0), 1),
+            cell(fwd_best.map(|t| f.0 / t), 2),
             f8.0,
             st.0,
-            cell(r1, 0),
-            cell(r1.map(|t| st.0 / t), 2),
-            cell(r2, 0),
-            cell(r2.map(|t| ours_mib / t), 2),
+            cell(pt32.map(|r| r.1), 0),
+            cell(pt16.map(|r| r.1), 0),
+            cell(step_best.map(|t| st.0 / t), 2),
+            cell(mem_best.map(mib), 0),
+            cell(mem_best.map(|m| ours_mib / mib(m)), 2),
         ));
     }
     Ok(md)
 }
 
-/// The machine's fp32 peak for `threads` cores, GFLOP/s, and how it was reckoned: vector
-/// lanes from the CPU flags (AVX-512: 16, AVX2: 8, else 4) × 2 (fused multiply-add) × 2
-/// FMA units per core (an assumption: server cores of the AVX-512 era have two) × the
-/// clock `/proc/cpuinfo` reports now (turbo may run higher). `None` off Linux.
-pub fn peak_gflops(threads: usize) -> Option<(f64, String)> {
+/// The machine's peak for `threads` cores in `precision`, GFLOP/s, and how it was
+/// reckoned. fp32: vector lanes from the CPU flags (AVX-512: 16, AVX2: 8, else 4) × 2
+/// (fused multiply-add) × 2 FMA units per core (an assumption: server cores of the
+/// AVX-512 era have two) × the clock `/proc/cpuinfo` reports now (turbo may run higher).
+/// bf16: with AMX-BF16, one TMUL per core doing a 16×32 by 32×16 tile product (16·16·32
+/// multiply-adds) every 16 cycles, i.e. 1024 FLOP per cycle per core (Intel's figure for
+/// Sapphire Rapids); with only AVX-512-BF16, twice the fp32 lanes. `None` off Linux.
+pub fn peak_gflops(threads: usize, precision: Precision) -> Option<(f64, String)> {
     let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
     let flags = info.lines().find(|l| l.starts_with("flags"))?;
     let lanes = if flags.contains(" avx512f") {
@@ -262,9 +289,20 @@ pub fn peak_gflops(threads: usize) -> Option<(f64, String)> {
         4.0
     };
     let mhz: f64 = info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()?;
-    let peak = threads as f64 * lanes * 2.0 * 2.0 * mhz / 1e3;
-    let amx = if flags.contains(" amx_bf16") { "; AMX-BF16 present, bf16 peak far higher" } else { "" };
-    Some((peak, format!("{threads} cores × {lanes} lanes × 2 FMA × 2 units × {:.2} GHz{amx}", mhz / 1e3)))
+    let ghz = mhz / 1e3;
+    Some(match precision {
+        Precision::Fp32 => (
+            threads as f64 * lanes * 2.0 * 2.0 * ghz,
+            format!("{threads} cores × {lanes} lanes × 2 FMA × 2 units × {ghz:.2} GHz"),
+        ),
+        Precision::Bf16 if flags.contains(" amx_bf16") => {
+            (threads as f64 * 1024.0 * ghz, format!("{threads} cores × AMX 1024 FLOP/cycle × {ghz:.2} GHz"))
+        }
+        Precision::Bf16 => (
+            threads as f64 * lanes * 2.0 * 2.0 * 2.0 * ghz,
+            format!("{threads} cores × {} bf16 lanes × 2 FMA × 2 units × {ghz:.2} GHz", 2.0 * lanes),
+        ),
+    })
 }
 
 /// The `predict` path on a real Jacquard sample (PNG + TIFF on disk → grasps), split

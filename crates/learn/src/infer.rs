@@ -17,6 +17,7 @@ use gtpcl_data::{Dataset, Sample};
 use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricSummary};
 use gtpcl_grasp::postprocess::{detect_grasps, GraspMaps, PostprocessConfig};
 use gtpcl_grasp::Grasp;
+use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::{GraspOutput, Network};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -165,6 +166,8 @@ pub struct Predictor {
     pub card: ModelCard,
     /// Where it runs.
     pub device: Device,
+    /// fp32 or bf16 autocast (`--precision`).
+    pub precision: Precision,
 }
 
 /// What [`Predictor::predict`] gives for one image.
@@ -194,12 +197,17 @@ impl Predictor {
             .filter(|(k, _)| !k.starts_with("optimizer."))
             .collect();
         gtpcl_nets::weights::load_map(&mut vs, weights, &path.display().to_string())?;
-        Ok(Predictor { vs, net, card, device })
+        Ok(Predictor { vs, net, card, device, precision: Precision::Fp32 })
     }
 
     /// Runs the network in evaluation mode on `(B, C, S, S)` inputs.
     pub fn forward(&self, x: &Tensor) -> GraspOutput {
-        tch::no_grad(|| self.net.forward_t(&x.to_device(self.device), false))
+        tch::no_grad(|| {
+            with_precision(self.precision, self.device, || {
+                self.net.forward_t(&x.to_device(self.device), false)
+            })
+            .float()
+        })
     }
 
     /// Frames and normalises one image as the model was trained (its card's framing,

@@ -25,6 +25,7 @@ use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::transform::{make_view, Affine, AugmentConfig, Augmentation, View};
 use gtpcl_data::{Dataset, Format, JacquardDepth, Labels, LoadOptions, Modality, ScanOptions};
 use gtpcl_nets::gt::{GtConfig, GtEncoder};
+use gtpcl_nets::precision::with_precision;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -386,8 +387,13 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
             let has = positives.gt(0.0);
             pos_sum += positives.masked_select(&has).sum(Kind::Float).double_value(&[]);
             pos_n += has.sum(Kind::Float).double_value(&[]);
-            let (t1, t2) = tch::no_grad(|| (target.forward_t(&x1, true), target.forward_t(&x2, true)));
-            let (o1, o2) = (online.forward_t(&x1, true), online.forward_t(&x2, true));
+            // bf16 autocast (when asked) covers the encoders; InfoNCE runs on fp32 features.
+            let p = cfg.runtime.precision;
+            let fwd = |m: &Branch, x: &Tensor| {
+                with_precision(p, device, || m.forward_t(x, true)).to_kind(Kind::Float)
+            };
+            let (t1, t2) = tch::no_grad(|| (fwd(&target, &x1), fwd(&target, &x2)));
+            let (o1, o2) = (fwd(&online, &x1), fwd(&online, &x2));
             let loss = (info_nce(&o1, &t2, &p12, cfg.tau) + info_nce(&o2, &t1, &p21, cfg.tau)) * 0.5;
             let value = loss.double_value(&[]);
             if !value.is_finite() {

@@ -56,6 +56,19 @@ fn published_grconvnet_reproduces_the_authors_maps_on_real_frames() {
                 eprintln!("  {name} max abs diff {dm:.2e}");
                 assert!(dm < 1e-4, "{src} {frame} {name}: differs by {dm}");
             }
+            // bf16 autocast on the real weights: within 3% of each map's range.
+            let bf = Predictor {
+                precision: gtpcl_nets::precision::Precision::Bf16,
+                ..Predictor::load(&out, Device::Cpu).unwrap()
+            };
+            let yb = bf.forward(&x);
+            for (name, map) in ["quality", "cos", "sin", "width"].into_iter().zip(yb.maps()) {
+                let r = &reference[&format!("{frame}.{name}")];
+                let range = (r.max() - r.min()).double_value(&[]);
+                let rel = max_diff(map, r) / range;
+                eprintln!("  {name} bf16: max abs diff / range {rel:.4}");
+                assert!(rel < 0.03, "{src} {frame} {name} bf16: {rel}");
+            }
         }
     }
 }

@@ -9,6 +9,7 @@ pub mod baselines;
 pub mod flops;
 pub mod gt;
 pub mod init;
+pub mod precision;
 pub mod weights;
 
 use serde::{Deserialize, Serialize};
@@ -77,6 +78,12 @@ impl GraspOutput {
             return self;
         }
         let f = |t: Tensor| t.upsample_bilinear2d([h, w], false, None, None);
+        GraspOutput { quality: f(self.quality), cos: f(self.cos), sin: f(self.sin), width: f(self.width) }
+    }
+
+    /// The maps as float32 (a no-op unless they were made under bf16 autocast).
+    pub fn float(self) -> Self {
+        let f = |t: Tensor| if t.kind() == tch::Kind::Float { t } else { t.to_kind(tch::Kind::Float) };
         GraspOutput { quality: f(self.quality), cos: f(self.cos), sin: f(self.sin), width: f(self.width) }
     }
 

@@ -102,6 +102,10 @@ pub struct TrainArgs {
     /// Data-loading worker threads.
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
+    /// Adam stay fp32).
+    #[arg(long, value_enum)]
+    pub precision: Option<gtpcl_nets::precision::Precision>,
     /// Compute device.
     #[arg(long, value_enum)]
     pub device: Option<DeviceArg>,
@@ -160,6 +164,10 @@ pub struct PretrainArgs {
     /// libtorch threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
+    /// Adam stay fp32).
+    #[arg(long, value_enum)]
+    pub precision: Option<gtpcl_nets::precision::Precision>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
@@ -238,6 +246,10 @@ pub struct ExperimentArgs {
     /// libtorch threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
+    /// Adam stay fp32).
+    #[arg(long, value_enum)]
+    pub precision: Option<gtpcl_nets::precision::Precision>,
     /// Cross-validation: `leave-one-object-out` or a number of image-wise folds; each run
     /// is then scored on its held-out fold, chosen on a validation part of its training
     /// images (--val-fraction).

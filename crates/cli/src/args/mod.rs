@@ -267,6 +267,9 @@ pub struct EvalArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: gtpcl_nets::precision::Precision,
 }
 
 /// Compute devices.
@@ -316,6 +319,9 @@ pub struct BenchMemoryChildArgs {
     /// Threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Precision.
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: gtpcl_nets::precision::Precision,
 }
 
 /// `gtpcl serve`
@@ -348,6 +354,9 @@ pub struct ServeArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: gtpcl_nets::precision::Precision,
 }
 
 /// `gtpcl loadtest`
@@ -454,6 +463,9 @@ pub struct PredictArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: gtpcl_nets::precision::Precision,
 }
 
 /// IoU modes.
@@ -499,6 +511,9 @@ pub struct BenchArgs {
     /// Device of the network figures.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceArg,
+    /// Precision of our networks' figures (PyTorch is measured in both).
+    #[arg(long, value_enum, default_value = "fp32")]
+    pub precision: gtpcl_nets::precision::Precision,
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -46,7 +46,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let preds: HashMap<String, Vec<Grasp>> = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {
             let device = super::train::device(a.device).resolve()?;
-            let p = Predictor::load(c, device).context("cannot load the checkpoint")?;
+            let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
+            p.precision = a.precision;
             let pcfg = PipelineConfig {
                 size: p.card.input_size,
                 modality: p.card.modality,

@@ -40,6 +40,9 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     c.seed = a.seed;
     c.runtime.threads = a.threads;
     c.runtime.device = device(a.device);
+    if let Some(p) = a.precision {
+        c.runtime.precision = p;
+    }
     let r = pcl_pretrain(&c, &a.out, a.force, &mut Lines)
         .with_context(|| format!("PCL in {} failed", a.out.display()))?;
     println!(
@@ -108,6 +111,9 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     base.optim.batch_size = a.batch_size;
     base.optim.lr = a.lr;
     base.runtime.threads = a.threads;
+    if let Some(p) = a.precision {
+        base.runtime.precision = p;
+    }
     if folds.is_some() {
         base.data.val_fraction = Some(a.val_fraction);
     }

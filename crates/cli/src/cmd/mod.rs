@@ -37,7 +37,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 .into_iter()
                 .find(|(_, m, _)| *m == a.network)
                 .with_context(|| format!("unknown network `{}`", a.network))?;
-            crate::bench_nets::memory_child(preset, a.runs, a.threads)
+            crate::bench_nets::memory_child(preset, a.runs, a.threads, a.precision)
         }
     }
 }

@@ -22,7 +22,8 @@ struct Output<'a> {
 
 pub fn run(a: PredictArgs) -> Result<()> {
     let device = super::train::device(a.device).resolve()?;
-    let p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
+    let mut p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
+    p.precision = a.precision;
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
     let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
     let intrinsics = match a.intrinsics.as_deref() {

@@ -27,7 +27,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
     gtpcl_learn::run::set_threads(a.threads);
     let device = super::train::device(a.device).resolve()?;
     let predictors = (0..a.workers)
-        .map(|_| Predictor::load(&a.checkpoint, device))
+        .map(|_| Predictor::load(&a.checkpoint, device).map(|p| Predictor { precision: a.precision, ..p }))
         .collect::<Result<Vec<_>, _>>()
         .context("cannot load the checkpoint")?;
     let cfg = ServeConfig {

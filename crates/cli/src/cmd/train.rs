@@ -148,6 +148,9 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     if let Some(w) = a.workers {
         c.runtime.workers = w;
     }
+    if let Some(p) = a.precision {
+        c.runtime.precision = p;
+    }
     if let Some(d) = a.device {
         c.runtime.device = device(d);
     }

@@ -16,6 +16,7 @@ use gtpcl_data::{Format, JacquardDepth, Modality};
 use gtpcl_grasp::metric::MetricConfig;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_nets::gt::GtConfig;
+use gtpcl_nets::precision::Precision;
 use gtpcl_nets::NetworkConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -292,11 +293,22 @@ pub struct Runtime {
     /// MiB of decoded samples kept in memory across epochs (2048; 0: decode every time).
     /// Does not change the numbers.
     pub cache_mib: usize,
+    /// Forward passes in fp32 or bf16 autocast (weights, gradients, loss and Adam stay
+    /// fp32). bf16 changes the numbers (rounding), deterministically for a fixed thread
+    /// count.
+    pub precision: Precision,
 }
 
 impl Default for Runtime {
     fn default() -> Self {
-        Runtime { device: DeviceKind::Cpu, threads: None, workers: 2, prefetch: 2, cache_mib: 2048 }
+        Runtime {
+            device: DeviceKind::Cpu,
+            threads: None,
+            workers: 2,
+            prefetch: 2,
+            cache_mib: 2048,
+            precision: Precision::Fp32,
+        }
     }
 }
 

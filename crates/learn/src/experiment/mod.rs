@@ -237,13 +237,15 @@ pub trait ExperimentProgress: Progress {
 }
 
 /// A finished run is reused only when it was made with the same settings (runtime
-/// aside); otherwise the output folder belongs to another experiment configuration.
+/// aside, but for the precision, which changes the numbers); otherwise the output folder
+/// belongs to another experiment configuration.
 fn same_config(dir: &Path, cfg: &TrainConfig) -> Result<()> {
     let path = dir.join(files::CONFIG);
     let text = std::fs::read_to_string(&path).map_err(|e| LearnError::io(&path, e))?;
     let old: TrainConfig = serde_json::from_str(&text)
         .map_err(|e| LearnError::ConfigFile { path: path.clone(), msg: e.to_string() })?;
-    if (TrainConfig { runtime: cfg.runtime, ..old }) != *cfg {
+    let runtime = crate::config::Runtime { precision: old.runtime.precision, ..cfg.runtime };
+    if (TrainConfig { runtime, ..old }) != *cfg {
         return Err(LearnError::config(
             "experiment",
             format!(
@@ -427,7 +429,10 @@ fn prepare(
         let sdir = out.join("synth").join(format!(
             "{name}-{}-seed{seed}-{:016x}",
             sc.data.modality.name(),
-            hash_of(&TrainConfig { runtime: Default::default(), ..sc.clone() })
+            hash_of(&TrainConfig {
+                runtime: crate::config::Runtime { precision: sc.runtime.precision, ..Default::default() },
+                ..sc.clone()
+            })
         ));
         progress.run_start(
             &format!("synthetic pre-training for {} seed {seed}", a.row),

@@ -68,7 +68,9 @@ pub(super) fn score(
     progress: &mut dyn Progress,
 ) -> Result<ValReport> {
     let total = idx.len();
-    let forward = |x: &Tensor| net.forward_t(x, false);
+    let (p, device) = (run.cfg.runtime.precision, run.device);
+    let forward =
+        |x: &Tensor| gtpcl_nets::precision::with_precision(p, device, || net.forward_t(x, false).float());
     let o = &run.cfg.optim;
     validate(
         &forward,

@@ -26,6 +26,7 @@ use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
+use gtpcl_nets::precision::with_precision;
 use gtpcl_nets::{GraspOutput, Network};
 use heldout::{score, score_test};
 pub use heldout::{score_checkpoint, TestReport, TestScore};
@@ -401,7 +402,8 @@ pub fn train(
                 .max(budget_s.map_or(0.0, |b| elapsed() / b))
                 .min(1.0);
             model.adam.set_lr(cfg.optim.lr_at(state.step, progress_share));
-            let out = model.forward_train(&x);
+            // bf16 autocast (when asked) covers the forward; the loss is taken on fp32 maps.
+            let out = with_precision(cfg.runtime.precision, device, || model.forward_train(&x).float());
             let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta, &cfg.optim.map_weights);
             let value = loss.double_value(&[]);
             if !value.is_finite() {
