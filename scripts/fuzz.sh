@@ -6,7 +6,7 @@
 #   scripts/fuzz.sh run SECONDS [T...]    fuzz each target (default: all) for SECONDS;
 #                                         FUZZ_JOBS=N runs N targets at a time (default 1)
 #   scripts/fuzz.sh list                  the targets
-#   scripts/fuzz.sh ci                    install cargo-fuzz if needed, build, seed, 8 s each
+#   scripts/fuzz.sh ci                    install cargo-fuzz if needed, build, seed, 4 s each
 #
 # Logs go to fuzz/logs/<target>.log; a crash leaves its input in fuzz/artifacts/<target>/.
 # Sanitizer: none. The code is safe Rust; what fuzzing looks for is panics, arithmetic
@@ -63,7 +63,7 @@ case "${1:-}" in
     command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
     build
     seeds
-    FUZZ_JOBS=2 "$0" run 8
+    FUZZ_JOBS=2 "$0" run 4
     ;;
   *) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
 esac

@@ -373,7 +373,9 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     ]);
     let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&pj).unwrap()).unwrap();
     assert!(p["grasps"].is_array());
-    assert_eq!(png_size(&pp).1, 64);
+    // The 192² source enlarged to ≥ 512 px above three ≥ 512 px maps: readable.
+    let (w, h) = png_size(&pp);
+    assert!(w >= 3 * 512 && h >= 2 * 512, "overlay {w}×{h}");
     let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
     assert!(e.contains("give --depth"), "{e}");
 }
@@ -955,6 +957,25 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let (w, h) = png_size(&png);
     assert!(w >= 1280 && h >= 960 + 512, "the overlay is {w}×{h}");
 
+    // bf16 autocast on the same frame finds the same grasp (within a few pixels).
+    let bf = t.path().join("grasps-bf16.json");
+    ok(&[
+        "predict",
+        "--checkpoint",
+        s(&ckpt),
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--json",
+        s(&bf),
+        "--precision",
+        "bf16",
+    ]);
+    let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&bf).unwrap()).unwrap();
+    let (bx, by) = (b["grasps"][0]["x"].as_f64().unwrap(), b["grasps"][0]["y"].as_f64().unwrap());
+    assert!((bx - x).abs() <= 4.0 && (by - y).abs() <= 4.0, "bf16 {bx},{by} vs fp32 {x},{y}");
+
     let srv = Server::start(&ckpt, &[]);
     let body = serde_json::json!({"rgb": b64(&std::fs::read(&rgb).unwrap()), "depth": b64(&std::fs::read(&depth).unwrap())});
     let r = post(&srv.addr, &body);
@@ -968,4 +989,20 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let onnx = t.path().join("grconvnet3.onnx");
     let out = ok(&["export", "--checkpoint", s(&ckpt), "--onnx", s(&onnx)]);
     assert!(out.contains("checked with ONNX Runtime") && onnx.exists(), "{out}");
+}
+
+/// `--precision bf16` trains (autocast forward, fp32 loss and Adam), writes its precision
+/// into the run's resolved config, and is deterministic: the same seed gives the same log.
+#[test]
+fn bf16_training_is_recorded_and_reproducible() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 6);
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    for run in [&a, &b] {
+        ok(&quick_train(&data, s(run), &["--max-steps", "3", "--precision", "bf16"]));
+    }
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["runtime"]["precision"], "bf16", "{cfg}");
+    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b));
 }

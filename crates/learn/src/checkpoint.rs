@@ -114,8 +114,8 @@ pub struct CardMetric {
     pub epoch: u64,
 }
 
-/// Where a run stands: enough to resume it exactly.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Where a run stands: enough to resume it exactly (`default()`: a run not started).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainState {
     /// Epochs fully done.

@@ -178,15 +178,7 @@ pub fn import_checkpoint(src: &Path, out: &Path, opts: &ImportOptions) -> Result
             dropped: imp.mapped.dropped.clone(),
         }),
     };
-    let state = TrainState {
-        epoch: 0,
-        batch: 0,
-        step: 0,
-        best: None,
-        epoch_loss: (0.0, 0),
-        best_loss: None,
-        seconds: 0.0,
-    };
+    let state = TrainState::default();
     checkpoint::save(out, &config, &card, &state, &tensors)?;
     Ok(ImportReport { out: out.to_path_buf(), card, tensors: tensors.len() })
 }

@@ -46,16 +46,7 @@ fn save(path: &Path, net: NetworkConfig, size: usize) {
         metric: CardMetric { config: MetricConfig::default(), val_top1: None, epoch: 0 },
         source: None,
     };
-    let state = TrainState {
-        epoch: 0,
-        batch: 0,
-        step: 0,
-        best: None,
-        epoch_loss: (0.0, 0),
-        best_loss: None,
-        seconds: 0.0,
-    };
-    checkpoint::save(path, &config, &card, &state, &tensors).unwrap();
+    checkpoint::save(path, &config, &card, &TrainState::default(), &tensors).unwrap();
 }
 
 #[test]

@@ -329,15 +329,7 @@ pub fn train(
     };
 
     let mut model = Model::new(&cfg, device)?;
-    let mut state = TrainState {
-        epoch: 0,
-        batch: 0,
-        step: 0,
-        best: None,
-        epoch_loss: (0.0, 0),
-        best_loss: None,
-        seconds: 0.0,
-    };
+    let mut state = TrainState::default();
     let metrics_path = dir.join(files::METRICS);
     let mut rows = Vec::new();
     if let Some(ck) = &resumed {
