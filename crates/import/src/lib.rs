@@ -6,6 +6,7 @@
 //! its model card is `gtpcl_learn::import`.
 #![deny(missing_docs)]
 
+pub mod dtype;
 pub mod fixture;
 pub mod pickle;
 pub mod published;
