@@ -20,7 +20,15 @@ TARGETS=(cornell_cpos cornell_pcd jacquard_grasps ivalab_annotations regrad_gras
          train_config checkpoint torch_checkpoint split service_request)
 FUZZ_FLAGS=(-timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len=1048576)
 
-build() { cargo fuzz build -s none; }
+# 16 codegen units instead of cargo-fuzz's release default of 1: tch's generated bindings
+# then compile in parallel (minutes less on 2 cores), at a small cost in executions per second.
+# FUZZ_PROFILE=dev (what `ci` uses) builds without optimisation: a third of the build time,
+# enough executions for CI's smoke run; long runs should use the default, release.
+FUZZ_PROFILE=${FUZZ_PROFILE:-release}
+build() {
+  if [ "$FUZZ_PROFILE" = dev ]; then cargo fuzz build -s none --dev; else cargo fuzz build -s none --codegen-units 16; fi
+}
+bin_dir() { if [ "$FUZZ_PROFILE" = dev ]; then echo debug; else echo release; fi; }
 
 seeds() {
   local shared=()
@@ -33,7 +41,7 @@ run_one() { # SECONDS TARGET
   mkdir -p fuzz/logs fuzz/artifacts/"$t" fuzz/corpus/"$t"
   # The binary from `build`, run directly: editing the sources while a long run goes on
   # then cannot rebuild it under the run's feet.
-  local bin=fuzz/target/x86_64-unknown-linux-gnu/release/$t
+  local bin=fuzz/target/x86_64-unknown-linux-gnu/$(bin_dir)/$t
   [ -x "$bin" ] || { echo "$t: not built; run scripts/fuzz.sh build" >&2; return 1; }
   if "$bin" fuzz/corpus/"$t" "${FUZZ_FLAGS[@]}" -max_total_time="$secs" \
       -artifact_prefix=fuzz/artifacts/"$t"/ >"$log" 2>&1; then
@@ -54,13 +62,15 @@ case "${1:-}" in
     shift 2
     ts=("$@")
     [ ${#ts[@]} -eq 0 ] && ts=("${TARGETS[@]}")
-    export -f run_one
+    export -f run_one bin_dir
+    export FUZZ_PROFILE
     export FUZZ_FLAGS_STR="${FUZZ_FLAGS[*]}"
     printf '%s\n' "${ts[@]}" | xargs -P "${FUZZ_JOBS:-1}" -I{} bash -c \
       'FUZZ_FLAGS=($FUZZ_FLAGS_STR); run_one "$0" "$1"' "$secs" {}
     ;;
   ci)
     command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
+    export FUZZ_PROFILE=dev
     build
     seeds
     FUZZ_JOBS=2 "$0" run 4
