@@ -76,7 +76,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     if want("nets") {
         let reference = a.compare_torch.then(|| crate::bench_nets::Reference {
-            python: a.python.clone().unwrap_or_else(|| PathBuf::from(".venv/bin/python")),
+            python: a.python.clone().unwrap_or_else(gtpcl_learn::export::default_python),
             script: a
                 .torch_reference
                 .clone()

@@ -433,7 +433,11 @@ impl<'a> Machine<'a> {
                 0x93 => {
                     let name = self.pop()?;
                     let module = self.pop()?;
-                    let (Some(m), Some(n)) = (self.str_owned(module), self.str_owned(name)) else {
+                    let owned = |id: Id| match &self.nodes[id] {
+                        Value::Str(s) => Some(s.clone()),
+                        _ => None,
+                    };
+                    let (Some(m), Some(n)) = (owned(module), owned(name)) else {
                         return Err(self.err("STACK_GLOBAL needs two strs"));
                     };
                     self.push(Value::Global { module: m, name: n })?
@@ -530,13 +534,6 @@ impl<'a> Machine<'a> {
                     )))
                 }
             }
-        }
-    }
-
-    fn str_owned(&self, id: Id) -> Option<String> {
-        match &self.nodes[id] {
-            Value::Str(s) => Some(s.clone()),
-            _ => None,
         }
     }
 }

@@ -293,9 +293,7 @@ pub struct Runtime {
     /// MiB of decoded samples kept in memory across epochs (2048; 0: decode every time).
     /// Does not change the numbers.
     pub cache_mib: usize,
-    /// Forward passes in fp32 or bf16 autocast (weights, gradients, loss and Adam stay
-    /// fp32). bf16 changes the numbers (rounding), deterministically for a fixed thread
-    /// count.
+    /// fp32 or bf16-autocast forwards (weights, loss, Adam stay fp32); bf16 changes the numbers.
     pub precision: Precision,
 }
 
@@ -351,18 +349,11 @@ impl Preset {
     }
 }
 
-/// The input channels a network config expects.
-pub fn network_channels(n: &NetworkConfig) -> i64 {
-    n.in_channels()
-}
-
-/// Largest network input side, pixels (the paper trains at 224; 2048 leaves room for
-/// high-resolution experiments while refusing sizes no machine could train).
+/// Largest network input side, pixels (the paper trains at 224; 2048 refuses what no machine trains).
 pub const MAX_INPUT_SIZE: usize = 2048;
 
-/// Checks a network input side: in 64..=[`MAX_INPUT_SIZE`] and a multiple of what the
-/// network needs ([`NetworkConfig::input_multiple`]: 32 for GT, so for PCL too; 4 for
-/// the CNNs); train and PCL alike.
+/// Checks a network input side: in 64..=[`MAX_INPUT_SIZE`] and a multiple of `multiple`
+/// ([`NetworkConfig::input_multiple`]: 32 for GT and PCL, 4 for the CNNs).
 pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), String> {
     if (64..=MAX_INPUT_SIZE).contains(&size) && size.is_multiple_of(multiple) {
         Ok(())
@@ -378,7 +369,7 @@ pub const MAX_GRCONVNET_CHANNELS: i64 = 512;
 /// input channels in 1..=16, GT's own checks ([`GtConfig::validate`]), GR-ConvNet's
 /// width in 1..=[`MAX_GRCONVNET_CHANNELS`].
 pub fn validate_network(n: &NetworkConfig) -> Result<()> {
-    let c = network_channels(n);
+    let c = n.in_channels();
     if !(1..=16).contains(&c) {
         return Err(LearnError::config("network.in_channels", format!("{c} is not in 1..=16")));
     }
@@ -452,7 +443,7 @@ impl TrainConfig {
             }
         }
         let want = d.modality.channels() as i64;
-        let have = network_channels(&self.network);
+        let have = self.network.in_channels();
         if want != have {
             return bad(
                 "network.in_channels",
