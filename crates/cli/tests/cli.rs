@@ -669,6 +669,31 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
     let e = fails(&quick_train(&data, s(&t.path().join("x")), &["--frozen-encoder", &data]));
     assert!(e.contains("strategy") || e.contains("safetensors") || e.contains(&data), "{e}");
 
+    // Linear probes of the PCL encoder and of a trained GT beside the pixel and random
+    // floors, on 2 image-wise folds; the same numbers on a second run.
+    let probe = t.path().join("probe");
+    let pcl_set = format!("pcl={}", s(&enc));
+    let gt_set = format!("trained={}", s(&frozen.join("last.safetensors")));
+    let mut args =
+        vec!["probe", &data, "--out", s(&probe), "--network", "gt-small", "--size", "64", "--folds", "2"];
+    args.extend(["--encoder", &pcl_set, "--encoder", &gt_set, "--threads", "2"]);
+    let out = ok(&args);
+    assert!(
+        out.contains("| pixels | 256 |") && out.contains("| pcl | 64 |") && out.contains("| trained |"),
+        "{out}"
+    );
+    let report = std::fs::read_to_string(probe.join("probe.json")).unwrap();
+    let r: serde_json::Value = serde_json::from_str(&report).unwrap();
+    let scores = r["scores"].as_array().unwrap();
+    assert_eq!(scores.len(), 4 * 2);
+    assert!(scores.iter().all(|s| (0.0..=1.0).contains(&s["test_auc"].as_f64().unwrap())));
+    assert_eq!(png_size(&probe.join("probe.png")), (6 * 64 + 5 * 4, 64 + 11));
+    args.push("--force");
+    ok(&args);
+    assert_eq!(std::fs::read_to_string(probe.join("probe.json")).unwrap(), report);
+    let e = fails(&["probe", &data, "--out", s(&t.path().join("p2")), "--encoder", s(&enc)]);
+    assert!(e.contains("NAME=FILE"), "{e}");
+
     for name in ["attention", "components", "eta", "strategy", "ratio", "maps", "arms"] {
         let dir = t.path().join(format!("exp-{name}"));
         let args = [

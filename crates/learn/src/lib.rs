@@ -23,6 +23,7 @@ pub mod loader;
 pub mod pcl;
 pub mod pictures;
 pub mod plot;
+pub mod probe;
 pub mod request;
 pub mod run;
 pub mod train;

@@ -279,3 +279,45 @@ pub struct ExperimentArgs {
     #[arg(long, value_enum)]
     pub recipe: Option<RecipeArg>,
 }
+
+/// `gtpcl probe`
+#[derive(Debug, Args)]
+pub struct ProbeArgs {
+    /// Labelled dataset folder.
+    pub dir: PathBuf,
+    /// Output folder (config.json, probe.json, probe.md, probe.png).
+    #[arg(long, short)]
+    pub out: PathBuf,
+    /// A feature set `NAME=FILE`: GT's encoder with the encoder weights of FILE (a PCL
+    /// encoder.safetensors or any GT checkpoint); repeat for several. The input pixels
+    /// and the random-weight encoder are always probed as well.
+    #[arg(long = "encoder", value_name = "NAME=FILE")]
+    pub encoders: Vec<String>,
+    /// GT preset the encoders were made with (gt, gt-small, gt-ssa).
+    #[arg(long, value_enum, default_value = "gt")]
+    pub network: NetworkArg,
+    /// View side.
+    #[arg(long, default_value_t = 224)]
+    pub size: usize,
+    /// Input channels.
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
+    /// `leave-one-object-out` or a number of image-wise folds.
+    #[arg(long, default_value = "leave-one-object-out")]
+    pub folds: String,
+    /// Share of each training image's rectangles the probe is fitted on.
+    #[arg(long, default_value_t = 0.3)]
+    pub label_ratio: f64,
+    /// Ridge penalty per training cell.
+    #[arg(long, default_value_t = gtpcl_learn::probe::DEFAULT_RIDGE)]
+    pub ridge: f64,
+    /// Seed (random-weight encoder, sparse subsets).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// libtorch threads.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+}

@@ -5,7 +5,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
 mod learn;
-pub use learn::{ExperimentArg, ExperimentArgs, PretrainArgs, RecipeArg, TrainArgs};
+pub use learn::{ExperimentArg, ExperimentArgs, PretrainArgs, ProbeArgs, RecipeArg, TrainArgs};
 
 /// Grasp detection with GT-PCL: datasets, synthetic scenes, training, evaluation,
 /// prediction, benchmarks.
@@ -33,6 +33,10 @@ pub enum Command {
     /// Run one of the paper's experiments over seeds: attention, components, eta,
     /// strategy, ratio, maps (tables as markdown + JSON, PNG plots; resumable).
     Experiment(ExperimentArgs),
+    /// Linear probes of frozen features on folds: do the input pixels, a random-weight GT
+    /// encoder or a pre-trained one (PCL, supervised) say where grasps are on unseen
+    /// objects? (AUC and peak hits, markdown + JSON + PNG.)
+    Probe(ProbeArgs),
     /// Score a checkpoint (or a predictions file) on a dataset: rectangle metric (and
     /// simulated grasp trials on synthetic scenes).
     Eval(EvalArgs),

@@ -1,7 +1,7 @@
 //! `gtpcl pretrain` (PCL) and `gtpcl experiment` (the paper's sweeps).
 
 use super::train::{device, modality, preset};
-use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs};
+use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs, ProbeArgs};
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::config::TrainConfig;
 use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Folds, Kind, SynthPretrain};
@@ -81,6 +81,26 @@ impl ExperimentProgress for RunBar {
     }
 }
 
+fn parse_folds(s: &str) -> Result<Folds> {
+    match s {
+        "leave-one-object-out" | "loo" => Ok(Folds::LeaveOneObjectOut),
+        n => match n.parse::<usize>() {
+            Ok(k) if k >= 2 => Ok(Folds::KFold { folds: k }),
+            _ => bail!("--folds {n}: expected `leave-one-object-out` or a number of folds ≥ 2"),
+        },
+    }
+}
+
+fn run_bar() -> RunBar {
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template("runs [{bar:25}] {pos}/{len}  {elapsed} eta {eta}  {msg}")
+            .expect("static template is valid")
+            .progress_chars("=> "),
+    );
+    RunBar { bar, started: std::time::Instant::now() }
+}
+
 pub fn run(a: ExperimentArgs) -> Result<()> {
     let kind = match a.name {
         ExperimentArg::Attention => Kind::Attention,
@@ -91,14 +111,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         ExperimentArg::Maps => Kind::Maps,
         ExperimentArg::Arms => Kind::Arms,
     };
-    let folds = match a.folds.as_deref() {
-        None => None,
-        Some("leave-one-object-out" | "loo") => Some(Folds::LeaveOneObjectOut),
-        Some(n) => match n.parse::<usize>() {
-            Ok(k) if k >= 2 => Some(Folds::KFold { folds: k }),
-            _ => bail!("--folds {n}: expected `leave-one-object-out` or a number of folds ≥ 2"),
-        },
-    };
+    let folds = a.folds.as_deref().map(parse_folds).transpose()?;
     let m = modality(a.modality);
     let mut base = TrainConfig::new(a.dir.clone());
     base.data.modality = m;
@@ -135,17 +148,47 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         }),
         recipe: a.recipe.map(super::train::recipe),
     };
-    let bar = ProgressBar::new(1);
-    bar.set_style(
-        ProgressStyle::with_template("runs [{bar:25}] {pos}/{len}  {elapsed} eta {eta}  {msg}")
-            .expect("static template is valid")
-            .progress_chars("=> "),
-    );
-    let mut p = RunBar { bar, started: std::time::Instant::now() };
+    let mut p = run_bar();
     let r = gtpcl_learn::experiment::run(&e, &a.out, &mut p)
         .with_context(|| format!("experiment {} in {} failed", kind.name(), a.out.display()))?;
     p.bar.finish_and_clear();
     println!("{}", r.table);
     println!("wrote {}/results.md, runs.json and {}.png", a.out.display(), kind.name());
+    Ok(())
+}
+
+pub fn probe(a: ProbeArgs) -> Result<()> {
+    use gtpcl_learn::probe::{run_probe, Features, ProbeConfig, ProbeSet};
+    let m = modality(a.modality);
+    let mut base = TrainConfig::new(a.dir.clone());
+    base.data.modality = m;
+    base.network = preset(a.network).config(m.channels() as i64);
+    if !matches!(base.network, NetworkConfig::Gt(_)) {
+        bail!("the probes read GT's encoder: use --network gt, gt-small or gt-ssa");
+    }
+    base.data.size = a.size;
+    base.data.label_ratio = a.label_ratio;
+    base.seed = a.seed;
+    base.runtime.threads = a.threads;
+    let mut sets = vec![
+        ProbeSet { label: "pixels".into(), features: Features::Pixels },
+        ProbeSet { label: "random".into(), features: Features::Random },
+    ];
+    for e in &a.encoders {
+        let Some((name, file)) = e.split_once('=') else {
+            bail!("--encoder {e}: expected NAME=FILE");
+        };
+        if sets.iter().any(|s| s.label == name) {
+            bail!("--encoder {e}: the name `{name}` is used twice");
+        }
+        sets.push(ProbeSet { label: name.into(), features: Features::Encoder { path: file.into() } });
+    }
+    let cfg = ProbeConfig { base, folds: Some(parse_folds(&a.folds)?), sets, ridge: a.ridge };
+    let mut p = run_bar();
+    let r = run_probe(&cfg, &a.out, a.force, &mut p)
+        .with_context(|| format!("probe in {} failed", a.out.display()))?;
+    p.bar.finish_and_clear();
+    println!("{}", r.table);
+    println!("wrote {}/probe.md, probe.json and probe.png", a.out.display());
     Ok(())
 }

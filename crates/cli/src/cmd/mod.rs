@@ -25,6 +25,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(a) => train::run(a),
         Command::Pretrain(a) => experiment::pretrain(a),
         Command::Experiment(a) => experiment::run(a),
+        Command::Probe(a) => experiment::probe(a),
         Command::Eval(a) => eval::run(a),
         Command::Predict(a) => predict::run(a),
         Command::Import(a) => import::run(a),

@@ -277,12 +277,12 @@ fn train_once(cfg: &TrainConfig, dir: &Path, progress: &mut dyn ExperimentProgre
 }
 
 /// The folds to run: `[None]` without folds.
-fn fold_list(e: &ExperimentConfig) -> Result<Vec<Option<usize>>> {
-    Ok(match e.folds {
+pub(crate) fn fold_ids(folds: Option<Folds>, base: &TrainConfig) -> Result<Vec<Option<usize>>> {
+    Ok(match folds {
         None => vec![None],
         Some(Folds::KFold { folds }) => (0..folds).map(Some).collect(),
         Some(Folds::LeaveOneObjectOut) => {
-            let ds = crate::train::open_dataset(&e.base)?;
+            let ds = crate::train::open_dataset(base)?;
             let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
             let n = gtpcl_data::split::objects(&items)
                 .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
@@ -322,7 +322,7 @@ pub fn run(
     progress: &mut dyn ExperimentProgress,
 ) -> Result<ExperimentReport> {
     check(e)?;
-    let folds = fold_list(e)?;
+    let folds = fold_ids(e.folds, &e.base)?;
     std::fs::create_dir_all(out).map_err(|err| LearnError::io(out, err))?;
     let json = serde_json::to_string_pretty(e).expect("serialises");
     gtpcl_data::io::write_atomic(&out.join("experiment.json"), json.as_bytes())?;
