@@ -960,7 +960,26 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let (rgb, depth) = (frames.join("pcd0100r.png"), frames.join("pcd0100d.tiff"));
     let png = t.path().join("overlay.png");
     let json = t.path().join("grasps.json");
-    ok(&[
+    // A camera 0.9 m above the base frame's (0.4, 0, 0), looking straight down.
+    let cam = t.path().join("camera.json");
+    std::fs::write(&cam, "[[1, 0, 0, 0.4], [0, -1, 0, 0], [0, 0, -1, 0.9], [0, 0, 0, 1]]").unwrap();
+    let k = "585,585,320,240";
+    let mut args =
+        vec!["predict", "--checkpoint", s(&ckpt), "--rgb", s(&rgb), "--depth", s(&depth), "--png", s(&png)];
+    args.extend(["--json", s(&json), "--intrinsics", k, "--camera-pose", s(&cam)]);
+    ok(&args);
+    let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let best = &p["grasps"][0];
+    let xyz = |g: &serde_json::Value, k: &str| -> Vec<f64> {
+        g[k]["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+    };
+    let (c, base, above) = (xyz(best, "pose"), xyz(best, "base_pose"), xyz(best, "base_approach"));
+    let near = |u: &[f64], v: &[f64]| u.iter().zip(v).all(|(p, q)| (p - q).abs() < 1e-9);
+    assert!(near(&base, &[0.4 + c[0], -c[1], 0.9 - c[2]]), "camera {c:?} → base {base:?}");
+    assert!(near(&above, &[base[0], base[1], base[2] + 0.1]), "approach {above:?} is 10 cm above {base:?}");
+    let bad = t.path().join("bad-camera.json");
+    std::fs::write(&bad, r#"{"position": [0, 0, 1], "quaternion": [0, 0, 0, 2]}"#).unwrap();
+    let e = fails(&[
         "predict",
         "--checkpoint",
         s(&ckpt),
@@ -968,13 +987,12 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
         s(&rgb),
         "--depth",
         s(&depth),
-        "--png",
-        s(&png),
-        "--json",
-        s(&json),
+        "--intrinsics",
+        k,
+        "--camera-pose",
+        s(&bad),
     ]);
-    let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let best = &p["grasps"][0];
+    assert!(e.contains("bad-camera.json") && e.contains("quaternion") && e.contains("norm 2"), "{e}");
     // The remote control lies near (300, 280) in the 640×480 frame.
     let (x, y, q) =
         (best["x"].as_f64().unwrap(), best["y"].as_f64().unwrap(), best["quality"].as_f64().unwrap());
@@ -1007,6 +1025,15 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     assert_eq!(r.status, 200, "{}", r.json());
     let g = &r.json()["grasps"][0];
     assert_eq!((g["x"].as_f64(), g["y"].as_f64()), (Some(x), Some(y)), "serve and predict agree: {g}");
+    // The same camera pose as position + quaternion (a half turn about x) in a request.
+    let mut body = body;
+    body["intrinsics"] = serde_json::json!({"fx": 585.0, "fy": 585.0, "cx": 320.0, "cy": 240.0});
+    body["extrinsics"] = serde_json::json!({"position": [0.4, 0.0, 0.9], "quaternion": [1.0, 0.0, 0.0, 0.0]});
+    let r = post(&srv.addr, &body);
+    let g = &r.json()["grasps"][0];
+    assert!(near(&xyz(g, "base_pose"), &base) && near(&xyz(g, "base_approach"), &above), "{g}");
+    body["extrinsics"] = serde_json::json!({"position": [0.4, 0.0, 0.9]});
+    api_error(&post(&srv.addr, &body), 400, Some("extrinsics"), "quaternion");
     let m = gtpcl_serve::client::get(&srv.addr, "/v1/model").unwrap();
     assert_eq!(m.status, 200, "{}", m.json());
     drop(srv);

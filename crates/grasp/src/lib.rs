@@ -3,7 +3,8 @@
 //! Data flow: a network emits four maps (quality, cos 2θ, sin 2θ, width / 150);
 //! [`postprocess`] smooths them and picks peaks, giving [`Grasp`]s; [`metric`] compares
 //! those with ground-truth [`GraspRect`]s by angle difference and rotated-rectangle
-//! [`iou`]. The constants that encode a grasp into maps live in [`encoding`], used both
+//! [`iou`]; [`camera`] and [`frames`] turn a grasp into a 6-DoF pose in the camera's and
+//! the robot's frame. The constants that encode a grasp into maps live in [`encoding`], used both
 //! by the target maker (crate `gtpcl-data`) and by the decoder here.
 //!
 //! This crate has no tensor engine and no I/O.
@@ -11,6 +12,7 @@
 
 pub mod camera;
 pub mod encoding;
+pub mod frames;
 pub mod geometry;
 pub mod iou;
 pub mod metric;

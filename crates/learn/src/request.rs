@@ -1,7 +1,8 @@
 //! One path from image bytes to grasps, shared by `gtpcl predict` and the HTTP service:
 //! check the headers against a size limit, decode RGB (PNG) and depth (16-bit PNG in
 //! depth units, or float32 TIFF in metres), optionally crop, run the network, and — when
-//! intrinsics and depth are given — add each grasp's camera-frame pose.
+//! intrinsics and depth are given — add each grasp's camera-frame pose and its approach
+//! (pre-grasp) pose, and with a camera pose (extrinsics) both in the robot's base frame.
 
 use crate::infer::{Prediction, Predictor};
 use gtpcl_data::image::{DepthImage, RgbImage};
@@ -10,6 +11,7 @@ use gtpcl_data::io::{
 };
 use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
+use gtpcl_grasp::frames::{approach_pose, CameraPose, DEFAULT_APPROACH_M};
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_grasp::Grasp;
 use serde::{Deserialize, Serialize};
@@ -53,6 +55,10 @@ pub struct DetectOptions {
     pub grasps: usize,
     /// Camera intrinsics of the full (uncropped) image, for poses.
     pub intrinsics: Option<Intrinsics>,
+    /// Camera-to-base transform, for poses in the robot's base frame (needs intrinsics).
+    pub extrinsics: Option<CameraPose>,
+    /// How far back along the approach axis the pre-grasp pose lies, metres.
+    pub approach_m: f64,
     /// Metres per unit of a 16-bit depth PNG (0.001 for millimetres).
     pub depth_scale: f32,
     /// Use only this part of the image.
@@ -63,13 +69,22 @@ pub struct DetectOptions {
 
 impl Default for DetectOptions {
     fn default() -> Self {
-        DetectOptions { grasps: 5, intrinsics: None, depth_scale: 0.001, crop: None, max_pixels: 4096 * 4096 }
+        DetectOptions {
+            grasps: 5,
+            intrinsics: None,
+            extrinsics: None,
+            approach_m: DEFAULT_APPROACH_M,
+            depth_scale: 0.001,
+            crop: None,
+            max_pixels: 4096 * 4096,
+        }
     }
 }
 
 /// One detected grasp: the planar grasp in source-image pixels (centre, angle in radians
 /// counter-clockwise on screen, opening, jaw, quality — flattened into the same JSON
-/// object) and its camera-frame pose when intrinsics and depth were given.
+/// object), its camera-frame pose and approach pose when intrinsics and depth were
+/// given, and both in the robot's base frame when extrinsics were given too.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DetectedGrasp {
     /// The grasp.
@@ -77,6 +92,15 @@ pub struct DetectedGrasp {
     pub grasp: Grasp,
     /// Camera-frame pose (with intrinsics and depth, when the centre has depth).
     pub pose: Option<GraspPose>,
+    /// Camera-frame pre-grasp pose: `pose` moved back along its approach axis.
+    #[serde(default)]
+    pub approach: Option<GraspPose>,
+    /// `pose` in the robot's base frame (with extrinsics).
+    #[serde(default)]
+    pub base_pose: Option<GraspPose>,
+    /// `approach` in the robot's base frame (with extrinsics).
+    #[serde(default)]
+    pub base_approach: Option<GraspPose>,
 }
 
 /// The result of [`detect`].
@@ -168,6 +192,18 @@ pub fn decode_inputs(
     if opts.intrinsics.is_some() && depth.is_none() {
         return Err(bad("depth", "camera-frame poses (intrinsics given) need a depth image"));
     }
+    if let Some(e) = &opts.extrinsics {
+        if opts.intrinsics.is_none() {
+            return Err(bad(
+                "extrinsics",
+                "robot-frame poses need the camera's intrinsics (and a depth image)",
+            ));
+        }
+        e.to_extrinsics().map_err(|e| bad(&format!("extrinsics.{}", e.field), e.msg))?;
+    }
+    if !(opts.approach_m.is_finite() && opts.approach_m >= 0.0) {
+        return Err(bad("approach_distance", format!("{} m must be a number ≥ 0", opts.approach_m)));
+    }
     let rgb_img = match rgb {
         Some(b) => {
             let (kind, _, _) = check_size("rgb", b, opts.max_pixels)?;
@@ -253,6 +289,8 @@ pub fn detect(
     let prediction = p
         .predict(&sample, &PostprocessConfig::default(), opts.grasps)
         .map_err(|e| bad("image", e.to_string()))?;
+    let base =
+        opts.extrinsics.map(|e| e.to_extrinsics()).transpose().map_err(|e| bad("extrinsics", e.msg))?;
     let grasps = prediction
         .grasps
         .iter()
@@ -263,7 +301,15 @@ pub fn detect(
                     .and_then(|z| grasp_pose(&full_g, z, k).ok()),
                 _ => None,
             };
-            DetectedGrasp { grasp: full_g, pose }
+            let approach = pose.map(|p| approach_pose(&p, opts.approach_m));
+            let in_base = |p: Option<GraspPose>| Some(base?.pose_to_base(&p?));
+            DetectedGrasp {
+                grasp: full_g,
+                pose,
+                approach,
+                base_pose: in_base(pose),
+                base_approach: in_base(approach),
+            }
         })
         .collect();
     Ok(Detection { grasps, image_size: full, prediction, sample })
@@ -332,5 +378,32 @@ mod tests {
         let e = decode_inputs(Modality::Depth, None, Some(&holes), &d).unwrap_err();
         assert!(e.field == "depth" && e.msg.contains("no valid depth"), "{e}");
         assert!(decode_inputs(Modality::Depth, None, Some(&depth), &d).unwrap().sample.rgb.is_none());
+    }
+
+    #[test]
+    fn camera_poses_parse_in_both_forms_and_are_checked_by_field() {
+        let (rgb, depth) = inputs();
+        let m: CameraPose = serde_json::from_str("[[1,0,0,0.4],[0,-1,0,0],[0,0,-1,0.9],[0,0,0,1]]").unwrap();
+        let q: CameraPose =
+            serde_json::from_str(r#"{"position": [0.4, 0, 0.9], "quaternion": [1, 0, 0, 0]}"#).unwrap();
+        assert_eq!(m.to_extrinsics().unwrap(), q.to_extrinsics().unwrap());
+        let e = serde_json::from_str::<CameraPose>(r#"{"position": [0, 0, 0], "orientation": [0, 0, 0, 1]}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("4×4 row-major") && e.contains("quaternion"), "{e}");
+        let k = Some(Intrinsics { fx: 500.0, fy: 500.0, cx: 32.0, cy: 24.0 });
+        let field = |o: DetectOptions| {
+            decode_inputs(Modality::Rgbd, Some(&rgb), Some(&depth), &o).map(|_| ()).map_err(|e| e.field)
+        };
+        let d = DetectOptions::default();
+        assert_eq!(field(DetectOptions { extrinsics: Some(m), ..d.clone() }), Err("extrinsics".into()));
+        assert_eq!(field(DetectOptions { intrinsics: k, extrinsics: Some(m), ..d.clone() }), Ok(()));
+        let unnormal = CameraPose::PositionQuaternion(gtpcl_grasp::frames::PositionQuaternion {
+            position: [0.0; 3],
+            quaternion: [0.0, 0.0, 0.0, 2.0],
+        });
+        let o = DetectOptions { intrinsics: k, extrinsics: Some(unnormal), ..d.clone() };
+        assert_eq!(field(o), Err("extrinsics.quaternion".into()));
+        assert_eq!(field(DetectOptions { approach_m: -0.1, ..d }), Err("approach_distance".into()));
     }
 }

@@ -24,6 +24,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use base64::Engine;
 use gtpcl_grasp::camera::Intrinsics;
+use gtpcl_grasp::frames::{CameraPose, DEFAULT_APPROACH_M};
 use gtpcl_learn::checkpoint::ModelCard;
 use gtpcl_learn::infer::Predictor;
 use gtpcl_learn::request::{detect, Crop, DetectOptions, DetectedGrasp};
@@ -83,6 +84,13 @@ pub struct GraspRequest {
     /// Use only this region of the image.
     #[serde(default)]
     pub crop: Option<Crop>,
+    /// Camera-to-base transform (a 4×4 row-major matrix or position + quaternion): adds
+    /// each grasp's pose in the robot's base frame.
+    #[serde(default)]
+    pub extrinsics: Option<CameraPose>,
+    /// Metres from a grasp back along its approach axis to the pre-grasp pose (0.1).
+    #[serde(default)]
+    pub approach_distance: Option<f64>,
 }
 
 /// The answer of `POST /v1/grasps`.
@@ -300,6 +308,8 @@ pub fn parse_request(body: &[u8], cfg: &ServeConfig) -> Result<Inputs, ApiError>
     let opts = DetectOptions {
         grasps: req.grasps.unwrap_or(5),
         intrinsics: req.intrinsics,
+        extrinsics: req.extrinsics,
+        approach_m: req.approach_distance.unwrap_or(DEFAULT_APPROACH_M),
         depth_scale: req.depth_scale.unwrap_or(0.001),
         crop: req.crop,
         max_pixels: cfg.max_pixels,

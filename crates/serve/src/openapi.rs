@@ -78,6 +78,7 @@ mod tests {
     use super::*;
     use crate::{ApiError, GraspRequest, GraspResponse, Health, ImageSize, Timing, ROUTES};
     use gtpcl_grasp::camera::{GraspPose, Intrinsics};
+    use gtpcl_grasp::frames::{CameraPose, PositionQuaternion};
     use gtpcl_learn::request::{Crop, DetectedGrasp};
 
     #[test]
@@ -106,6 +107,11 @@ mod tests {
             intrinsics: Some(Intrinsics { fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0 }),
             grasps: Some(3),
             crop: Some(Crop { x: 0, y: 0, width: 64, height: 64 }),
+            extrinsics: Some(CameraPose::PositionQuaternion(PositionQuaternion {
+                position: [0.4, 0.0, 0.9],
+                quaternion: [1.0, 0.0, 0.0, 0.0],
+            })),
+            approach_distance: Some(0.1),
         };
         let schema =
             &doc["paths"]["/v1/grasps"]["post"]["requestBody"]["content"]["application/json"]["schema"];
@@ -118,18 +124,22 @@ mod tests {
         let fields = serde_json::to_value(&req).unwrap();
         assert_eq!(props.keys().collect::<Vec<_>>(), fields.as_object().unwrap().keys().collect::<Vec<_>>());
 
+        let pose = GraspPose {
+            position: [0.0, 0.0, 0.5],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            width_m: 0.03,
+            jaw_m: 0.01,
+        };
         let resp = GraspResponse {
             grasps: vec![DetectedGrasp {
                 grasp: gtpcl_grasp::Grasp {
                     quality: 0.9,
                     ..gtpcl_grasp::Grasp::new(1.0, 2.0, 0.1, 30.0, 15.0)
                 },
-                pose: Some(GraspPose {
-                    position: [0.0, 0.0, 0.5],
-                    orientation: [0.0, 0.0, 0.0, 1.0],
-                    width_m: 0.03,
-                    jaw_m: 0.01,
-                }),
+                pose: Some(pose),
+                approach: Some(pose),
+                base_pose: Some(pose),
+                base_approach: None,
             }],
             image: ImageSize { width: 640, height: 480 },
             timing_ms: Timing { queue: 0.1, inference: 20.0 },

@@ -455,6 +455,13 @@ pub struct PredictArgs {
     /// Camera intrinsics `fx,fy,cx,cy` (pixels): adds each grasp's camera-frame pose.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub intrinsics: Option<Vec<f64>>,
+    /// Camera-to-base transform (JSON: a 4×4 row-major matrix, or {"position": [x, y, z],
+    /// "quaternion": [x, y, z, w]}): adds each grasp's pose in the robot's base frame.
+    #[arg(long)]
+    pub camera_pose: Option<PathBuf>,
+    /// Metres from a grasp back along its approach axis to the pre-grasp pose.
+    #[arg(long, default_value_t = gtpcl_grasp::frames::DEFAULT_APPROACH_M)]
+    pub approach_distance: f64,
     /// Grasps to report.
     #[arg(long, default_value_t = 5)]
     pub grasps: usize,

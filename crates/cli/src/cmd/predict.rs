@@ -5,6 +5,7 @@ use crate::args::PredictArgs;
 use anyhow::{Context, Result};
 use gtpcl_data::io::{read_bytes, save_rgb_png};
 use gtpcl_grasp::camera::Intrinsics;
+use gtpcl_grasp::frames::CameraPose;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_learn::infer::Predictor;
 use gtpcl_learn::pictures::{prediction_sheet, sample_display, source_overlay};
@@ -31,15 +32,35 @@ pub fn run(a: PredictArgs) -> Result<()> {
         Some(_) => anyhow::bail!("--intrinsics takes four numbers: fx,fy,cx,cy"),
         None => None,
     };
-    let opts =
-        DetectOptions { grasps: a.grasps, intrinsics, depth_scale: a.depth_scale, ..Default::default() };
+    let extrinsics = match &a.camera_pose {
+        Some(f) => {
+            let text = gtpcl_data::io::read_text(f)?;
+            let pose: CameraPose =
+                serde_json::from_str(&text).with_context(|| format!("{}: not a camera pose", f.display()))?;
+            pose.to_extrinsics().with_context(|| format!("{}", f.display()))?;
+            Some(pose)
+        }
+        None => None,
+    };
+    let opts = DetectOptions {
+        grasps: a.grasps,
+        intrinsics,
+        extrinsics,
+        approach_m: a.approach_distance,
+        depth_scale: a.depth_scale,
+        ..Default::default()
+    };
     let d = detect(&p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
         let file = match e.field.as_str() {
             "rgb" => a.rgb.as_ref().map(|f| format!(" ({})", f.display())),
             "depth" => a.depth.as_ref().map(|f| format!(" ({})", f.display())),
             _ => None,
         };
-        anyhow::anyhow!("{e}{}; give --{}", file.unwrap_or_default(), e.field.split('.').next().unwrap_or(""))
+        let flag = match e.field.split('.').next().unwrap_or("") {
+            "extrinsics" => "camera-pose".to_string(),
+            f => f.replace('_', "-"),
+        };
+        anyhow::anyhow!("{e}{}; give --{flag}", file.unwrap_or_default())
     })?;
     let out = Output {
         checkpoint: a.checkpoint.display().to_string(),
