@@ -548,10 +548,10 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         &post(a, &with(serde_json::json!({"rgb": b64(b"hello")}))),
         422,
         Some("rgb"),
-        "neither a PNG nor a TIFF",
+        "neither a PNG, a TIFF nor a JPEG",
     );
     api_error(&post(a, &with(serde_json::json!({"rgb": b64(&rgb[..200])}))), 422, Some("rgb"), "PNG");
-    api_error(&post(a, &with(serde_json::json!({"rgb": b64(&depth)}))), 422, Some("rgb"), "must be a PNG");
+    api_error(&post(a, &with(serde_json::json!({"rgb": b64(&depth)}))), 422, Some("rgb"), "must be a PNG or a JPEG");
     api_error(&post(a, &with(serde_json::json!({"depth": b64(&mask)}))), 422, Some("depth"), "16-bit");
     api_error(
         &post(a, &with(serde_json::json!({"depth": serde_json::Value::Null}))),
@@ -559,7 +559,7 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         Some("depth"),
         "needs a depth image",
     );
-    api_error(&post(a, &serde_json::json!({})), 422, Some("rgb"), "needs an RGB PNG");
+    api_error(&post(a, &serde_json::json!({})), 422, Some("rgb"), "needs an RGB image (PNG or JPEG)");
     let small = gtpcl_data::io::encode_depth_tiff(
         &gtpcl_data::image::DepthImage::from_raw(100, 100, vec![0.8; 10_000]),
         0.0,

@@ -101,9 +101,51 @@ pub enum ImageKind {
     Png,
     /// TIFF (either byte order).
     Tiff,
+    /// JPEG (baseline or progressive; RGB only).
+    Jpeg,
 }
 
-/// The kind and pixel size of PNG or TIFF bytes, read from the header without decoding
+const JPEG_MAGIC: &[u8] = b"\xFF\xD8\xFF";
+
+fn jpeg_reader(bytes: &[u8]) -> image::ImageReader<Cursor<&[u8]>> {
+    let mut reader = image::ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Jpeg);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    reader.limits(limits);
+    reader
+}
+
+/// Decodes 8-bit RGB from PNG or JPEG bytes, told apart by their first bytes (whatever
+/// the file's name says).
+pub fn rgb_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
+    if bytes.starts_with(JPEG_MAGIC) {
+        let img = guarded(path, "JPEG", || {
+            jpeg_reader(bytes).decode().map_err(|e| image_err(path, format!("cannot decode JPEG: {e}")))
+        })?;
+        return rgb_from_dynamic(path, img);
+    }
+    if !bytes.starts_with(b"\x89PNG") {
+        return Err(image_err(path, "an RGB image must be a PNG or a JPEG (unknown first bytes)"));
+    }
+    rgb_png_from_bytes(path, bytes)
+}
+
+/// Loads an 8-bit RGB image, PNG or JPEG (see [`rgb_from_bytes`]).
+pub fn load_rgb(path: &Path) -> Result<RgbImage> {
+    rgb_from_bytes(path, &read_bytes(path)?)
+}
+
+/// Encodes RGB as a baseline JPEG of `quality` (1..=100).
+pub fn encode_rgb_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100))
+        .encode(&img.data, img.width as u32, img.height as u32, image::ExtendedColorType::Rgb8)
+        .map_err(|e| image_err(Path::new("jpeg"), e))?;
+    Ok(out)
+}
+
+/// The kind and pixel size of PNG, TIFF or JPEG bytes, read from the header without decoding
 /// the pixels (so a size limit can be checked before any large allocation).
 pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> {
     if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
@@ -122,7 +164,15 @@ pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> 
             Ok((ImageKind::Tiff, w, h))
         });
     }
-    Err(image_err(path, "neither a PNG nor a TIFF image (unknown first bytes)"))
+    if bytes.starts_with(JPEG_MAGIC) {
+        return guarded(path, "JPEG", || {
+            let (w, h) = jpeg_reader(bytes)
+                .into_dimensions()
+                .map_err(|e| image_err(path, format!("cannot read JPEG header: {e}")))?;
+            Ok((ImageKind::Jpeg, w, h))
+        });
+    }
+    Err(image_err(path, "neither a PNG, a TIFF nor a JPEG image (unknown first bytes)"))
 }
 
 /// Loads an 8-bit RGB PNG (grey or RGBA are converted; 16-bit is rejected).
@@ -336,6 +386,25 @@ mod tests {
         let e = text_from_bytes(Path::new("a.txt"), b"1 2\n3 4\n\xff5 6\n".to_vec()).unwrap_err();
         assert!(matches!(e, DataError::NotText { line: 3, offset: 8, .. }), "{e}");
         assert_eq!(e.to_string(), "a.txt:3: not valid UTF-8 text (byte offset 8)");
+    }
+
+    #[test]
+    fn jpeg_rgb_decodes_with_its_header_size_and_damage_is_named() {
+        let mut img = RgbImage::new(40, 24);
+        img.data.iter_mut().enumerate().for_each(|(i, v)| *v = ((i / 3) % 40 * 6) as u8);
+        let jpeg = encode_rgb_jpeg(&img, 95).unwrap();
+        assert_eq!(image_header(Path::new("a.jpg"), &jpeg).unwrap(), (ImageKind::Jpeg, 40, 24));
+        let back = rgb_from_bytes(Path::new("a.jpg"), &jpeg).unwrap();
+        assert_eq!((back.width, back.height), (40, 24));
+        // Lossy, but close to the original.
+        let err = back.data.iter().zip(&img.data).map(|(a, b)| (*a as i32 - *b as i32).abs()).max().unwrap();
+        assert!(err < 40, "{err}");
+        // The same bytes under a PNG name, a cut-off file and unknown bytes.
+        assert_eq!(rgb_from_bytes(Path::new("a.png"), &jpeg).unwrap(), back);
+        let e = rgb_from_bytes(Path::new("cut.jpg"), &jpeg[..jpeg.len() / 3]).unwrap_err().to_string();
+        assert!(e.contains("cut.jpg"), "{e}");
+        let e = rgb_from_bytes(Path::new("x.jpg"), b"GIF89a....").unwrap_err().to_string();
+        assert!(e.contains("x.jpg") && e.contains("PNG or a JPEG"), "{e}");
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub enum Target {
     IvalabAnnotations,
     /// REGRAD grasp JSON.
     RegradGrasps,
-    /// PNG / TIFF headers, RGB PNG, 16-bit depth PNG, float depth TIFF.
+    /// PNG / TIFF / JPEG headers, RGB PNG or JPEG, 16-bit depth PNG, float depth TIFF.
     Images,
     /// Training config TOML.
     TrainConfig,
@@ -196,7 +196,8 @@ fn depth_values(v: &[f32]) {
     assert!(v.iter().all(|&x| x.is_nan() || (x.is_finite() && x > 0.0)), "depth must be > 0 or a NaN hole");
 }
 
-/// The image target: the same bytes through the header reader and every decoder.
+/// The image target: the same bytes through the header reader and every decoder (RGB
+/// as PNG or JPEG, depth as 16-bit PNG or float TIFF).
 fn images(data: &[u8]) {
     let path = Path::new("fuzz/0_obj_image");
     let header = io::image_header(path, data);
@@ -208,7 +209,7 @@ fn images(data: &[u8]) {
             assert_eq!((*hw as usize, *hh as usize), (w, h), "the header's size differs from the image's");
         }
     };
-    match io::rgb_png_from_bytes(path, data) {
+    match io::rgb_from_bytes(path, data) {
         Err(e) => names(&e.to_string(), path),
         Ok(i) => {
             assert_eq!(i.data.len(), i.width * i.height * 3);

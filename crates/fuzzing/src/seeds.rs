@@ -336,6 +336,7 @@ pub fn seeds(shared: Option<&Path>) -> Result<Vec<Seed>> {
     out.extend(torch_checkpoints());
     let d = depth_image(24, 16);
     out.push(seed(Images, "rgb.png", encode_rgb_png(&rgb_image(24, 16))?));
+    out.push(seed(Images, "rgb.jpg", gtpcl_data::io::encode_rgb_jpeg(&rgb_image(24, 16), 90)?));
     out.push(seed(Images, "depth-mm.png", encode_depth_png(&d, 0.001)?));
     out.push(seed(Images, "depth-lzw.tiff", encode_depth_tiff(&d, -1.0, DepthCompression::Lzw)?));
     out.push(seed(Images, "depth.tiff", encode_depth_tiff(&d, -1.0, DepthCompression::None)?));

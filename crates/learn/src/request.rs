@@ -1,14 +1,12 @@
 //! One path from image bytes to grasps, shared by `gtpcl predict` and the HTTP service:
-//! check the headers against a size limit, decode RGB (PNG) and depth (16-bit PNG in
+//! check the headers against a size limit, decode RGB (PNG or JPEG) and depth (16-bit PNG in
 //! depth units, or float32 TIFF in metres), optionally crop, run the network, and — when
 //! intrinsics and depth are given — add each grasp's camera-frame pose and its approach
 //! (pre-grasp) pose, and with a camera pose (extrinsics) both in the robot's base frame.
 
 use crate::infer::{Prediction, Predictor};
 use gtpcl_data::image::{DepthImage, RgbImage};
-use gtpcl_data::io::{
-    depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_png_from_bytes, ImageKind,
-};
+use gtpcl_data::io::{depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_from_bytes, ImageKind};
 use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
 use gtpcl_grasp::frames::{approach_pose, CameraPose, DEFAULT_APPROACH_M};
@@ -184,7 +182,10 @@ pub fn decode_inputs(
         k.validate().map_err(|e| bad("intrinsics", e.to_string()))?;
     }
     if m.uses_rgb() && rgb.is_none() {
-        return Err(bad("rgb", format!("this model takes {} input and needs an RGB PNG", m.name())));
+        return Err(bad(
+            "rgb",
+            format!("this model takes {} input and needs an RGB image (PNG or JPEG)", m.name()),
+        ));
     }
     if m.uses_depth() && depth.is_none() {
         return Err(bad("depth", format!("this model takes {} input and needs a depth image", m.name())));
@@ -207,13 +208,10 @@ pub fn decode_inputs(
     let rgb_img = match rgb {
         Some(b) => {
             let (kind, _, _) = check_size("rgb", b, opts.max_pixels)?;
-            if kind != ImageKind::Png {
-                return Err(bad("rgb", "must be a PNG"));
+            if !matches!(kind, ImageKind::Png | ImageKind::Jpeg) {
+                return Err(bad("rgb", "must be a PNG or a JPEG"));
             }
-            Some(
-                rgb_png_from_bytes(Path::new("rgb"), b)
-                    .map_err(|e| bad("rgb", strip(e.to_string(), "rgb")))?,
-            )
+            Some(rgb_from_bytes(Path::new("rgb"), b).map_err(|e| bad("rgb", strip(e.to_string(), "rgb")))?)
         }
         None => None,
     };
@@ -223,6 +221,9 @@ pub fn decode_inputs(
             let d = match kind {
                 ImageKind::Png => depth_png_from_bytes(Path::new("depth"), b, opts.depth_scale),
                 ImageKind::Tiff => depth_tiff_from_bytes(Path::new("depth"), b),
+                ImageKind::Jpeg => {
+                    return Err(bad("depth", "a JPEG cannot hold depth: give a 16-bit PNG or a float32 TIFF"))
+                }
             };
             let d = d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
             gtpcl_data::io::check_some_depth(Path::new("depth"), &d)
@@ -378,6 +379,21 @@ mod tests {
         let e = decode_inputs(Modality::Depth, None, Some(&holes), &d).unwrap_err();
         assert!(e.field == "depth" && e.msg.contains("no valid depth"), "{e}");
         assert!(decode_inputs(Modality::Depth, None, Some(&depth), &d).unwrap().sample.rgb.is_none());
+    }
+
+    #[test]
+    fn rgb_may_be_a_jpeg_and_depth_may_not() {
+        let (_, depth) = inputs();
+        let mut img = RgbImage::new(64, 48);
+        img.data.iter_mut().enumerate().for_each(|(i, v)| *v = (i % 251) as u8);
+        let jpeg = gtpcl_data::io::encode_rgb_jpeg(&img, 95).unwrap();
+        let d = DetectOptions::default();
+        let ok = decode_inputs(Modality::Rgbd, Some(&jpeg), Some(&depth), &d).unwrap();
+        assert_eq!(ok.sample.rgb.as_ref().map(|i| (i.width, i.height)), Some((64, 48)));
+        let e = decode_inputs(Modality::Depth, None, Some(&jpeg), &d).unwrap_err();
+        assert!(e.field == "depth" && e.msg.contains("JPEG"), "{e}");
+        let small = DetectOptions { max_pixels: 100, ..d };
+        assert!(decode_inputs(Modality::Rgb, Some(&jpeg), None, &small).unwrap_err().too_large);
     }
 
     #[test]

@@ -65,7 +65,7 @@ impl Default for ServeConfig {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspRequest {
-    /// RGB PNG, base64.
+    /// RGB PNG or JPEG, base64.
     #[serde(default)]
     pub rgb: Option<String>,
     /// Depth, base64: a 16-bit grey PNG in units of `depth_scale` metres, or a float32

@@ -443,7 +443,7 @@ pub struct PredictArgs {
     /// The checkpoint.
     #[arg(long)]
     pub checkpoint: PathBuf,
-    /// RGB image (PNG).
+    /// RGB image (PNG or JPEG).
     #[arg(long)]
     pub rgb: Option<PathBuf>,
     /// Depth image: float32 TIFF in metres, or 16-bit PNG in millimetres.

@@ -216,7 +216,7 @@ pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
     let main = r.rgb.clone().or_else(|| r.depth.clone()).unwrap_or_else(|| PathBuf::from(&r.id));
     let rgb = if opts.rgb {
         let p = r.rgb.as_ref().ok_or_else(|| DataError::Missing { path: main.clone(), what: "RGB image" })?;
-        Some(io::load_rgb_png(p)?)
+        Some(io::load_rgb(p)?)
     } else {
         None
     };
