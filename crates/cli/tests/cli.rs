@@ -551,7 +551,12 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         "neither a PNG, a TIFF nor a JPEG",
     );
     api_error(&post(a, &with(serde_json::json!({"rgb": b64(&rgb[..200])}))), 422, Some("rgb"), "PNG");
-    api_error(&post(a, &with(serde_json::json!({"rgb": b64(&depth)}))), 422, Some("rgb"), "must be a PNG or a JPEG");
+    api_error(
+        &post(a, &with(serde_json::json!({"rgb": b64(&depth)}))),
+        422,
+        Some("rgb"),
+        "must be a PNG or a JPEG",
+    );
     api_error(&post(a, &with(serde_json::json!({"depth": b64(&mask)}))), 422, Some("depth"), "16-bit");
     api_error(
         &post(a, &with(serde_json::json!({"depth": serde_json::Value::Null}))),

@@ -81,6 +81,25 @@ impl ExperimentProgress for RunBar {
     }
 }
 
+/// The base training config of a GT study: data, modality, the GT preset and view side.
+fn gt_base(
+    dir: &std::path::Path,
+    m: crate::args::ModalityArg,
+    network: crate::args::NetworkArg,
+    size: usize,
+    why: &str,
+) -> Result<TrainConfig> {
+    let m = modality(m);
+    let mut base = TrainConfig::new(dir.to_path_buf());
+    base.data.modality = m;
+    base.network = preset(network).config(m.channels() as i64);
+    if !matches!(base.network, NetworkConfig::Gt(_)) {
+        bail!("{why}: use --network gt, gt-small or gt-ssa");
+    }
+    base.data.size = size;
+    Ok(base)
+}
+
 fn parse_folds(s: &str) -> Result<Folds> {
     match s {
         "leave-one-object-out" | "loo" => Ok(Folds::LeaveOneObjectOut),
@@ -112,14 +131,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         ExperimentArg::Arms => Kind::Arms,
     };
     let folds = a.folds.as_deref().map(parse_folds).transpose()?;
-    let m = modality(a.modality);
-    let mut base = TrainConfig::new(a.dir.clone());
-    base.data.modality = m;
-    base.network = preset(a.network).config(m.channels() as i64);
-    if !matches!(base.network, NetworkConfig::Gt(_)) {
-        bail!("the experiments vary GT: use --network gt or gt-small");
-    }
-    base.data.size = a.size;
+    let mut base = gt_base(&a.dir, a.modality, a.network, a.size, "the experiments vary GT")?;
     base.data.split = super::split_kind(a.split, a.test_fraction, 5, 0, 0);
     base.optim.batch_size = a.batch_size;
     base.optim.lr = a.lr;
@@ -159,14 +171,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
 
 pub fn probe(a: ProbeArgs) -> Result<()> {
     use gtpcl_learn::probe::{run_probe, Features, ProbeConfig, ProbeSet};
-    let m = modality(a.modality);
-    let mut base = TrainConfig::new(a.dir.clone());
-    base.data.modality = m;
-    base.network = preset(a.network).config(m.channels() as i64);
-    if !matches!(base.network, NetworkConfig::Gt(_)) {
-        bail!("the probes read GT's encoder: use --network gt, gt-small or gt-ssa");
-    }
-    base.data.size = a.size;
+    let mut base = gt_base(&a.dir, a.modality, a.network, a.size, "the probes read GT's encoder")?;
     base.data.label_ratio = a.label_ratio;
     base.seed = a.seed;
     base.runtime.threads = a.threads;
