@@ -14,15 +14,20 @@
 //! Every scene draws from its own generator keyed by (seed, scene index): the same seed
 //! gives byte-identical files whatever the number of threads.
 
+mod labels;
+mod render;
 pub mod shape;
+mod texture;
 pub mod trial;
+
+pub use labels::{make_labels, trial_scene};
+pub use render::{height_map, render, Rendered};
+use texture::{random_colour, random_texture};
 
 use crate::error::{DataError, Result};
 use crate::formats::jacquard::format_grasp;
-use crate::image::{DepthImage, GrayImage, RgbImage};
 use crate::io;
 use crate::sparse::keyed_seed;
-use gtpcl_grasp::Grasp;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use shape::{Object, ObjectKind, Part, Pose, Primitive, Texture};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
-use trial::{Gripper, TrialGrasp, TrialScene, Verdict};
+use trial::Gripper;
 
 /// Settings of the generator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -140,98 +145,6 @@ pub struct Scene {
     pub gripper: Gripper,
     /// Generator seed of this scene.
     pub seed: u64,
-}
-
-/// The images of a rendered scene.
-#[derive(Debug, Clone)]
-pub struct Rendered {
-    /// RGB.
-    pub rgb: RgbImage,
-    /// Perfect depth, m.
-    pub depth: DepthImage,
-    /// Stereo-like depth, m, NaN holes.
-    pub stereo: DepthImage,
-    /// Object mask (255 on objects).
-    pub mask: GrayImage,
-    /// Height above the table, mm.
-    pub heights: Vec<f32>,
-}
-
-fn hash_unit(x: i64, y: i64, seed: u64) -> f64 {
-    let mut h = seed
-        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    h ^= h >> 33;
-    h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    h ^= h >> 33;
-    h = h.wrapping_mul(0xC4CE_B9FE_1A85_EC53);
-    h ^= h >> 33;
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Smooth value noise in `[0, 1]` with features of `scale` pixels.
-fn value_noise(x: f64, y: f64, scale: f64, seed: u64) -> f64 {
-    let (fx, fy) = (x / scale, y / scale);
-    let (ix, iy) = (fx.floor() as i64, fy.floor() as i64);
-    let (tx, ty) = (fx - ix as f64, fy - iy as f64);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let v = |dx, dy| hash_unit(ix + dx, iy + dy, seed);
-    let a = v(0, 0) + sx * (v(1, 0) - v(0, 0));
-    let b = v(0, 1) + sx * (v(1, 1) - v(0, 1));
-    a + sy * (b - a)
-}
-
-fn texture_factor(t: &Texture, x: f64, y: f64, seed: u64) -> f64 {
-    let fine = 0.03 * (hash_unit(x as i64, y as i64, seed ^ 7) - 0.5);
-    fine + match *t {
-        Texture::Plain => 1.0,
-        Texture::Stripes { period, angle } => {
-            let d = x * angle.cos() + y * angle.sin();
-            if (d / period).rem_euclid(1.0) < 0.5 {
-                1.0
-            } else {
-                0.78
-            }
-        }
-        Texture::Checker { cell } => {
-            let k = ((x / cell).floor() as i64 + (y / cell).floor() as i64).rem_euclid(2);
-            if k == 0 {
-                1.0
-            } else {
-                0.8
-            }
-        }
-        Texture::Blotches { scale } => {
-            0.86 + 0.1 * value_noise(x, y, scale, seed) + 0.06 * value_noise(x, y, scale / 3.0, seed ^ 1)
-        }
-    }
-}
-
-fn random_texture(rng: &mut ChaCha8Rng) -> Texture {
-    match rng.gen_range(0..4) {
-        0 => Texture::Plain,
-        1 => Texture::Stripes { period: rng.gen_range(6.0..30.0), angle: rng.gen_range(0.0..PI) },
-        2 => Texture::Checker { cell: rng.gen_range(5.0..20.0) },
-        _ => Texture::Blotches { scale: rng.gen_range(8.0..40.0) },
-    }
-}
-
-fn random_colour(rng: &mut ChaCha8Rng) -> [f64; 3] {
-    // A saturated hue at varied brightness, so objects stand out from the table in RGB.
-    let h = rng.gen_range(0.0..6.0f64);
-    let (s, v) = (rng.gen_range(0.45..0.95), rng.gen_range(0.35..0.95));
-    let c = v * s;
-    let x = c * (1.0 - ((h % 2.0) - 1.0).abs());
-    let (r, g, b) = match h as u32 {
-        0 => (c, x, 0.0),
-        1 => (x, c, 0.0),
-        2 => (0.0, c, x),
-        3 => (0.0, x, c),
-        4 => (x, 0.0, c),
-        _ => (c, 0.0, x),
-    };
-    let m = v - c;
-    [r + m, g + m, b + m]
 }
 
 /// Builds an object of `kind` centred at `pose`, sizes drawn in mm and converted to px.
@@ -365,232 +278,6 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     }
 }
 
-/// Box blur of radius `r` (three passes approximate a Gaussian), in O(pixels).
-fn box_blur(v: &mut [f32], w: usize, h: usize, r: usize) {
-    let mut tmp = vec![0.0f32; v.len()];
-    for _ in 0..3 {
-        for y in 0..h {
-            let row = &v[y * w..(y + 1) * w];
-            let mut acc: f32 = row[..r.min(w)].iter().sum();
-            for x in 0..w {
-                if x + r < w {
-                    acc += row[x + r];
-                }
-                if x > r {
-                    acc -= row[x - r - 1];
-                }
-                let n = (x + r).min(w - 1) - x.saturating_sub(r) + 1;
-                tmp[y * w + x] = acc / n as f32;
-            }
-        }
-        for x in 0..w {
-            let mut acc: f32 = (0..r.min(h)).map(|y| tmp[y * w + x]).sum();
-            for y in 0..h {
-                if y + r < h {
-                    acc += tmp[(y + r) * w + x];
-                }
-                if y > r {
-                    acc -= tmp[(y - r - 1) * w + x];
-                }
-                let n = (y + r).min(h - 1) - y.saturating_sub(r) + 1;
-                v[y * w + x] = acc / n as f32;
-            }
-        }
-    }
-}
-
-/// The height map (mm above the table) of a scene, and which object owns each pixel
-/// (`u8::MAX` for the table): what the trial needs, without the rest of rendering.
-pub fn height_map(scene: &Scene) -> (Vec<f32>, Vec<u8>) {
-    let n = scene.size;
-    let mut heights = vec![0.0f32; n * n];
-    let mut owner = vec![u8::MAX; n * n];
-    for o in &scene.objects {
-        let b = o.bounds();
-        let (x0, y0) = (b[0].floor().max(0.0) as usize, b[1].floor().max(0.0) as usize);
-        let (x1, y1) = ((b[2].ceil() as usize).min(n - 1), (b[3].ceil() as usize).min(n - 1));
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                if let Some(h) = o.height_at([x as f64, y as f64]) {
-                    let i = y * n + x;
-                    if h as f32 > heights[i] || owner[i] == u8::MAX {
-                        heights[i] = heights[i].max(h as f32);
-                        owner[i] = o.id as u8;
-                    }
-                }
-            }
-        }
-    }
-    (heights, owner)
-}
-
-/// Renders a scene.
-pub fn render(scene: &Scene) -> Rendered {
-    let n = scene.size;
-    let (heights, owner) = height_map(scene);
-    // Depth: table plane minus heights.
-    let c = (n as f64 - 1.0) / 2.0;
-    let table = |x: usize, y: usize| {
-        scene.table_depth_m
-            + scene.tilt_m_per_px[0] * (x as f64 - c)
-            + scene.tilt_m_per_px[1] * (y as f64 - c)
-    };
-    let mut depth = vec![0.0f32; n * n];
-    for y in 0..n {
-        for x in 0..n {
-            depth[y * n + x] = (table(x, y) - heights[y * n + x] as f64 / 1000.0) as f32;
-        }
-    }
-    // Shading from a bevelled (blurred) height map; soft shadows from a shifted blur.
-    let mut bevel = heights.clone();
-    box_blur(&mut bevel, n, n, (n / 340).max(1));
-    let mut shadow: Vec<f32> = owner.iter().map(|&o| if o == u8::MAX { 0.0 } else { 1.0 }).collect();
-    box_blur(&mut shadow, n, n, (n / 80).max(1));
-    let l = scene.light;
-    let (sx, sy) = ((-l[0] * n as f64 / 60.0) as i64, (l[1] * n as f64 / 60.0) as i64);
-    let mmpp = scene.mm_per_px as f32;
-    let mut rgb = RgbImage::new(n, n);
-    let tex_seed = scene.seed ^ 0xA5A5;
-    for y in 0..n {
-        for x in 0..n {
-            let i = y * n + x;
-            let (xm, xp) = (x.saturating_sub(1), (x + 1).min(n - 1));
-            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(n - 1));
-            let gx = (bevel[y * n + xp] - bevel[y * n + xm]) / (2.0 * mmpp);
-            let gy = (bevel[yp * n + x] - bevel[ym * n + x]) / (2.0 * mmpp);
-            // Normal of z = h(x, y) with image y down: (−∂h/∂x, +∂h/∂y, 1) in (x right, y up, z).
-            let nv = [-gx as f64, gy as f64, 1.0];
-            let nl = (nv[0] * nv[0] + nv[1] * nv[1] + 1.0).sqrt();
-            let lambert = ((nv[0] * l[0] + nv[1] * l[1] + nv[2] * l[2]) / nl).max(0.0);
-            let (base, tex) = match owner[i] {
-                u8::MAX => (scene.table_colour, &scene.table_texture),
-                k => (scene.objects[k as usize].colour, &scene.objects[k as usize].texture),
-            };
-            let mut shade = 0.35 + 0.65 * lambert / l[2].max(0.3);
-            if owner[i] == u8::MAX {
-                let (qx, qy) =
-                    ((x as i64 - sx).clamp(0, n as i64 - 1), (y as i64 - sy).clamp(0, n as i64 - 1));
-                shade *= 1.0 - 0.45 * shadow[qy as usize * n + qx as usize] as f64;
-            }
-            let f = texture_factor(tex, x as f64, y as f64, tex_seed.wrapping_add(owner[i] as u64)) * shade;
-            let px = [0, 1, 2].map(|k| (255.0 * (base[k] * f).clamp(0.0, 1.0)).round() as u8);
-            rgb.data[3 * i..3 * i + 3].copy_from_slice(&px);
-        }
-    }
-    // Stereo: noise plus holes at depth edges and in a few blobs.
-    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ 0x5151);
-    let mut stereo = depth.clone();
-    let blobs: Vec<(f64, f64, f64)> = (0..rng.gen_range(0..4))
-        .map(|_| {
-            (
-                rng.gen_range(0.0..n as f64),
-                rng.gen_range(0.0..n as f64),
-                rng.gen_range(4.0..20.0) * n as f64 / 1024.0,
-            )
-        })
-        .collect();
-    for y in 0..n {
-        for x in 0..n {
-            let i = y * n + x;
-            let edge = x > 0 && y > 0 && {
-                let d = |j: usize| (heights[i] - heights[j]).abs();
-                d(i - 1).max(d(i - n)) > 8.0
-            };
-            let noise = 0.0008 * (hash_unit(x as i64, y as i64, scene.seed ^ 3) - 0.5)
-                + 0.0015 * (value_noise(x as f64, y as f64, 24.0, scene.seed ^ 9) - 0.5);
-            let in_blob = blobs.iter().any(|&(bx, by, r)| (x as f64 - bx).hypot(y as f64 - by) < r);
-            stereo[i] = if (edge && hash_unit(x as i64, y as i64, scene.seed ^ 11) < 0.7) || in_blob {
-                f32::NAN
-            } else {
-                depth[i] + noise as f32
-            };
-        }
-    }
-    let mask = owner.iter().map(|&o| if o == u8::MAX { 0 } else { 255 }).collect();
-    Rendered {
-        rgb,
-        depth: DepthImage::from_raw(n, n, depth),
-        stereo: DepthImage::from_raw(n, n, stereo),
-        mask: GrayImage::from_raw(n, n, mask),
-        heights,
-    }
-}
-
-/// The trial view of a rendered scene.
-pub fn trial_scene<'a>(scene: &'a Scene, heights: &'a [f32]) -> TrialScene<'a> {
-    TrialScene {
-        objects: &scene.objects,
-        mm_per_px: scene.mm_per_px,
-        heights,
-        width: scene.size,
-        height: scene.size,
-    }
-}
-
-/// Antipodal label candidates that pass the trial: for centres on a grid over each
-/// object and angles in steps, the chord of the object's part above the approach height
-/// through the centre is measured, the grasp is centred on the chord with the label
-/// clearance on both sides, and kept, at each jaw size, if the trial succeeds.
-/// At most `cfg.max_labels` are returned (a seeded sample), in a fixed order.
-pub fn make_labels(scene: &Scene, heights: &[f32], cfg: &SynthConfig) -> Vec<Grasp> {
-    let ts = trial_scene(scene, heights);
-    let g = &scene.gripper;
-    let mmpp = scene.mm_per_px;
-    let step = cfg.candidate_spacing_mm / mmpp;
-    let clearance = g.label_clearance_mm / mmpp;
-    let angles: Vec<f64> = (0..(180.0 / cfg.candidate_angle_step_deg).round() as usize)
-        .map(|k| (-90.0 + k as f64 * cfg.candidate_angle_step_deg).to_radians())
-        .collect();
-    let mut out = Vec::new();
-    for o in &scene.objects {
-        let z = ts.approach_height(o, g);
-        let b = o.bounds();
-        let mut y = b[1] + step / 2.0;
-        while y < b[3] {
-            let mut x = b[0] + step / 2.0;
-            while x < b[2] {
-                if o.sdf_above([x, y], z) < 0.0 {
-                    for &a in &angles {
-                        let (s, c) = a.sin_cos();
-                        let u = [c, -s];
-                        let exit = |dir: f64| {
-                            let mut t = 0.0;
-                            loop {
-                                let p = [x + dir * t * u[0], y + dir * t * u[1]];
-                                let d = o.sdf_above(p, z);
-                                if d >= 0.0 || t > scene.size as f64 {
-                                    return t;
-                                }
-                                t += (-0.9 * d).max(0.25);
-                            }
-                        };
-                        let (tp, tm) = (exit(1.0), exit(-1.0));
-                        let shift = (tp - tm) / 2.0;
-                        let centre = [x + shift * u[0], y + shift * u[1]];
-                        let opening = tp + tm + 2.0 * clearance;
-                        for &jaw_mm in &cfg.jaw_sizes_mm {
-                            let tg = TrialGrasp { centre, angle: a, opening, jaw: jaw_mm / mmpp };
-                            if let Verdict::Success { object } = ts.trial(&tg, g) {
-                                if object == o.id {
-                                    out.push(Grasp::new(centre[0], centre[1], a, opening, tg.jaw));
-                                }
-                            }
-                        }
-                    }
-                }
-                x += step;
-            }
-            y += step;
-        }
-    }
-    if out.len() > cfg.max_labels {
-        let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ 0x1ABE1);
-        out.shuffle(&mut rng);
-        out.truncate(cfg.max_labels);
-    }
-    out
-}
-
 /// The files of one written scene.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WrittenScene {
@@ -649,6 +336,7 @@ mod tests {
     use super::*;
     use crate::formats::{Dataset, LoadOptions, ScanOptions};
     use crate::Format;
+    use trial::{TrialGrasp, Verdict};
 
     /// A 512² scene at 0.5 mm/px with a 100 × 30 mm box, 40 mm tall, centred at
     /// (256, 256) and lying along x, plus any extra parts as neighbours.
