@@ -665,6 +665,7 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
         "2",
     ]);
     assert!(out.contains("positives per matched cell"), "{out}");
+    assert_eq!(png_size(&pcl.join("pairs.png")), (2 * 64 + 4, 64), "the two views side by side");
     let enc = pcl.join("encoder.safetensors");
     let frozen = t.path().join("frozen");
     ok(&quick_train(&data, s(&frozen), &["--max-steps", "2", "--frozen-encoder", s(&enc)]));

@@ -29,6 +29,7 @@ use crate::checkpoint;
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::experiment::{fold_ids, mean_std, ExperimentProgress, Folds};
+use crate::pcl::CELL;
 use crate::run::{prepare_dir, set_threads, write_file};
 use crate::train::{open_dataset, positions, resolve_split};
 use gtpcl_data::image::RgbImage;
@@ -43,8 +44,6 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::{nn, Device, Kind, Tensor};
 
-/// Input pixels per feature cell along each side (GT's encoder stride).
-pub const CELL: usize = 8;
 /// Default ridge penalty per training cell.
 pub const DEFAULT_RIDGE: f64 = 1e-3;
 
