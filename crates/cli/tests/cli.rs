@@ -441,6 +441,25 @@ impl Server {
     }
 }
 
+impl Server {
+    /// Like [`Server::start`], with stderr (the access log) written to `log`.
+    fn start_logged(checkpoint: &Path, extra: &[&str], log: &Path) -> Server {
+        use std::io::BufRead;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gtpcl"))
+            .args(["serve", "--checkpoint", s(checkpoint), "--addr", "127.0.0.1:0", "--threads", "1"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        let addr =
+            line.trim().strip_prefix("listening on http://").unwrap_or_else(|| panic!("{line}")).to_string();
+        Server { child, addr }
+    }
+}
+
 impl Drop for Server {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -641,6 +660,55 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     // A request that cannot be answered in time gets 503.
     let slow = Server::start(&ckpt, &["--timeout-s", "0.000001"]);
     api_error(&post(&slow.addr, &good), 503, None, "timed out");
+    drop(slow);
+
+    // Exposed: anything but loopback needs a token.
+    let e = fails(&["serve", "--checkpoint", s(&ckpt), "--addr", "0.0.0.0:0"]);
+    assert!(e.contains("reachable from other machines") && e.contains("--token"), "{e}");
+    // With a token (from a file) and a rate limit, every request logged on stderr.
+    let (tok, log) = (t.path().join("token"), t.path().join("access.log"));
+    std::fs::write(&tok, "s3cret\n").unwrap();
+    let args = ["--token-file", s(&tok), "--rate-limit", "0.5", "--burst", "2"];
+    let guarded = Server::start_logged(&ckpt, &args, &log);
+    let a = guarded.addr.as_str();
+    let with = |token: Option<&str>| {
+        gtpcl_serve::client::request_with(a, "GET", "/v1/model", "text/plain", b"", token).unwrap()
+    };
+    assert_eq!(get(a, "/healthz").unwrap().status, 200, "the liveness probe needs no token");
+    let no = with(None);
+    api_error(&no, 401, Some("authorization"), "Bearer");
+    assert_eq!(no.header("www-authenticate"), Some("Bearer"));
+    assert_eq!(with(Some("wrong")).status, 401);
+    assert_eq!(with(Some("s3cret")).status, 200);
+    // The burst of 2 is spent (healthz and the authorised call; refused calls take
+    // nothing); the rate refills one every 2 s.
+    let limited = with(Some("s3cret"));
+    api_error(&limited, 429, None, "rate limit");
+    assert!(limited.header("retry-after").is_some_and(|v| v.parse::<u64>().is_ok_and(|s| s >= 1)));
+    drop(guarded);
+    let log_text = std::fs::read_to_string(&log).unwrap();
+    assert!(log_text.contains("unauthorised") && log_text.contains("status=401"), "{log_text}");
+    assert!(log_text.contains("path=\"/v1/model\"") && log_text.contains("status=429"), "{log_text}");
+    assert!(log_text.contains("client=127.0.0.1:") && log_text.contains("latency_ms="), "{log_text}");
+
+    // SIGTERM: the request in flight is answered, then the server exits cleanly.
+    let srv = Server::start_logged(&ckpt, &[], &log);
+    let addr = srv.addr.clone();
+    let body = good.clone();
+    let pending = std::thread::spawn(move || post(&addr, &body));
+    let a = srv.addr.as_str();
+    let t0 = std::time::Instant::now();
+    while get(a, "/healthz").unwrap().json()["in_flight"] == 0
+        && !pending.is_finished()
+        && t0.elapsed().as_secs() < 10
+    {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let mut srv = srv;
+    Command::new("kill").args(["-TERM", &srv.child.id().to_string()]).status().unwrap();
+    assert_eq!(pending.join().unwrap().status, 200, "the request in flight is finished");
+    assert!(srv.child.wait().unwrap().success(), "SIGTERM is a clean exit");
+    assert!(std::fs::read_to_string(&log).unwrap().contains("shutting down"));
 }
 
 #[test]

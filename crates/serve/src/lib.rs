@@ -10,10 +10,15 @@
 //! bounded queue in front of the inference workers (a full queue answers 503 at once),
 //! and a per-request timeout (503). Every client error is a 4xx JSON object
 //! `{"error": …, "field": …}`; a panic inside inference is caught and answered 500,
-//! and the worker goes on.
+//! and the worker goes on. Exposed beyond loopback, a bearer token, a per-client rate
+//! limit and an access log ([`Access`]); SIGTERM or Ctrl-C stop accepting and finish the
+//! requests in flight.
 
 pub mod client;
+mod guard;
 pub mod openapi;
+
+pub use guard::Access;
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -148,7 +153,7 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    fn new(status: StatusCode, field: Option<&str>, error: impl Into<String>) -> Self {
+    pub(crate) fn new(status: StatusCode, field: Option<&str>, error: impl Into<String>) -> Self {
         ApiError { error: error.into(), field: field.map(String::from), status: status.as_u16() }
     }
 }
@@ -236,8 +241,9 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
     }
 }
 
-/// Builds the router over `predictors` (one inference worker thread each).
-pub fn router(predictors: Vec<Predictor>, cfg: ServeConfig) -> Router {
+/// Builds the router over `predictors` (one inference worker thread each), guarded as
+/// `access` says.
+pub fn router(predictors: Vec<Predictor>, cfg: ServeConfig, access: &Access) -> Router {
     assert!(!predictors.is_empty(), "at least one predictor");
     let card = predictors[0].card.clone();
     let (tx, rx) = sync_channel::<Job>(cfg.queue.max(1));
@@ -255,6 +261,7 @@ pub fn router(predictors: Vec<Predictor>, cfg: ServeConfig) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(cfg.max_body_bytes))
+        .layer(axum::middleware::from_fn_with_state(Arc::new(guard::Guard::new(access)), guard::guard))
         .with_state(state)
 }
 
@@ -373,11 +380,27 @@ async fn grasps(
     }
 }
 
-/// Serves `router` on `listener` until Ctrl-C.
+/// Serves `router` on `listener` until SIGTERM or Ctrl-C; then stops accepting and
+/// finishes the requests in flight.
 pub async fn serve(listener: tokio::net::TcpListener, router: Router) -> std::io::Result<()> {
-    axum::serve(listener, router)
+    let app = router.into_make_service_with_connect_info::<std::net::SocketAddr>();
+    axum::serve(listener, app)
         .with_graceful_shutdown(async {
+            #[cfg(unix)]
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(mut term) => {
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term.recv() => {}
+                    }
+                }
+                Err(_) => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
+            #[cfg(not(unix))]
             let _ = tokio::signal::ctrl_c().await;
+            tracing::info!(target: "gtpcl::access", "shutting down: finishing the requests in flight");
         })
         .await
 }

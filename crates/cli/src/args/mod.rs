@@ -361,6 +361,19 @@ pub struct ServeArgs {
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
     #[arg(long, value_enum, default_value = "fp32")]
     pub precision: gtpcl_nets::precision::Precision,
+    /// Bearer token every request but /healthz must carry (`Authorization: Bearer T`);
+    /// required to listen on anything but loopback.
+    #[arg(long, conflicts_with = "token_file")]
+    pub token: Option<String>,
+    /// File whose first line is the token (keeps it out of the process list).
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// Requests per second per client address (average); beyond it 429.
+    #[arg(long)]
+    pub rate_limit: Option<f64>,
+    /// Largest burst per client (default: twice --rate-limit).
+    #[arg(long, requires = "rate_limit")]
+    pub burst: Option<f64>,
 }
 
 /// `gtpcl loadtest`
@@ -378,6 +391,9 @@ pub struct LoadtestArgs {
     /// Camera intrinsics `fx,fy,cx,cy` to ask for poses.
     #[arg(long, value_delimiter = ',')]
     pub intrinsics: Option<Vec<f64>>,
+    /// Bearer token of a service started with --token.
+    #[arg(long)]
+    pub token: Option<String>,
     /// Requests in all.
     #[arg(long, default_value_t = 1000)]
     pub requests: usize,

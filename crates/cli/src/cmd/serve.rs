@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use base64::Engine;
 use gtpcl_learn::infer::Predictor;
 use gtpcl_serve::client;
-use gtpcl_serve::{router, ServeConfig};
+use gtpcl_serve::{router, Access, ServeConfig};
 use serde::Serialize;
 use std::io::Write;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -36,15 +36,39 @@ pub fn run(a: ServeArgs) -> Result<()> {
         timeout: Duration::from_secs_f64(a.timeout_s),
         queue: a.queue,
     };
+    let token = match &a.token_file {
+        Some(f) => Some(
+            gtpcl_data::io::read_text(f)?
+                .lines()
+                .next()
+                .map(|l| l.trim().to_string())
+                .with_context(|| format!("{}: empty token file", f.display()))?,
+        ),
+        None => a.token.clone(),
+    };
+    let access = Access { token, rate_per_s: a.rate_limit, burst: a.burst };
+    access.validate().map_err(|e| anyhow::anyhow!("--token / --rate-limit: {e}"))?;
+    // One access-log line per request on stderr (tracing, target gtpcl::access).
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(tracing_subscriber::filter::LevelFilter::INFO)
+        .with_ansi(false)
+        .try_init();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(&a.addr)
             .await
             .with_context(|| format!("cannot listen on {}", a.addr))?;
         let addr = listener.local_addr()?;
+        if !addr.ip().is_loopback() && access.token.is_none() {
+            bail!(
+                "{addr} is reachable from other machines: give --token or --token-file \
+                 (or listen on 127.0.0.1)"
+            );
+        }
         println!("listening on http://{addr}");
         std::io::stdout().flush()?;
-        gtpcl_serve::serve(listener, router(predictors, cfg)).await.context("the server stopped")
+        gtpcl_serve::serve(listener, router(predictors, cfg, &access)).await.context("the server stopped")
     })
 }
 
@@ -96,7 +120,7 @@ pub fn loadtest(a: LoadtestArgs) -> Result<()> {
                 while next.fetch_add(1, Ordering::Relaxed) < a.requests {
                     let t = Instant::now();
                     let ok =
-                        matches!(client::post_json(&a.addr, "/v1/grasps", &body), Ok(r) if r.status == 200);
+                        matches!(client::request_with(&a.addr, "POST", "/v1/grasps", "application/json", &body, a.token.as_deref()), Ok(r) if r.status == 200);
                     if !ok {
                         errors.fetch_add(1, Ordering::Relaxed);
                     }
