@@ -653,8 +653,17 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         "24",
         "--concurrency",
         "2",
+        "--bad-share",
+        "0.25",
     ]);
-    assert!(out.contains("24 requests") && out.contains(" 0 errors"), "{out}");
+    // The soak test in miniature: a quarter malformed or oversized, each answered as it
+    // should be, every good answer the same.
+    assert!(
+        out.contains("24 requests")
+            && out.contains("(6 malformed or oversized)")
+            && out.contains(" 0 errors"),
+        "{out}"
+    );
     drop(srv);
 
     // A request that cannot be answered in time gets 503.

@@ -400,6 +400,14 @@ pub struct LoadtestArgs {
     /// Requests at a time.
     #[arg(long, default_value_t = 8)]
     pub concurrency: usize,
+    /// Share of requests sent malformed (bad base64, an unknown field) or oversized (an image
+    /// header beyond any pixel limit); each must get its 400 / 413, every good one the same
+    /// grasps as the first.
+    #[arg(long, default_value_t = 0.0)]
+    pub bad_share: f64,
+    /// Requests before the server's memory is taken as the baseline of its growth.
+    #[arg(long)]
+    pub warmup: Option<usize>,
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
