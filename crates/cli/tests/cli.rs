@@ -425,31 +425,21 @@ struct Server {
 
 impl Server {
     fn start(checkpoint: &Path, extra: &[&str]) -> Server {
-        use std::io::BufRead;
-        let mut child = Command::new(env!("CARGO_BIN_EXE_gtpcl"))
-            .args(["serve", "--checkpoint", s(checkpoint), "--addr", "127.0.0.1:0", "--threads", "1"])
-            .args(extra)
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-        let addr =
-            line.trim().strip_prefix("listening on http://").unwrap_or_else(|| panic!("{line}")).to_string();
-        Server { child, addr }
+        Server::spawn(checkpoint, extra, std::process::Stdio::null())
     }
-}
 
-impl Server {
     /// Like [`Server::start`], with stderr (the access log) written to `log`.
     fn start_logged(checkpoint: &Path, extra: &[&str], log: &Path) -> Server {
+        Server::spawn(checkpoint, extra, std::fs::File::create(log).unwrap().into())
+    }
+
+    fn spawn(checkpoint: &Path, extra: &[&str], stderr: std::process::Stdio) -> Server {
         use std::io::BufRead;
         let mut child = Command::new(env!("CARGO_BIN_EXE_gtpcl"))
             .args(["serve", "--checkpoint", s(checkpoint), "--addr", "127.0.0.1:0", "--threads", "1"])
             .args(extra)
             .stdout(std::process::Stdio::piped())
-            .stderr(std::fs::File::create(log).unwrap())
+            .stderr(stderr)
             .spawn()
             .unwrap();
         let mut line = String::new();
