@@ -309,7 +309,7 @@ pub fn peak_gflops(threads: usize, precision: Precision) -> Option<(f64, String)
 /// into load (read + decode), preprocess (frame, inpaint, normalise), network (GT at
 /// 224² RGB-D, batch 1) and post-process (smoothing, peaks); medians in ms.
 pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Result<Vec<Figure>> {
-    use gtpcl_data::io::{depth_tiff_from_bytes, read_bytes, rgb_png_from_bytes};
+    use gtpcl_data::io::{depth_tiff_from_bytes, read_bytes, rgb_from_bytes};
     use gtpcl_data::transform::{make_view, Augmentation};
     use gtpcl_grasp::postprocess::{detect_grasps, PostprocessConfig};
     tch::set_num_threads(threads as i32);
@@ -322,7 +322,7 @@ pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Re
     let mut phases: [Vec<f64>; 5] = Default::default();
     for i in 0..runs + 1 {
         let t = Instant::now();
-        let rgb = rgb_png_from_bytes(&rgb_path, &read_bytes(&rgb_path)?)?;
+        let rgb = rgb_from_bytes(&rgb_path, &read_bytes(&rgb_path)?)?;
         let depth = depth_tiff_from_bytes(&depth_path, &read_bytes(&depth_path)?)?;
         let t_load = t.elapsed();
         let sample = gtpcl_data::Sample {

@@ -1037,10 +1037,17 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let cam = t.path().join("camera.json");
     std::fs::write(&cam, "[[1, 0, 0, 0.4], [0, -1, 0, 0], [0, 0, -1, 0.9], [0, 0, 0, 1]]").unwrap();
     let k = "585,585,320,240";
-    let mut args =
-        vec!["predict", "--checkpoint", s(&ckpt), "--rgb", s(&rgb), "--depth", s(&depth), "--png", s(&png)];
-    args.extend(["--json", s(&json), "--intrinsics", k, "--camera-pose", s(&cam)]);
-    ok(&args);
+    // Every predict of this frame: the same checkpoint and images, then its own flags.
+    let run = |extra: &[&str], succeeds: bool| {
+        let mut a = vec!["predict", "--checkpoint", s(&ckpt), "--rgb", s(&rgb), "--depth", s(&depth)];
+        a.extend(extra);
+        if succeeds {
+            ok(&a)
+        } else {
+            fails(&a)
+        }
+    };
+    run(&["--png", s(&png), "--json", s(&json), "--intrinsics", k, "--camera-pose", s(&cam)], true);
     let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let best = &p["grasps"][0];
     let xyz = |g: &serde_json::Value, k: &str| -> Vec<f64> {
@@ -1052,19 +1059,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     assert!(near(&above, &[base[0], base[1], base[2] + 0.1]), "approach {above:?} is 10 cm above {base:?}");
     let bad = t.path().join("bad-camera.json");
     std::fs::write(&bad, r#"{"position": [0, 0, 1], "quaternion": [0, 0, 0, 2]}"#).unwrap();
-    let e = fails(&[
-        "predict",
-        "--checkpoint",
-        s(&ckpt),
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--intrinsics",
-        k,
-        "--camera-pose",
-        s(&bad),
-    ]);
+    let e = run(&["--intrinsics", k, "--camera-pose", s(&bad)], false);
     assert!(e.contains("bad-camera.json") && e.contains("quaternion") && e.contains("norm 2"), "{e}");
     // The remote control lies near (300, 280) in the 640×480 frame.
     let (x, y, q) =
@@ -1075,19 +1070,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
 
     // bf16 autocast on the same frame finds the same grasp (within a few pixels).
     let bf = t.path().join("grasps-bf16.json");
-    ok(&[
-        "predict",
-        "--checkpoint",
-        s(&ckpt),
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--json",
-        s(&bf),
-        "--precision",
-        "bf16",
-    ]);
+    run(&["--json", s(&bf), "--precision", "bf16"], true);
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&bf).unwrap()).unwrap();
     let (bx, by) = (b["grasps"][0]["x"].as_f64().unwrap(), b["grasps"][0]["y"].as_f64().unwrap());
     assert!((bx - x).abs() <= 4.0 && (by - y).abs() <= 4.0, "bf16 {bx},{by} vs fp32 {x},{y}");

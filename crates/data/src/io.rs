@@ -89,7 +89,7 @@ fn decode_png_unguarded(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage
     reader.decode().map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
 }
 
-/// Decodes 8-bit RGB PNG bytes (see [`load_rgb_png`]).
+/// Decodes 8-bit RGB PNG bytes (grey or RGBA are converted; 16-bit is rejected).
 pub fn rgb_png_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     rgb_from_dynamic(path, decode_png_bytes(path, bytes)?)
 }
@@ -131,7 +131,8 @@ pub fn rgb_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     rgb_png_from_bytes(path, bytes)
 }
 
-/// Loads an 8-bit RGB image, PNG or JPEG (see [`rgb_from_bytes`]).
+/// Loads an 8-bit RGB image, PNG or JPEG (see [`rgb_from_bytes`]; grey or RGBA are
+/// converted, 16-bit is rejected).
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     rgb_from_bytes(path, &read_bytes(path)?)
 }
@@ -173,12 +174,6 @@ pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> 
         });
     }
     Err(image_err(path, "neither a PNG, a TIFF nor a JPEG image (unknown first bytes)"))
-}
-
-/// Loads an 8-bit RGB PNG (grey or RGBA are converted; 16-bit is rejected).
-pub fn load_rgb_png(path: &Path) -> Result<RgbImage> {
-    let img = decode_png(path)?;
-    rgb_from_dynamic(path, img)
 }
 
 /// Converts a decoded image to 8-bit RGB.

@@ -9,7 +9,7 @@ use gtpcl_data::image::{DepthImage, RgbImage};
 use gtpcl_data::io::{depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_from_bytes, ImageKind};
 use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
-use gtpcl_grasp::frames::{approach_pose, CameraPose, DEFAULT_APPROACH_M};
+use gtpcl_grasp::frames::{approach_pose, CameraPose, Extrinsics, DEFAULT_APPROACH_M};
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_grasp::Grasp;
 use serde::{Deserialize, Serialize};
@@ -162,6 +162,8 @@ pub struct DecodedInputs {
     pub offset: (f64, f64),
     /// The cropped depth, kept when intrinsics ask for poses.
     pub depth_for_pose: Option<DepthImage>,
+    /// The checked camera-to-base transform, when extrinsics were given.
+    pub extrinsics: Option<Extrinsics>,
 }
 
 /// Checks the options against a model of modality `m`, then checks, decodes and crops
@@ -193,15 +195,16 @@ pub fn decode_inputs(
     if opts.intrinsics.is_some() && depth.is_none() {
         return Err(bad("depth", "camera-frame poses (intrinsics given) need a depth image"));
     }
-    if let Some(e) = &opts.extrinsics {
-        if opts.intrinsics.is_none() {
+    let extrinsics = match &opts.extrinsics {
+        Some(_) if opts.intrinsics.is_none() => {
             return Err(bad(
                 "extrinsics",
                 "robot-frame poses need the camera's intrinsics (and a depth image)",
             ));
         }
-        e.to_extrinsics().map_err(|e| bad(&format!("extrinsics.{}", e.field), e.msg))?;
-    }
+        Some(e) => Some(e.to_extrinsics().map_err(|e| bad(&format!("extrinsics.{}", e.field), e.msg))?),
+        None => None,
+    };
     if !(opts.approach_m.is_finite() && opts.approach_m >= 0.0) {
         return Err(bad("approach_distance", format!("{} m must be a number ≥ 0", opts.approach_m)));
     }
@@ -275,7 +278,7 @@ pub fn decode_inputs(
         rects: Vec::new(),
         dropped: Vec::new(),
     };
-    Ok(DecodedInputs { sample, image_size: full, offset, depth_for_pose })
+    Ok(DecodedInputs { sample, image_size: full, offset, depth_for_pose, extrinsics })
 }
 
 /// Detects grasps in an image given as bytes.
@@ -285,13 +288,11 @@ pub fn detect(
     depth: Option<&[u8]>,
     opts: &DetectOptions,
 ) -> Result<Detection, RequestError> {
-    let DecodedInputs { sample, image_size: full, offset, depth_for_pose } =
+    let DecodedInputs { sample, image_size: full, offset, depth_for_pose, extrinsics: base } =
         decode_inputs(p.card.modality, rgb, depth, opts)?;
     let prediction = p
         .predict(&sample, &PostprocessConfig::default(), opts.grasps)
         .map_err(|e| bad("image", e.to_string()))?;
-    let base =
-        opts.extrinsics.map(|e| e.to_extrinsics()).transpose().map_err(|e| bad("extrinsics", e.msg))?;
     let grasps = prediction
         .grasps
         .iter()

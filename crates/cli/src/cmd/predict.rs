@@ -35,9 +35,9 @@ pub fn run(a: PredictArgs) -> Result<()> {
     let extrinsics = match &a.camera_pose {
         Some(f) => {
             let text = gtpcl_data::io::read_text(f)?;
+            // Its checks (a rotation, a unit quaternion) are detect's, which names the part.
             let pose: CameraPose =
                 serde_json::from_str(&text).with_context(|| format!("{}: not a camera pose", f.display()))?;
-            pose.to_extrinsics().with_context(|| format!("{}", f.display()))?;
             Some(pose)
         }
         None => None,
@@ -51,11 +51,13 @@ pub fn run(a: PredictArgs) -> Result<()> {
         ..Default::default()
     };
     let d = detect(&p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
-        let file = match e.field.as_str() {
-            "rgb" => a.rgb.as_ref().map(|f| format!(" ({})", f.display())),
-            "depth" => a.depth.as_ref().map(|f| format!(" ({})", f.display())),
+        let file = match e.field.split('.').next().unwrap_or("") {
+            "rgb" => a.rgb.as_ref(),
+            "depth" => a.depth.as_ref(),
+            "extrinsics" => a.camera_pose.as_ref(),
             _ => None,
-        };
+        }
+        .map(|f| format!(" ({})", f.display()));
         let flag = match e.field.split('.').next().unwrap_or("") {
             "extrinsics" => "camera-pose".to_string(),
             f => f.replace('_', "-"),
