@@ -33,7 +33,8 @@ bin_dir() { if [ "$FUZZ_PROFILE" = dev ]; then echo debug; else echo release; fi
 seeds() {
   local shared=()
   [ -d ../shared/data ] && shared=(--shared ../shared/data)
-  cargo run -q -p gtpcl-fuzzing --bin gtpcl-fuzz-seeds -- --out fuzz/corpus "${shared[@]}"
+  # SEEDS_PROFILE=test (what `ci` uses) reuses the libraries `cargo test` just built.
+  cargo run -q --profile "${SEEDS_PROFILE:-dev}" -p gtpcl-fuzzing --bin gtpcl-fuzz-seeds -- --out fuzz/corpus "${shared[@]}"
 }
 
 run_one() { # SECONDS TARGET
@@ -69,10 +70,11 @@ case "${1:-}" in
       'FUZZ_FLAGS=($FUZZ_FLAGS_STR); run_one "$0" "$1"' "$secs" {}
     ;;
   ci)
-    command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --version 0.13.2
+    # A debug build of cargo-fuzz: it only drives cargo, and compiles in half the time.
+    command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --debug --version 0.13.2
     export FUZZ_PROFILE=dev
     build
-    seeds
+    SEEDS_PROFILE=test seeds
     FUZZ_JOBS=2 "$0" run 4
     ;;
   *) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;

@@ -114,9 +114,11 @@ fn gt_trains_like_pytorch() {
     parity(Preset::Gt, "gt", 64, 4);
 }
 
+/// At 32² (its residual blocks at 8²): the same layers and code paths as at 224², and a
+/// seventh of the test time of 64².
 #[test]
 fn grconvnet_trains_like_pytorch() {
-    parity(Preset::GrConvNet, "grconvnet", 64, 4);
+    parity(Preset::GrConvNet, "grconvnet", 32, 4);
 }
 
 #[test]
