@@ -1114,3 +1114,174 @@ fn bf16_training_is_recorded_and_reproducible() {
     assert_eq!(cfg["runtime"]["precision"], "bf16", "{cfg}");
     assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b));
 }
+
+/// The synthetic scenes of `scenes` rewritten in REGRAD V1's released layout (JPEG RGB,
+/// depth PNG in mm, camera_info.json with the release's spelling, `<view>.json` beside
+/// the view) and in CBRGD's (a folder per scene, `NNNN.png`, `NNNNd.tiff`, `NNNNcpos.txt`).
+fn released_layouts(scenes: &Path, regrad: &Path, cbrgd: &Path) {
+    use gtpcl_data::io;
+    use gtpcl_grasp::Grasp;
+    let mut names: Vec<String> = std::fs::read_dir(scenes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let parts = ["train", "train", "seen_valid", "unseen_valid"];
+    for (k, name) in names.iter().enumerate() {
+        let base = scenes.join(name).join(format!("0_{name}"));
+        let rgb = io::load_rgb(Path::new(&format!("{}_RGB.png", base.display()))).unwrap();
+        let depth =
+            io::load_depth_tiff(Path::new(&format!("{}_perfect_depth.tiff", base.display()))).unwrap();
+        let lines = std::fs::read_to_string(format!("{}_grasps.txt", base.display())).unwrap();
+        let grasps: Vec<Grasp> = lines
+            .lines()
+            .map(|l| {
+                let v: Vec<f64> = l.split(';').map(|x| x.parse().unwrap()).collect();
+                Grasp::new(v[0], v[1], -v[2].to_radians(), v[3], v[4])
+            })
+            .collect();
+        // REGRAD: OpenCV 3.x boxes, angle of the w side in [−90, 0), clockwise; the
+        // focal length makes 0.12 m far wider than any box, so the longer side opens.
+        let view = regrad.join(parts[k % 4]).join(k.to_string()).join("1");
+        std::fs::create_dir_all(&view).unwrap();
+        std::fs::write(view.join("rgb.jpg"), io::encode_rgb_jpeg(&rgb, 95).unwrap()).unwrap();
+        std::fs::write(view.join("depth.png"), io::encode_depth_png(&depth, 1e-3).unwrap()).unwrap();
+        let cam = r#"{"intrinisic": [1e5, 0, 96, 0, 1e5, 96, 0, 0, 1], "extrinsic": [[1,0,0,0],[0,1,0,0],[0,0,1,1],[0,0,0,1]]}"#;
+        std::fs::write(view.join("camera_info.json"), cam).unwrap();
+        let boxes: Vec<serde_json::Value> = grasps
+            .iter()
+            .filter(|g| g.opening > g.jaw)
+            .map(|g| {
+                let cv = -g.angle.to_degrees(); // clockwise angle of the opening side
+                let (w, h, t) = if cv < 0.0 { (g.opening, g.jaw, cv) } else { (g.jaw, g.opening, cv - 90.0) };
+                serde_json::json!([1.0, [[g.x, g.y], [w, h], t], [0.9, 0.5, 0.5, 1.9]])
+            })
+            .collect();
+        std::fs::write(view.with_file_name("1.json"), serde_json::Value::Array(boxes).to_string()).unwrap();
+        if k == 0 {
+            // A second view of the scene without a grasp file, as the release has.
+            let v2 = view.with_file_name("2");
+            std::fs::create_dir_all(&v2).unwrap();
+            for f in ["rgb.jpg", "depth.png", "camera_info.json"] {
+                std::fs::copy(view.join(f), v2.join(f)).unwrap();
+            }
+        }
+        // CBRGD: Cornell's four corners per rectangle.
+        let scene = cbrgd.join(["tabletop", "floor", "tablecloth"][k % 3]);
+        std::fs::create_dir_all(&scene).unwrap();
+        let n = format!("{:04}", k + 1);
+        std::fs::write(scene.join(format!("{n}.png")), io::encode_rgb_png(&rgb).unwrap()).unwrap();
+        let tiff = io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap();
+        std::fs::write(scene.join(format!("{n}d.tiff")), tiff).unwrap();
+        let cpos: String = grasps
+            .iter()
+            .flat_map(|g| g.to_rect().corners)
+            .map(|[x, y]| format!("{x:.2} {y:.2}\n"))
+            .collect();
+        std::fs::write(scene.join(format!("{n}cpos.txt")), cpos).unwrap();
+    }
+}
+
+#[test]
+fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate() {
+    let t = tempfile::tempdir().unwrap();
+    let scenes = tiny_scenes(t.path(), 6);
+    let (rg, cb) = (t.path().join("regrad"), t.path().join("cbrgd"));
+    released_layouts(Path::new(&scenes), &rg, &cb);
+
+    let o = ok(&["dataset", "inspect", s(&rg)]);
+    assert!(o.contains("regrad"), "{o}");
+    let j = t.path().join("inspect.json");
+    ok(&["dataset", "inspect", s(&rg), "--json", s(&j)]);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    assert_eq!((r["images"].as_u64(), r["modalities"]["labels"].as_u64()), (Some(7), Some(6)), "{r}");
+    let split = t.path().join("unseen.json");
+    ok(&["dataset", "split", s(&rg), "--kind", "regrad-unseen", "-o", s(&split)]);
+    let sp: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    assert_eq!(sp["train"], serde_json::json!(["train/0/1", "train/1/1", "train/4/1", "train/5/1"]), "{sp}");
+    assert_eq!(sp["test"], serde_json::json!(["unseen_valid/3/1"]));
+
+    let run = t.path().join("rg-run");
+    let args = [
+        "train",
+        s(&rg),
+        "--out",
+        s(&run),
+        "--network",
+        "gg-cnn",
+        "--size",
+        "64",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "3",
+        "--epochs",
+        "100",
+        "--seed",
+        "1",
+        "--threads",
+        "2",
+        "--split",
+        "regrad-seen",
+        "--regrad-min-vertical",
+        "0.6",
+    ];
+    ok(&args);
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["data"]["split"]["kind"], "regrad-seen");
+    assert_eq!(cfg["data"]["regrad"]["min_vertical"], 0.6);
+    let ckpt = run.join("best.safetensors");
+    let o = ok(&["eval", s(&rg), "--checkpoint", s(&ckpt)]);
+    assert!(o.contains("images          6"), "{o}");
+    for part in ["seen_valid", "train", "unseen_valid"] {
+        assert!(o.lines().any(|l| l.trim_start().starts_with(part) && l.contains("top-1 of")), "{part}: {o}");
+    }
+    let e = fails(&[
+        "train",
+        s(&cb),
+        "--out",
+        s(&t.path().join("x")),
+        "--split",
+        "regrad-seen",
+        "--max-steps",
+        "1",
+    ]);
+    assert!(e.contains("train/") && e.contains("seen_valid/"), "{e}");
+
+    let o = ok(&["dataset", "inspect", s(&cb)]);
+    assert!(o.contains("cbrgd"), "{o}");
+    let run = t.path().join("cb-run");
+    let args = [
+        "train",
+        s(&cb),
+        "--out",
+        s(&run),
+        "--network",
+        "gg-cnn",
+        "--size",
+        "64",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "3",
+        "--epochs",
+        "100",
+        "--seed",
+        "1",
+        "--threads",
+        "2",
+        "--split",
+        "leave-one-scene-out",
+        "--fold",
+        "1",
+    ];
+    ok(&args);
+    let sp: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("split.json")).unwrap()).unwrap();
+    // Scenes sorted: floor, tablecloth, tabletop; fold 1 holds out the tablecloth.
+    assert_eq!(sp["test"], serde_json::json!(["tablecloth/0003", "tablecloth/0006"]), "{sp}");
+    ok(&["eval", s(&cb), "--checkpoint", s(&run.join("best.safetensors")), "--run-split"]);
+}

@@ -1,7 +1,6 @@
 //! Scoring predicted grasps on a dataset: the rectangle metric on every image and, on
 //! synthetic scenes (those with a `_scene.json`), the simulated grasp trial of the
-//! top-1 grasp. `gtpcl eval` reports both; the training loop's validation will call the
-//! same function with the network's predictions.
+//! top-1 grasp. `gtpcl eval` reports both.
 
 use crate::error::{DataError, Result};
 use crate::formats::{Dataset, Labels, LoadOptions};
@@ -10,7 +9,7 @@ use crate::synth::{height_map, load_scene, trial_scene};
 use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricConfig, MetricSummary};
 use gtpcl_grasp::Grasp;
 use serde::Serialize;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// The result for one image.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -39,8 +38,23 @@ pub struct EvalReport {
     pub trial_success_rate: Option<f64>,
     /// Images without any prediction (counted as wrong).
     pub missing_predictions: usize,
+    /// Top-1 per subset where the dataset has them (REGRAD: each release folder among the
+    /// scored images, e.g. `seen_valid` and `unseen_valid`, reported apart as the paper does).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub subsets: BTreeMap<String, SubsetSummary>,
     /// Every image.
     pub images: Vec<ImageEval>,
+}
+
+/// One subset's share of the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SubsetSummary {
+    /// Images scored.
+    pub images: usize,
+    /// Of those, correct at top-1.
+    pub correct_top1: usize,
+    /// Top-1 accuracy.
+    pub top1_accuracy: f64,
 }
 
 /// Scores `predictions` (image id → grasps in source pixels, best first) on the images
@@ -88,6 +102,23 @@ pub fn evaluate(
     }
     let results: Vec<ImageResult> = images.iter().map(|e| e.result.clone()).collect();
     let summary = MetricSummary::from_results(&results, metric.top_k);
+    let mut subsets: BTreeMap<String, SubsetSummary> = BTreeMap::new();
+    if ds.format == crate::Format::Regrad {
+        for e in &images {
+            if let Some(part) = crate::formats::regrad::release_split(&e.id) {
+                let s = subsets.entry(part.to_string()).or_insert(SubsetSummary {
+                    images: 0,
+                    correct_top1: 0,
+                    top1_accuracy: 0.0,
+                });
+                s.images += 1;
+                s.correct_top1 += e.result.top1() as usize;
+            }
+        }
+        for s in subsets.values_mut() {
+            s.top1_accuracy = s.correct_top1 as f64 / s.images as f64;
+        }
+    }
     Ok(EvalReport {
         metric: *metric,
         top1_accuracy: summary.top1(),
@@ -95,6 +126,7 @@ pub fn evaluate(
         trials,
         trial_success_rate: (trials > 0).then(|| successes as f64 / trials as f64),
         missing_predictions: missing,
+        subsets,
         images,
     })
 }

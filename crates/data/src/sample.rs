@@ -17,15 +17,17 @@ pub enum Format {
     Jacquard,
     /// The ivalab 224×224 Cornell RGB crops with `cls xmin ymin xmax ymax` annotations.
     Ivalab,
-    /// REGRAD views with their 2D grasp JSON.
+    /// REGRAD (V1): `<split>/<scene>/<view>/` views with the grasp part's 2D grasp JSON.
     Regrad,
+    /// CBRGD, Cornell-style: a folder per scene with `NNNN.png`, `NNNNcpos.txt`, `NNNNd.tiff`.
+    Cbrgd,
 }
 
 impl Format {
     /// How an image of this format is brought to the network's square input.
     pub fn framing(self) -> Framing {
         match self {
-            Format::Cornell => Framing::CropAroundLabels,
+            Format::Cornell | Format::Cbrgd => Framing::CropAroundLabels,
             Format::Jacquard | Format::Ivalab | Format::Regrad => Framing::Resize,
         }
     }
@@ -37,6 +39,7 @@ impl Format {
             Format::Jacquard => "jacquard",
             Format::Ivalab => "ivalab",
             Format::Regrad => "regrad",
+            Format::Cbrgd => "cbrgd",
         }
     }
 }

@@ -9,7 +9,11 @@
 //! - sorted: Jacquard's convention, the list sorted by object then image, the last
 //!   fraction held out (close to object-wise);
 //! - leave-one-object-out: the objects sorted by id, fold k holds out the k-th object
-//!   (one fold per object; the protocol for a handful of real objects).
+//!   (one fold per object; the protocol for a handful of real objects). On CBRGD an
+//!   image's object id is its scene: this is then the dataset's leave-one-scene-out;
+//! - regrad-seen / regrad-unseen: REGRAD's release folders, training on `train/` and
+//!   holding out `seen_valid/` (objects of the training categories) or `unseen_valid/`
+//!   (unseen categories), the two subsets the paper reports; other folders are unused.
 //!
 //! A split may also carry a validation part carved out of its training images
 //! ([`with_validation`]): model selection then happens on it and the held-out part is
@@ -64,6 +68,10 @@ pub enum SplitKind {
         /// Held-out object, `0..objects`.
         fold: usize,
     },
+    /// REGRAD: `train/` against `seen_valid/`.
+    RegradSeen,
+    /// REGRAD: `train/` against `unseen_valid/`.
+    RegradUnseen,
 }
 
 /// A split: image ids for training and for testing, plus how it was made.
@@ -100,7 +108,10 @@ impl SplitKind {
             SplitKind::KFold { folds, fold, .. } if folds < 2 || fold >= folds => {
                 Err(DataError::invalid("split.fold", format!("fold {fold} of {folds} folds")))
             }
-            SplitKind::KFold { .. } | SplitKind::LeaveOneObjectOut { .. } => Ok(()),
+            SplitKind::KFold { .. }
+            | SplitKind::LeaveOneObjectOut { .. }
+            | SplitKind::RegradSeen
+            | SplitKind::RegradUnseen => Ok(()),
         }
     }
 
@@ -108,7 +119,11 @@ impl SplitKind {
     pub fn by_object(&self) -> bool {
         matches!(
             self,
-            SplitKind::ObjectWise { .. } | SplitKind::Sorted { .. } | SplitKind::LeaveOneObjectOut { .. }
+            SplitKind::ObjectWise { .. }
+                | SplitKind::Sorted { .. }
+                | SplitKind::LeaveOneObjectOut { .. }
+                | SplitKind::RegradSeen
+                | SplitKind::RegradUnseen
         )
     }
 }
@@ -231,6 +246,27 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
                 } else {
                     tr.push(id.clone())
                 }
+            }
+            (tr, te)
+        }
+        SplitKind::RegradSeen | SplitKind::RegradUnseen => {
+            let held = if kind == SplitKind::RegradSeen { "seen_valid" } else { "unseen_valid" };
+            let part = |name: &str| -> Vec<String> {
+                ids.iter()
+                    .filter(|i| crate::formats::regrad::release_split(&i.0) == Some(name))
+                    .map(|i| i.0.clone())
+                    .collect()
+            };
+            let (tr, te) = (part("train"), part(held));
+            if tr.is_empty() || te.is_empty() {
+                return Err(DataError::invalid(
+                    "split",
+                    format!(
+                        "a REGRAD release split needs views under train/ and {held}/ (found {} and {})",
+                        tr.len(),
+                        te.len()
+                    ),
+                ));
             }
             (tr, te)
         }

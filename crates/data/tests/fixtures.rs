@@ -1,12 +1,15 @@
 //! Fixtures in the real layouts, written by the tests themselves: a Cornell folder with
-//! cpos and PCD files, a Jacquard folder, an ivalab folder and REGRAD views; then every
+//! cpos and PCD files, a Jacquard folder, an ivalab folder, REGRAD V1 as released and
+//! CBRGD's scene folders; then every
 //! bad-input case (NaN row, truncated PNG / TIFF, odd number of lines, missing depth,
 //! empty label file, non-UTF-8) must give a typed error naming the file (and line), or
 //! a reported drop, never a panic or a silent zero.
 
+use gtpcl_data::formats::regrad::RegradOptions;
 use gtpcl_data::formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};
 use gtpcl_data::image::{DepthImage, GrayImage, RgbImage};
 use gtpcl_data::inspect::inspect;
+use gtpcl_data::split::{make_split, SplitKind};
 use gtpcl_data::{io, DataError, Format};
 use std::path::Path;
 
@@ -103,7 +106,7 @@ fn jacquard_fixture_and_stereo_holes() {
 }
 
 #[test]
-fn ivalab_and_regrad_fixtures() {
+fn ivalab_fixture() {
     let t = tempfile::tempdir().unwrap();
     write(
         &t.path().join("iv/images/pcd0100r_preprocessed_1.png"),
@@ -113,18 +116,116 @@ fn ivalab_and_regrad_fixtures() {
     let ds = Dataset::open(&t.path().join("iv"), ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Ivalab);
     assert_eq!(ds.load(0, &LoadOptions { depth: false, ..ALL }).unwrap().rects.len(), 1);
+}
 
-    let r = t.path().join("rg/scene1");
-    write(&r.join("view0.png"), &io::encode_rgb_png(&rgb(128, 96)).unwrap());
-    let mut mm = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(128, 96);
-    mm.pixels_mut().for_each(|p| p.0[0] = 800);
-    mm.save(r.join("view0_depth.png")).unwrap();
-    write(&r.join("view0.json"), br#"[[1, [[64, 48], [30, 10], 15.0], [0.8]]]"#);
-    let ds = Dataset::open(&t.path().join("rg"), ScanOptions::default()).unwrap();
+fn depth_png_mm(w: u32, h: u32, mm: u16) -> Vec<u8> {
+    let d = DepthImage::from_raw(w as usize, h as usize, vec![mm as f32 / 1000.0; (w * h) as usize]);
+    io::encode_depth_png(&d, 1e-3).unwrap()
+}
+
+const CAMERA: &str = r#"{"intrinisic": [200.0, 0.0, 64.0, 0.0, 200.0, 48.0, 0.0, 0.0, 1.0],
+  "extrinsic": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1.2], [0, 0, 0, 1]]}"#;
+
+/// REGRAD V1 as released: `<split>/<scene>/<view>/` with rgb.jpg, depth.png (mm) and
+/// camera_info.json (misspelt key); grasp files beside a view, inside one, under a second
+/// root, and a view without any.
+fn regrad(root: &Path, grasps: &Path) {
+    for (split, scene, view) in
+        [("train", "1", "1"), ("train", "1", "2"), ("seen_valid", "5", "1"), ("unseen_valid", "9", "3")]
+    {
+        let v = root.join(split).join(scene).join(view);
+        write(&v.join("rgb.jpg"), &io::encode_rgb_jpeg(&rgb(128, 96), 90).unwrap());
+        write(&v.join("depth.png"), &depth_png_mm(128, 96, 800));
+        write(&v.join("camera_info.json"), CAMERA.as_bytes());
+        write(&v.join("segment.jpg"), &io::encode_rgb_jpeg(&rgb(128, 96), 90).unwrap());
+    }
+    // At 0.8 m and fx 200, the 0.12 m opening is 30 px: the h side of the first box.
+    write(
+        &root.join("train/1/1.json"),
+        br#"[[1.0, [[64.0, 48.0], [12.0, 30.0], -20.0], [0.9, 0.4, 0.7, 2.0]],
+             [2.0, [[40.0, 40.0], [28.0, 10.0], -45.0], [NaN, 0.4, 0.7, NaN]],
+             [2.0, [[40.0, 40.0], [28.0, 10.0], -45.0], [0.3, 0.4, 0.7, 1.4]]]"#,
+    );
+    write(&root.join("seen_valid/5/1/1.json"), br#"[[3.0, [[60, 50], [31, 11], -80.0], [0.7, 0, 0, 0.7]]]"#);
+    write(&grasps.join("unseen_valid/9/3.json"), br#"[[4.0, [[70, 40], [29, 12], -5.0], [1.0, 0, 0, 1.0]]]"#);
+}
+
+#[test]
+fn regrad_release_layout() {
+    let t = tempfile::tempdir().unwrap();
+    let (root, grasps) = (t.path().join("regrad"), t.path().join("grasp-part"));
+    regrad(&root, &grasps);
+    let opts = ScanOptions {
+        regrad: RegradOptions { grasp_root: Some(grasps.clone()), ..Default::default() },
+        ..Default::default()
+    };
+    let ds = Dataset::open(&root, opts).unwrap();
     assert_eq!(ds.format, Format::Regrad);
-    let s = ds.load(0, &ALL).unwrap();
-    assert_eq!(s.rects.len(), 1);
-    assert_eq!(s.depth.unwrap().range(), Some((0.8, 0.8)));
+    let ids: Vec<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(ids, ["seen_valid/5/1", "train/1/1", "train/1/2", "unseen_valid/9/3"]);
+    assert_eq!(ds.samples[1].object_id.as_deref(), Some("train/1"), "a view's object is its scene");
+    assert!(ds.samples[2].labels.is_none(), "a view without grasps is normal");
+    let s = ds.load(1, &ALL).unwrap();
+    assert_eq!(s.rects.len(), 1, "NaN and low vertical scores dropped");
+    assert_eq!(s.dropped.iter().map(|d| d.line).collect::<Vec<_>>(), [2, 3]);
+    let g = s.rects[0].to_grasp();
+    assert!((g.opening - 30.0).abs() < 1e-6 && (g.jaw - 12.0).abs() < 1e-6, "{g:?}");
+    assert!((g.angle.to_degrees() + 70.0).abs() < 1e-6, "−(−20 + 90) = −70°: {}", g.angle.to_degrees());
+    // RGB only: the labels are the same (the depth is read for the opening rule anyway).
+    let rgb_only = ds.load(1, &LoadOptions { depth: false, mask: false, ..ALL }).unwrap();
+    assert_eq!(rgb_only.rects, s.rects);
+    assert_eq!(ds.load(3, &ALL).unwrap().rects.len(), 1, "grasps from the second root");
+    // Views without grasps are left out of splits; the release split takes its folders.
+    let items = ds.split_items();
+    assert_eq!(items.len(), 3);
+    let seen = make_split(&items, SplitKind::RegradSeen).unwrap();
+    assert_eq!((seen.train, seen.test), (vec!["train/1/1".to_string()], vec!["seen_valid/5/1".to_string()]));
+    let unseen = make_split(&items, SplitKind::RegradUnseen).unwrap();
+    assert_eq!(unseen.test, ["unseen_valid/9/3"]);
+    let r = inspect(&ds, BadSamples::Stop, |_, _| {}).unwrap();
+    assert_eq!((r.images, r.modalities.labels, r.labelled_images, r.dropped), (4, 3, 3, 2));
+    // Without the second root that view has no grasps; a scene folder alone opens too.
+    let ds = Dataset::open(&root, ScanOptions::default()).unwrap();
+    assert!(ds.samples[3].labels.is_none());
+    let one = Dataset::open(&root.join("train/1"), ScanOptions::default()).unwrap();
+    assert_eq!(one.samples.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(), ["1", "2"]);
+    let e = Dataset::open(
+        &root,
+        ScanOptions {
+            regrad: RegradOptions { min_vertical: 2.0, ..Default::default() },
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("min_vertical"), "{e}");
+}
+
+#[test]
+fn cbrgd_scene_folders() {
+    let t = tempfile::tempdir().unwrap();
+    let depth = DepthImage::from_raw(640, 480, vec![0.9; 640 * 480]);
+    for (scene, n) in [("tabletop", "0001"), ("tabletop", "0002"), ("floor", "0003")] {
+        let d = t.path().join(scene);
+        write(&d.join(format!("{n}.png")), &io::encode_rgb_png(&rgb(640, 480)).unwrap());
+        write(
+            &d.join(format!("{n}d.tiff")),
+            &io::encode_depth_tiff(&depth, -1.0, io::DepthCompression::Lzw).unwrap(),
+        );
+        write(&d.join(format!("{n}cpos.txt")), b"300 200\n340 200\n340 220\n300 220\n");
+    }
+    let ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    assert_eq!(ds.format, Format::Cbrgd);
+    let ids: Vec<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+    assert_eq!(ids, ["floor/0003", "tabletop/0001", "tabletop/0002"]);
+    assert_eq!(ds.samples[1].object_id.as_deref(), Some("tabletop"));
+    let s = ds.load(1, &ALL).unwrap();
+    assert_eq!((s.rects.len(), s.depth.unwrap().range()), (1, Some((0.9, 0.9))));
+    // Leave-one-scene-out: fold 0 holds out the first scene by name.
+    let split = make_split(&ds.split_items(), SplitKind::LeaveOneObjectOut { fold: 0 }).unwrap();
+    assert_eq!(split.test, ["floor/0003"]);
+    std::fs::remove_file(t.path().join("floor/0003cpos.txt")).unwrap();
+    let e = ds.load(0, &ALL).unwrap_err();
+    assert!(e.to_string().contains("0003cpos.txt"), "{e}");
 }
 
 fn expect_err(root: &Path, idx: usize, opts: &LoadOptions, file: &str, line: Option<usize>) -> DataError {

@@ -122,9 +122,18 @@ impl Target {
                 }
             }
             Target::RegradGrasps => {
+                // The same bytes as a view's grasps (with a depth for the opening rule)
+                // and as its camera_info.json.
                 let path = Path::new("fuzz/view/0.json");
                 if let Some(text) = text(path, data) {
-                    labels(path, regrad::parse_grasps(path, &text));
+                    let depth = gtpcl_data::image::DepthImage::from_raw(4, 4, vec![0.8; 16]);
+                    let view = regrad::ViewGeometry { fx: Some(1791.38), depth: Some(&depth) };
+                    labels(path, regrad::parse_grasps(path, &text, view, &Default::default()));
+                    let cam = Path::new("fuzz/view/camera_info.json");
+                    match regrad::parse_camera(cam, &text) {
+                        Ok(c) => assert!(c.fx() > 0.0 && c.k.iter().all(|v| v.is_finite()), "{c:?}"),
+                        Err(e) => names(&e.to_string(), cam),
+                    }
                 }
             }
             Target::Images => images(data),

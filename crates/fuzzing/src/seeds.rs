@@ -123,9 +123,15 @@ const Z_TXT: &str = "100 1 toy\n101 1 toy\n102 2 bowl\n";
 
 const IVALAB: &str = "10 80.5 90.0 140.0 110.5\n1 20 30 60 44\n19 100 100 130 115\n";
 
-const REGRAD: &str = r#"[[3, [[120.5, 80.0], [40.0, 12.0], 30.0], [0.9]],
- [1, [[200.0, 150.0], [55.5, 10.0], -75.0], [0.8, 0.7]],
- [2, [[10.0, 10.0], [0.0, 10.0], 0.0], []]]"#;
+/// A view's 2D grasps as the release writes them (Python's `json`: `NaN` is bare).
+const REGRAD: &str = r#"[[3.0, [[120.5, 80.0], [40.0, 12.0], -30.0], [0.9, 0.5, 0.8, 2.2]],
+ [1.0, [[200.0, 150.0], [10.0, 55.5], -75.0], [0.8, 0.7, 0.1, 1.6]],
+ [2.0, [[10.0, 10.0], [0.0, 10.0], -1.0], [0.9, 0.1, 0.1, 1.1]],
+ [4.0, [[50.0, 60.0], [30.0, 10.0], -10.0], [NaN, 0.1, 0.1, NaN]]]"#;
+
+/// A view's `camera_info.json`, with the release's spelling of the key.
+const REGRAD_CAMERA: &str = r#"{"intrinisic": [1791.38, 0.0, 640.0, 0.0, 1791.38, 480.0, 0.0, 0.0, 1.0],
+ "extrinsic": [[0.0, -1.0, 0.0, 0.1], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 1.3], [0.0, 0.0, 0.0, 1.0]]}"#;
 
 const CONFIG_README: &str = r#"seed = 0
 [data]
@@ -317,6 +323,7 @@ pub fn seeds(shared: Option<&Path>) -> Result<Vec<Seed>> {
         seed(CornellPcd, "pcd-5x3.txt", pcd(5, 3)),
         seed(IvalabAnnotations, "annotations.txt", IVALAB),
         seed(RegradGrasps, "view.json", REGRAD),
+        seed(RegradGrasps, "camera_info.json", REGRAD_CAMERA),
         seed(RegradGrasps, "empty.json", "[]"),
         seed(TrainConfig, "readme.toml", CONFIG_README),
         seed(TrainConfig, "full.toml", CONFIG_FULL),
@@ -411,8 +418,11 @@ mod tests {
         )
         .unwrap();
         assert_eq!(d.data.iter().filter(|v| v.is_nan()).count(), 1);
-        let (r, dropped) = gtpcl_data::formats::regrad::parse_grasps(Path::new("r"), REGRAD).unwrap();
-        assert_eq!((r.len(), dropped.len()), (2, 1));
+        use gtpcl_data::formats::regrad;
+        let (r, dropped) =
+            regrad::parse_grasps(Path::new("r"), REGRAD, Default::default(), &Default::default()).unwrap();
+        assert_eq!((r.len(), dropped.len()), (2, 2));
+        assert_eq!(regrad::parse_camera(Path::new("c"), REGRAD_CAMERA).unwrap().fx(), 1791.38);
         let cfg = gtpcl_serve::ServeConfig::default();
         for s in of(Target::ServiceRequest).filter(|s| s.name != "empty.json") {
             let (rgb, depth, opts) = gtpcl_serve::parse_request(&s.bytes, &cfg).unwrap();

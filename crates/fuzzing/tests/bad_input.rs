@@ -9,7 +9,9 @@
 
 use gtpcl_data::formats::{Dataset, LoadOptions, ScanOptions};
 use gtpcl_data::image::DepthImage;
-use gtpcl_data::io::{encode_depth_png, encode_depth_tiff, encode_rgb_png, DepthCompression};
+use gtpcl_data::io::{
+    encode_depth_png, encode_depth_tiff, encode_rgb_jpeg, encode_rgb_png, DepthCompression,
+};
 use gtpcl_data::split::Split;
 use gtpcl_data::{DataError, Modality};
 use gtpcl_fuzzing::seeds::{checkpoint_bytes, depth_image, rgb_image};
@@ -107,9 +109,16 @@ const CO_CPOS: &str = "cornell/01/pcd0100cpos.txt";
 const CO_TIFF: &str = "cornell/01/pcd0100d.tiff";
 const CO_PCD: &str = "cornell/01/pcd0101.txt";
 const IV_ANN: &str = "iv/annotations/pcd0100r_preprocessed_1.txt";
-const RG_JSON: &str = "rg/s1/view0.json";
-const RG_RGB: &str = "rg/s1/view0.png";
-const RG_DEPTH: &str = "rg/s1/view0_depth.png";
+// REGRAD V1 as released: a view folder, its grasp file beside it.
+const RG_JSON: &str = "rg/train/1/1.json";
+const RG_RGB: &str = "rg/train/1/1/rgb.jpg";
+const RG_DEPTH: &str = "rg/train/1/1/depth.png";
+const RG_CAMERA: &str = "rg/train/1/1/camera_info.json";
+const CAMERA: &str = r#"{"intrinisic": [200, 0, 64, 0, 200, 48, 0, 0, 1], "extrinsic": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]]}"#;
+// CBRGD: a folder per scene, Cornell-style files without the `r` suffix.
+const CB_RGB: &str = "cb/tabletop/0001.png";
+const CB_CPOS: &str = "cb/tabletop/0001cpos.txt";
+const CB_DEPTH: &str = "cb/tabletop/0001d.tiff";
 const CONFIG: &str = "train.toml";
 const CKPT: &str = "run/best.safetensors";
 const SPLIT: &str = "split.json";
@@ -182,6 +191,10 @@ fn png(w: usize, h: usize) -> Vec<u8> {
     encode_rgb_png(&rgb_image(w, h)).unwrap()
 }
 
+fn jpeg(w: usize, h: usize) -> Vec<u8> {
+    encode_rgb_jpeg(&rgb_image(w, h), 90).unwrap()
+}
+
 fn tiff(w: usize, h: usize) -> Vec<u8> {
     encode_depth_tiff(&depth_image(w, h), -1.0, DepthCompression::Lzw).unwrap()
 }
@@ -227,9 +240,13 @@ fn fixtures(root: &Path) {
     );
     put(root, "iv/images/pcd0100r_preprocessed_1.png", &png(224, 224));
     put(root, IV_ANN, b"10 90 100 130 120\n");
-    put(root, RG_RGB, &png(128, 96));
+    put(root, RG_RGB, &jpeg(128, 96));
     put(root, RG_DEPTH, &encode_depth_png(&depth_image(128, 96), 0.001).unwrap());
-    put(root, RG_JSON, br#"[[1, [[64, 48], [30, 10], 15.0], [0.8]]]"#);
+    put(root, RG_CAMERA, CAMERA.as_bytes());
+    put(root, RG_JSON, br#"[[1.0, [[64, 48], [30, 10], -15.0], [0.8, 0.5, 0.5, 1.8]]]"#);
+    put(root, CB_RGB, &png(64, 48));
+    put(root, CB_DEPTH, &tiff(64, 48));
+    put(root, CB_CPOS, b"30 20\n40 20\n40 25\n30 25\n");
     put(root, CONFIG, toml(root, "network = \"gt\"\nin_channels = 4").as_bytes());
     put(root, CKPT, &checkpoint_bytes(Preset::GtSmall, Modality::Rgbd).unwrap());
     let split = serde_json::json!({"kind": {"kind": "image-wise", "test_fraction": 0.34, "seed": 0},
@@ -258,7 +275,10 @@ fn load(kind: &str, root: &Path) -> Result<(), Report> {
         "cornell cpos" => load_dataset(root, "cornell", Some("pcd0100"), all),
         "cornell pcd" => load_dataset(root, "cornell", Some("pcd0101"), all),
         "ivalab annotations" => load_dataset(root, "iv", None, LoadOptions { depth: false, ..all }),
-        "regrad json" | "depth png" => load_dataset(root, "rg", None, all),
+        "regrad json" | "regrad camera" | "depth png" | "jpeg rgb" => {
+            load_dataset(root, "rg", Some("train/1/1"), all)
+        }
+        "cbrgd scene" => load_dataset(root, "cb", Some("tabletop/0001"), all),
         "train config" => {
             let c = TrainConfig::from_toml_file(&root.join(CONFIG)).map_err(learn)?;
             c.validate().map_err(learn)?;
@@ -327,7 +347,7 @@ fn na(kind: &'static str, fault: Fault, why: &'static str) -> NotApplicable {
     NotApplicable { kind, fault, why }
 }
 
-const KINDS: [&str; 13] = [
+const KINDS: [&str; 16] = [
     "jacquard grasps",
     "jacquard rgb",
     "jacquard depth",
@@ -335,7 +355,10 @@ const KINDS: [&str; 13] = [
     "cornell pcd",
     "ivalab annotations",
     "regrad json",
+    "regrad camera",
     "depth png",
+    "jpeg rgb",
+    "cbrgd scene",
     "train config",
     "checkpoint",
     "published checkpoint",
@@ -411,22 +434,46 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         cell("ivalab annotations", NonUtf8, |r| put(r, IV_ANN, b"10 90 100 130 120\n\x80\n"), "NotText", "pcd0100r_preprocessed_1.txt:2", "UTF-8"),
         cell("ivalab annotations", Huge, |r| put(r, IV_ANN, b"10 90 100 1e300 120\n"), "NoLabels", "pcd0100r_preprocessed_1.txt", "1 dropped"),
         // REGRAD JSON.
-        cell("regrad json", Truncated, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30"), "Parse", "view0.json:1", "invalid JSON"),
-        cell("regrad json", Empty, |r| put(r, RG_JSON, b""), "Parse", "view0.json:1", "invalid JSON"),
-        cell("regrad json", WrongType, |r| put(r, RG_JSON, br#"[["a", "b"]]"#), "Invalid", "view0.json: entry 1", "no rotated box"),
-        cell("regrad json", WrongSize, |r| put(r, RG_JSON, br#"[[1, [[64, 48, 3], [30, 10], 15.0], [0.8]]]"#), "Invalid", "view0.json: entry 1", "pair"),
-        cell("regrad json", NonFinite, |r| put(r, RG_JSON, br#"[[1, [[64, 48], [30, 10], 1e999], [0.8]]]"#), "Parse", "view0.json:1", "out of range"),
-        cell("regrad json", MissingCompanion, |r| remove(r, RG_DEPTH), "Missing", "view0.png", "depth image"),
-        cell("regrad json", NonUtf8, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30, 10], 15.0], [\"\xff\"]]]"), "NotText", "view0.json:1", "UTF-8"),
-        cell("regrad json", Huge, |r| put(r, RG_JSON, br#"[[1, [[64, 48], [1e300, 10], 15.0], []]]"#), "NoLabels", "view0.json", "1 dropped"),
-        // 16-bit depth PNG (REGRAD's depth).
-        cell("depth png", Truncated, |r| half(r, RG_DEPTH), "Image", "view0_depth.png", "PNG"),
-        cell("depth png", Empty, |r| put(r, RG_DEPTH, b""), "Image", "view0_depth.png", "PNG"),
-        cell("depth png", WrongType, |r| put(r, RG_DEPTH, &png(128, 96)), "Image", "view0_depth.png", "16-bit grey"),
-        cell("depth png", WrongSize, |r| put(r, RG_DEPTH, &encode_depth_png(&depth_image(64, 48), 0.001).unwrap()), "Mismatch", "view0_depth.png", "64×48"),
-        cell("depth png", NonFinite, |r| put(r, RG_DEPTH, &encode_depth_png(&DepthImage::from_raw(128, 96, vec![f32::NAN; 128 * 96]), 0.001).unwrap()), "Image", "view0_depth.png", "no valid depth"),
-        cell("depth png", MissingCompanion, |r| remove(r, RG_RGB), "Missing", "view0_depth.png", "RGB image"),
-        cell("depth png", Huge, |r| put(r, RG_DEPTH, &encode_depth_png(&DepthImage::from_raw(20_000, 1, vec![1.0; 20_000]), 0.001).unwrap()), "Image", "view0_depth.png", "limit"),
+        cell("regrad json", Truncated, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30"), "Parse", "1.json:1", "invalid JSON"),
+        cell("regrad json", Empty, |r| put(r, RG_JSON, b""), "Parse", "1.json:1", "invalid JSON"),
+        cell("regrad json", WrongType, |r| put(r, RG_JSON, br#"[["a", "b"]]"#), "Invalid", "1.json: entry 1", "no rotated box"),
+        cell("regrad json", WrongSize, |r| put(r, RG_JSON, br#"[[1, [[64, 48, 3], [30, 10], -15.0], [0.8]]]"#), "Invalid", "1.json: entry 1", "pair"),
+        cell("regrad json", NonFinite, |r| put(r, RG_JSON, br#"[[1, [[64, 48], [30, 10], NaN], [0.8]], [1, [[64, 48], [30, 10], -5], [NaN]]]"#), "NoLabels", "1.json", "2 dropped"),
+        cell("regrad json", MissingCompanion, |r| remove(r, RG_DEPTH), "Missing", "rgb.jpg", "depth image"),
+        cell("regrad json", NonUtf8, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30, 10], -15.0], [\"\xff\"]]]"), "NotText", "1.json:1", "UTF-8"),
+        cell("regrad json", Huge, |r| put(r, RG_JSON, br#"[[1, [[64, 48], [1e300, 10], -15.0], [0.8]]]"#), "NoLabels", "1.json", "1 dropped"),
+        // REGRAD camera_info.json (read for the opening rule).
+        cell("regrad camera", Truncated, |r| half(r, RG_CAMERA), "Parse", "camera_info.json:1", "invalid JSON"),
+        cell("regrad camera", Empty, |r| put(r, RG_CAMERA, b""), "Parse", "camera_info.json:1", "invalid JSON"),
+        cell("regrad camera", WrongType, |r| put(r, RG_CAMERA, br#"{"intrinisic": "K", "extrinsic": 5}"#), "Invalid", "camera_info.json: intrinisic", "9 numbers"),
+        cell("regrad camera", WrongSize, |r| put(r, RG_CAMERA, CAMERA.replace("0, 0, 1]", "0]").as_bytes()), "Invalid", "camera_info.json: intrinisic", "9 numbers"),
+        cell("regrad camera", NonFinite, |r| put(r, RG_CAMERA, CAMERA.replace("[200, 0", "[NaN, 0").as_bytes()), "Invalid", "camera_info.json: intrinisic", "positive fx"),
+        cell("regrad camera", MissingCompanion, |r| remove(r, RG_CAMERA), "Layout", "rg", "camera_info.json"),
+        cell("regrad camera", NonUtf8, |r| put(r, RG_CAMERA, b"{\"intrinisic\": \"\xff\"}"), "NotText", "camera_info.json:1", "UTF-8"),
+        // Depth PNG (REGRAD's uint16 millimetres).
+        cell("depth png", Truncated, |r| half(r, RG_DEPTH), "Image", "depth.png", "PNG"),
+        cell("depth png", Empty, |r| put(r, RG_DEPTH, b""), "Image", "depth.png", "PNG"),
+        cell("depth png", WrongType, |r| put(r, RG_DEPTH, &png(128, 96)), "Image", "depth.png", "16-bit grey"),
+        cell("depth png", WrongSize, |r| put(r, RG_DEPTH, &encode_depth_png(&depth_image(64, 48), 0.001).unwrap()), "Mismatch", "depth.png", "64×48"),
+        cell("depth png", NonFinite, |r| put(r, RG_DEPTH, &encode_depth_png(&DepthImage::from_raw(128, 96, vec![f32::NAN; 128 * 96]), 0.001).unwrap()), "Image", "depth.png", "no valid depth"),
+        cell("depth png", MissingCompanion, |r| remove(r, RG_RGB), "Missing", "depth.png", "RGB image"),
+        cell("depth png", Huge, |r| put(r, RG_DEPTH, &encode_depth_png(&DepthImage::from_raw(20_000, 1, vec![1.0; 20_000]), 0.001).unwrap()), "Image", "depth.png", "limit"),
+        // JPEG RGB (REGRAD's rgb.jpg).
+        cell("jpeg rgb", Truncated, |r| { let b = std::fs::read(r.join(RG_RGB)).unwrap(); put(r, RG_RGB, &b[..40]) }, "Image", "rgb.jpg", "JPEG"),
+        cell("jpeg rgb", Empty, |r| put(r, RG_RGB, b""), "Image", "rgb.jpg", "PNG or a JPEG"),
+        cell("jpeg rgb", WrongType, |r| put(r, RG_RGB, &tiff(128, 96)), "Image", "rgb.jpg", "PNG or a JPEG"),
+        cell("jpeg rgb", WrongSize, |r| put(r, RG_RGB, &jpeg(64, 48)), "Mismatch", "depth.png", "64×48"),
+        cell("jpeg rgb", MissingCompanion, |r| remove(r, RG_DEPTH), "Missing", "rgb.jpg", "depth image"),
+        cell("jpeg rgb", Huge, |r| put(r, RG_RGB, &jpeg(20_000, 1)), "Image", "rgb.jpg", "limit"),
+        // CBRGD scene folder (cpos with its PNG and depth TIFF).
+        cell("cbrgd scene", Truncated, |r| put(r, CB_CPOS, b"30 20\n40 20\n40 25\n30 25\n1 1\n2 2\n"), "Parse", "0001cpos.txt:5", "4"),
+        cell("cbrgd scene", Empty, |r| put(r, CB_CPOS, b""), "NoLabels", "0001cpos.txt", "no grasp rectangles"),
+        cell("cbrgd scene", WrongType, |r| put(r, CB_CPOS, b"abc 20\n"), "Parse", "0001cpos.txt:1", "not a number"),
+        cell("cbrgd scene", WrongSize, |r| put(r, CB_DEPTH, &tiff(32, 32)), "Mismatch", "0001d.tiff", "32×32"),
+        cell("cbrgd scene", NonFinite, |r| put(r, CB_CPOS, b"NaN 20\n40 20\n40 25\n30 25\n"), "NoLabels", "0001cpos.txt", "1 dropped"),
+        cell("cbrgd scene", MissingCompanion, |r| remove(r, CB_DEPTH), "Missing", "0001.png", "depth image"),
+        cell("cbrgd scene", NonUtf8, |r| put(r, CB_CPOS, b"30 20\n\xc3\x28 1\n"), "NotText", "0001cpos.txt:2", "UTF-8"),
+        cell("cbrgd scene", Huge, |r| put(r, CB_RGB, &png(20_000, 1)), "Image", "0001.png", "limit"),
         // Training config.
         cell("train config", Truncated, |r| { let t = toml(r, "network = \"gt\"\nin_channels = 4"); put(r, CONFIG, &t.as_bytes()[..t.find("[network]").unwrap() + 5]) }, "ConfigFile", "train.toml", "line 6"),
         cell("train config", Empty, |r| put(r, CONFIG, b""), "ConfigFile", "train.toml", "missing field `data`"),
@@ -498,6 +545,9 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         na("jacquard rgb", NonUtf8, "binary format"),
         na("jacquard depth", NonUtf8, "binary format"),
         na("depth png", NonUtf8, "binary format"),
+        na("regrad camera", Huge, "no sizes in it: any finite, positive focal length is a legal camera"),
+        na("jpeg rgb", NonFinite, "8-bit integer pixels hold no NaN or inf"),
+        na("jpeg rgb", NonUtf8, "binary format"),
         na("split", Huge, "a split is a list of ids: no dimension to exceed"),
     ];
     (cells, na)

@@ -112,6 +112,9 @@ pub struct TrainArgs {
     /// Read Jacquard's stereo depth.
     #[arg(long)]
     pub stereo: bool,
+    /// REGRAD flags.
+    #[command(flatten)]
+    pub regrad: super::RegradArgs,
 }
 
 /// Training recipes.

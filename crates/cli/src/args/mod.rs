@@ -27,7 +27,7 @@ pub enum Command {
     Synth(SynthArgs),
     /// Train a grasp detector (GT, GR-ConvNet, GG-CNN) with the rectangle metric as
     /// validation; checkpoints, metrics and curves go into the run folder.
-    Train(TrainArgs),
+    Train(Box<TrainArgs>),
     /// Pre-train a GT encoder without labels by pixel-wise contrastive learning (PCL).
     Pretrain(PretrainArgs),
     /// Run one of the paper's experiments over seeds: attention, components, eta,
@@ -82,8 +82,10 @@ pub enum FormatArg {
     Jacquard,
     /// ivalab Cornell RGB crops.
     Ivalab,
-    /// REGRAD views.
+    /// REGRAD V1: `<split>/<scene>/<view>/` with the grasp part's `<view>.json`.
     Regrad,
+    /// CBRGD, Cornell-style: a folder per scene of `NNNN.png`, `NNNNcpos.txt`, `NNNNd.tiff`.
+    Cbrgd,
 }
 
 /// What to do with a sample that fails to load.
@@ -106,6 +108,33 @@ pub struct DatasetArgs {
     /// Read Jacquard's stereo depth instead of the perfect depth.
     #[arg(long)]
     pub stereo: bool,
+    /// REGRAD flags.
+    #[command(flatten)]
+    pub regrad: RegradArgs,
+}
+
+/// How REGRAD's grasp part is found and filtered.
+#[derive(Debug, Clone, Args)]
+pub struct RegradArgs {
+    /// REGRAD: root of the grasp part when it is not unpacked into the views' tree.
+    #[arg(long, value_name = "DIR")]
+    pub regrad_grasps: Option<PathBuf>,
+    /// REGRAD: drop rectangles whose vertical score is below this (0.5).
+    #[arg(long, value_name = "SCORE")]
+    pub regrad_min_vertical: Option<f64>,
+}
+
+impl RegradArgs {
+    /// The reader's settings, starting from `base`.
+    pub fn apply(
+        &self,
+        base: gtpcl_data::formats::regrad::RegradOptions,
+    ) -> gtpcl_data::formats::regrad::RegradOptions {
+        gtpcl_data::formats::regrad::RegradOptions {
+            grasp_root: self.regrad_grasps.clone().or(base.grasp_root),
+            min_vertical: self.regrad_min_vertical.unwrap_or(base.min_vertical),
+        }
+    }
 }
 
 /// `gtpcl dataset inspect`
@@ -172,6 +201,12 @@ pub enum SplitKindArg {
     Sorted,
     /// One object held out per fold (objects sorted by id; --fold picks it).
     LeaveOneObjectOut,
+    /// CBRGD: one scene held out per fold (a CBRGD image's object id is its scene).
+    LeaveOneSceneOut,
+    /// REGRAD: train/ against seen_valid/.
+    RegradSeen,
+    /// REGRAD: train/ against unseen_valid/.
+    RegradUnseen,
 }
 
 /// `gtpcl dataset split`

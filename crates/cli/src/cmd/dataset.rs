@@ -127,7 +127,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
 pub fn split(a: SplitArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
     let kind = super::split_kind(a.kind, a.test_fraction, a.folds, a.fold, a.seed);
-    let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+    let items: Vec<_> = ds.split_items();
     let s = make_split(&items, kind)?;
     s.save(&a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
     println!("wrote {}: {} train, {} test images", a.out.display(), s.train.len(), s.test.len());

@@ -31,7 +31,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             split_ids(&ds, &p)?
         }
         (None, true, None) => bail!("--run-split needs --checkpoint"),
-        (None, false, _) => ds.samples.iter().map(|s| s.id.clone()).collect(),
+        (None, false, _) => ds.split_items().into_iter().map(|(id, _)| id).collect(),
     };
     let metric = MetricConfig {
         iou_mode: match a.iou {
@@ -95,6 +95,9 @@ fn print_report(r: &EvalReport, metric: &MetricConfig) {
     }
     if let Some(t) = r.trial_success_rate {
         println!("trial success   {:.1}% of {} simulated trials (top-1 grasp)", 100.0 * t, r.trials);
+    }
+    for (name, s) in &r.subsets {
+        println!("  {name:<13} {:.1}% top-1 of {} images", 100.0 * s.top1_accuracy, s.images);
     }
     if r.missing_predictions > 0 {
         println!("no prediction   {} images (counted as wrong)", r.missing_predictions);

@@ -22,7 +22,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(DatasetCommand::Render(a)) => dataset::render(a),
         Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
         Command::Synth(a) => synth::run(a),
-        Command::Train(a) => train::run(a),
+        Command::Train(a) => train::run(*a),
         Command::Pretrain(a) => experiment::pretrain(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Probe(a) => experiment::probe(a),
@@ -50,10 +50,12 @@ pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
         FormatArg::Jacquard => Format::Jacquard,
         FormatArg::Ivalab => Format::Ivalab,
         FormatArg::Regrad => Format::Regrad,
+        FormatArg::Cbrgd => Format::Cbrgd,
     });
     let opts = ScanOptions {
         format,
         jacquard_depth: if a.stereo { JacquardDepth::Stereo } else { JacquardDepth::Perfect },
+        regrad: a.regrad.apply(Default::default()),
     };
     Dataset::open(&a.dir, opts).with_context(|| format!("cannot open dataset {}", a.dir.display()))
 }
@@ -73,7 +75,9 @@ pub fn split_kind(
         A::KFold => SplitKind::KFold { folds, fold, seed },
         A::ObjectWise => SplitKind::ObjectWise { test_fraction, seed },
         A::Sorted => SplitKind::Sorted { test_fraction },
-        A::LeaveOneObjectOut => SplitKind::LeaveOneObjectOut { fold },
+        A::LeaveOneObjectOut | A::LeaveOneSceneOut => SplitKind::LeaveOneObjectOut { fold },
+        A::RegradSeen => SplitKind::RegradSeen,
+        A::RegradUnseen => SplitKind::RegradUnseen,
     }
 }
 

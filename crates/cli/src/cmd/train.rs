@@ -81,6 +81,9 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
             SplitKind::KFold { .. } | SplitKind::LeaveOneObjectOut { .. } => {
                 bail!("--test-fraction does not apply to a fold split (use --fold)")
             }
+            SplitKind::RegradSeen | SplitKind::RegradUnseen => {
+                bail!("--test-fraction does not apply to REGRAD's release split (its folders decide)")
+            }
         }
     }
     if a.split.is_none() && (a.fold.is_some() || a.folds.is_some()) {
@@ -105,6 +108,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     if a.stereo {
         c.data.jacquard_depth = JacquardDepth::Stereo;
     }
+    c.data.regrad = a.regrad.apply(c.data.regrad.clone());
     if a.no_augment {
         c.data.augment = None;
     }

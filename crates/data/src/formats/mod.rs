@@ -1,6 +1,7 @@
 //! Dataset layouts: scanning a folder into [`SampleRef`]s and loading them into
 //! [`Sample`]s (SPEC §2). One submodule per format holds its label parser.
 
+pub mod cbrgd;
 pub mod cornell;
 pub mod ivalab;
 pub mod jacquard;
@@ -32,15 +33,19 @@ pub struct Dataset {
     pub samples: Vec<SampleRef>,
     /// Decoded samples kept in memory (none unless [`Dataset::with_cache`]).
     pub cache: Option<crate::cache::SampleCache>,
+    /// The REGRAD reader's settings (used when loading labels).
+    pub regrad: regrad::RegradOptions,
 }
 
 /// Options of a scan.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ScanOptions {
     /// Force a layout instead of detecting it.
     pub format: Option<Format>,
     /// Which Jacquard depth to use.
     pub jacquard_depth: JacquardDepth,
+    /// REGRAD: where the grasp part lies and which rectangles to keep.
+    pub regrad: regrad::RegradOptions,
 }
 
 /// Whether a sample without labels is an error.
@@ -99,6 +104,7 @@ impl Dataset {
         if !root.is_dir() {
             return Err(DataError::Missing { path: root.to_path_buf(), what: "dataset folder" });
         }
+        opts.regrad.validate()?;
         let format = match opts.format {
             Some(f) => f,
             None => detect(root)?,
@@ -107,7 +113,8 @@ impl Dataset {
             Format::Cornell => cornell::scan(root)?,
             Format::Jacquard => jacquard::scan(root, opts.jacquard_depth)?,
             Format::Ivalab => ivalab::scan(root)?,
-            Format::Regrad => regrad::scan(root)?,
+            Format::Regrad => regrad::scan(root, &opts.regrad)?,
+            Format::Cbrgd => cbrgd::scan(root)?,
         };
         if samples.is_empty() {
             return Err(DataError::Layout {
@@ -124,7 +131,7 @@ impl Dataset {
                 });
             }
         }
-        Ok(Dataset { root: root.to_path_buf(), format, samples, cache: None })
+        Ok(Dataset { root: root.to_path_buf(), format, samples, cache: None, regrad: opts.regrad })
     }
 
     /// The same dataset with a cache of decoded samples of at most `budget` bytes.
@@ -136,9 +143,19 @@ impl Dataset {
     /// Loads sample `i` (from the cache when it holds it).
     pub fn load(&self, i: usize, opts: &LoadOptions) -> Result<Sample> {
         match &self.cache {
-            Some(c) => c.get_or_load(i, opts, || load_sample(&self.samples[i], opts)),
-            None => load_sample(&self.samples[i], opts),
+            Some(c) => c.get_or_load(i, opts, || load_sample(&self.samples[i], opts, &self.regrad)),
+            None => load_sample(&self.samples[i], opts, &self.regrad),
         }
+    }
+
+    /// The (image id, object id) pairs a split is made of: every sample but REGRAD views
+    /// without a grasp file (normal in that release, so left out rather than reported).
+    pub fn split_items(&self) -> Vec<(String, Option<String>)> {
+        self.samples
+            .iter()
+            .filter(|s| s.format != Format::Regrad || s.labels.is_some())
+            .map(|s| (s.id.clone(), s.object_id.clone()))
+            .collect()
     }
 
     /// Index of the sample with this id.
@@ -173,6 +190,9 @@ pub fn detect(root: &Path) -> Result<Format> {
     if root.join("images").is_dir() && root.join("annotations").is_dir() {
         return Ok(Format::Ivalab);
     }
+    if regrad::is_view(root) {
+        return Ok(Format::Regrad);
+    }
     let mut found = None;
     walk(root, 3, &mut |p| {
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
@@ -181,14 +201,18 @@ pub fn detect(root: &Path) -> Result<Format> {
                 found = Some(Format::Cornell);
             } else if name.ends_with("_RGB.png") {
                 found = Some(Format::Jacquard);
-            } else if name.ends_with(".json") && !name.ends_with("_scene.json") {
+            } else if name == "camera_info.json" && p.parent().is_some_and(regrad::is_view) {
                 found = Some(Format::Regrad);
+            } else if cbrgd::parse_label_name(name).is_some() {
+                found = Some(Format::Cbrgd);
             }
         }
     })?;
     found.ok_or_else(|| DataError::Layout {
         path: root.to_path_buf(),
-        msg: "not a Cornell, Jacquard, ivalab or REGRAD folder (no pcdNNNNr.png, *_RGB.png, images/+annotations/ or *.json found)".into(),
+        msg: "not a Cornell, Jacquard, ivalab, REGRAD or CBRGD folder (no pcdNNNNr.png, *_RGB.png, \
+              images/+annotations/, <view>/camera_info.json or NNNNcpos.txt found)"
+            .into(),
     })
 }
 
@@ -211,8 +235,8 @@ pub(crate) fn walk(dir: &Path, depth: usize, f: &mut dyn FnMut(&Path)) -> Result
     Ok(())
 }
 
-/// Loads the files of one sample.
-pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
+/// Loads the files of one sample (`regrad`: the REGRAD reader's settings).
+pub fn load_sample(r: &SampleRef, opts: &LoadOptions, regrad: &regrad::RegradOptions) -> Result<Sample> {
     let main = r.rgb.clone().or_else(|| r.depth.clone()).unwrap_or_else(|| PathBuf::from(&r.id));
     let rgb = if opts.rgb {
         let p = r.rgb.as_ref().ok_or_else(|| DataError::Missing { path: main.clone(), what: "RGB image" })?;
@@ -257,10 +281,23 @@ pub fn load_sample(r: &SampleRef, opts: &LoadOptions) -> Result<Sample> {
     };
     let text = io::read_text(lp)?;
     let (rects, mut dropped) = match r.format {
-        Format::Cornell => cornell::parse_cpos(lp, &text)?,
+        Format::Cornell | Format::Cbrgd => cornell::parse_cpos(lp, &text)?,
         Format::Jacquard => jacquard::parse_grasps(lp, &text)?,
         Format::Ivalab => ivalab::parse_annotations(lp, &text)?,
-        Format::Regrad => regrad::parse_grasps(lp, &text)?,
+        Format::Regrad => {
+            // The opening side is decided with the view's depth, loaded for it when the
+            // channels asked for leave it out (labels must not depend on the modality).
+            let own;
+            let depth = match (&sample.depth, &r.depth) {
+                (Some(d), _) => Some(d),
+                (None, Some(_)) => {
+                    own = load_depth(r, &main)?;
+                    Some(&own)
+                }
+                (None, None) => None,
+            };
+            regrad::load_grasps(r, lp, &text, depth, regrad)?
+        }
     };
     let (kept, out) = drop_outside(lp, rects, sample.size());
     dropped.extend(out);
@@ -283,7 +320,13 @@ fn label_path_guess(r: &SampleRef, main: &Path) -> PathBuf {
             let dir = main.parent().and_then(Path::parent).unwrap_or(Path::new(""));
             return dir.join("annotations").join(name);
         }
-        Format::Regrad => stem.replacen(".png", ".json", 1),
+        Format::Regrad => {
+            // <split>/<scene>/<view>/rgb.jpg → <split>/<scene>/<view>.json
+            let view = main.parent().unwrap_or(Path::new(""));
+            let name = view.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            return view.with_file_name(format!("{name}.json"));
+        }
+        Format::Cbrgd => stem.replacen(".png", "cpos.txt", 1),
     };
     main.with_file_name(name)
 }

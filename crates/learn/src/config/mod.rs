@@ -64,6 +64,9 @@ pub struct DataConfig {
     /// Jacquard depth file.
     #[serde(default)]
     pub jacquard_depth: JacquardDepth,
+    /// REGRAD: the grasp part's root and the vertical-score filter.
+    #[serde(default)]
+    pub regrad: gtpcl_data::formats::regrad::RegradOptions,
     /// How to split into training and validation images.
     #[serde(default = "default_split")]
     pub split: SplitKind,
@@ -112,6 +115,7 @@ impl DataConfig {
             dir,
             format: None,
             jacquard_depth: JacquardDepth::default(),
+            regrad: Default::default(),
             split: default_split(),
             split_file: None,
             modality: Modality::Rgbd,
@@ -423,6 +427,7 @@ impl TrainConfig {
         self.optim.validate()?;
         let d = &self.data;
         check_size(d.size, self.network.input_multiple()).map_err(|m| LearnError::config("data.size", m))?;
+        d.regrad.validate().map_err(|e| LearnError::config("data.regrad.min_vertical", e.to_string()))?;
         d.split.validate().map_err(|e| match e {
             gtpcl_data::DataError::Invalid { field, msg } => {
                 LearnError::config(&format!("data.{field}"), msg)

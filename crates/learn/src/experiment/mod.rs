@@ -283,7 +283,7 @@ pub(crate) fn fold_ids(folds: Option<Folds>, base: &TrainConfig) -> Result<Vec<O
         Some(Folds::KFold { folds }) => (0..folds).map(Some).collect(),
         Some(Folds::LeaveOneObjectOut) => {
             let ds = crate::train::open_dataset(base)?;
-            let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+            let items: Vec<_> = ds.split_items();
             let n = gtpcl_data::split::objects(&items)
                 .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
                 .len();

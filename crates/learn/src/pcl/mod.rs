@@ -253,8 +253,11 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     set_threads(cfg.runtime.threads);
     let device = cfg.runtime.device.resolve()?;
     let ds = Arc::new(
-        Dataset::open(&cfg.dir, ScanOptions { format: cfg.format, jacquard_depth: cfg.jacquard_depth })?
-            .with_cache(cfg.runtime.cache_mib << 20),
+        Dataset::open(
+            &cfg.dir,
+            ScanOptions { format: cfg.format, jacquard_depth: cfg.jacquard_depth, ..Default::default() },
+        )?
+        .with_cache(cfg.runtime.cache_mib << 20),
     );
     if ds.samples.is_empty() {
         return Err(LearnError::config("dir", format!("{} has no images", cfg.dir.display())));

@@ -80,7 +80,11 @@ fn lower(a: Option<f64>, b: Option<f64>) -> bool {
 pub fn open_dataset(cfg: &TrainConfig) -> Result<Dataset> {
     Ok(Dataset::open(
         &cfg.data.dir,
-        ScanOptions { format: cfg.data.format, jacquard_depth: cfg.data.jacquard_depth },
+        ScanOptions {
+            format: cfg.data.format,
+            jacquard_depth: cfg.data.jacquard_depth,
+            regrad: cfg.data.regrad.clone(),
+        },
     )?)
 }
 
@@ -89,7 +93,7 @@ pub fn open_dataset(cfg: &TrainConfig) -> Result<Dataset> {
 /// With `data.val_fraction`, a validation part is carved out of the training images
 /// (seeded by the run's seed) unless the split file already has one.
 pub fn resolve_split(ds: &Dataset, cfg: &TrainConfig) -> Result<Split> {
-    let items: Vec<_> = ds.samples.iter().map(|s| (s.id.clone(), s.object_id.clone())).collect();
+    let items: Vec<_> = ds.split_items();
     let split = match &cfg.data.split_file {
         Some(p) => {
             let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
