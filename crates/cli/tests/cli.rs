@@ -739,6 +739,20 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
     let card: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(frozen.join("model_card.json")).unwrap()).unwrap();
     assert_eq!(card["strategy"], "GT-PCL");
+    // The frozen encoder over a whole-network start (the GT-PCL bridge's second stage).
+    let bridge = t.path().join("bridge");
+    let start = frozen.join("last.safetensors");
+    ok(&quick_train(
+        &data,
+        s(&bridge),
+        &["--max-steps", "2", "--frozen-encoder", s(&enc), "--init-from", s(&start)],
+    ));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bridge.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        (cfg["strategy"]["kind"].as_str(), cfg["strategy"]["start"].as_str()),
+        (Some("frozen"), Some(s(&start)))
+    );
     let e = fails(&quick_train(&data, s(&t.path().join("x")), &["--frozen-encoder", &data]));
     assert!(e.contains("strategy") || e.contains("safetensors") || e.contains(&data), "{e}");
 
@@ -915,12 +929,21 @@ fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
     let runs: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(exp.join("runs.json")).unwrap()).unwrap();
     let runs = runs["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 11 * 4);
+    assert_eq!(runs.len(), 13 * 4);
     for f in 0..4 {
-        assert_eq!(runs.iter().filter(|r| r["fold"] == f).count(), 11);
+        assert_eq!(runs.iter().filter(|r| r["fold"] == f).count(), 13);
     }
+    // GT-PCL's bridge: its decoder pre-trained on the synthetic scenes over the frozen
+    // PCL encoder, then fine-tuned with the encoder still frozen.
+    let synth: Vec<String> = std::fs::read_dir(exp.join("synth"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(synth.iter().any(|n| n.starts_with("gt-pcl-")), "{synth:?}");
     assert!(runs.iter().all(|r| r["no_grasp"].is_number()));
     let md = std::fs::read_to_string(exp.join("results.md")).unwrap();
+    let gt_pcl = md.lines().find(|l| l.starts_with("| GT-PCL |")).unwrap_or_else(|| panic!("{md}"));
+    assert!(!gt_pcl.contains("| – |"), "GT-PCL has every column, the bridge included: {gt_pcl}");
     assert!(
         md.contains("4 folds (leave-one-object-out) × 1 seed(s)") && md.contains("Images with no grasp"),
         "{md}"
@@ -1284,4 +1307,105 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
     // Scenes sorted: floor, tablecloth, tabletop; fold 1 holds out the tablecloth.
     assert_eq!(sp["test"], serde_json::json!(["tablecloth/0003", "tablecloth/0006"]), "{sp}");
     ok(&["eval", s(&cb), "--checkpoint", s(&run.join("best.safetensors")), "--run-split"]);
+}
+
+#[test]
+fn a_plan_run_out_of_order_by_three_processes_at_once_gives_the_one_go_table() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 6);
+    let args = |out: &Path| -> Vec<String> {
+        let v = [
+            "experiment",
+            "eta",
+            &data,
+            "--out",
+            s(out),
+            "--seeds",
+            "1",
+            "--budget-steps",
+            "2",
+            "--pcl-steps",
+            "2",
+            "--network",
+            "gt-small",
+            "--size",
+            "64",
+            "--batch-size",
+            "4",
+            "--threads",
+            "1",
+            "--split",
+            "image-wise",
+            "--test-fraction",
+            "0.34",
+        ];
+        v.iter().map(|a| a.to_string()).collect()
+    };
+    let with = |base: Vec<String>, more: &[&str]| -> Vec<String> {
+        base.into_iter().chain(more.iter().map(|m| m.to_string())).collect()
+    };
+    let one_go = t.path().join("one-go");
+    ok(&strs(&args(&one_go)));
+
+    let spread = t.path().join("spread");
+    let plan_file = t.path().join("plan.json");
+    let out = ok(&strs(&with(args(&spread), &["--plan", s(&plan_file)])));
+    assert!(out.contains("8 jobs: 4 runs of the table and 4 pre-trainings"), "{out}");
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&plan_file).unwrap()).unwrap();
+    let jobs = plan["jobs"].as_array().unwrap();
+    assert_eq!(jobs.len(), 8);
+    for j in jobs {
+        let c = j["command"].as_str().unwrap();
+        assert!(c.ends_with(&format!("--run {}", j["index"])) && !c.contains("--plan"), "{c}");
+        if j["kind"] == "train" {
+            let deps = j["depends_on"].as_array().unwrap();
+            assert!(deps.len() == 1 && jobs[deps[0].as_u64().unwrap() as usize]["kind"] == "pcl", "{j}");
+        }
+    }
+    assert!(!spread.join("runs").exists(), "a plan runs nothing");
+    let early = ok(&strs(&with(args(&spread), &["--collect"])));
+    assert!(early.contains("4 run(s) of the table have not finished yet"), "{early}");
+
+    // Three processes, each its own order: backwards, forwards, the train jobs first;
+    // each job's PCL dependency is run by whoever comes first, the others wait for it.
+    let orders: [Vec<usize>; 3] = [(0..8).rev().collect(), (0..8).collect(), vec![1, 3, 5, 7, 0, 2, 4, 6]];
+    std::thread::scope(|sc| {
+        for order in &orders {
+            let base = args(&spread);
+            sc.spawn(move || {
+                for k in order {
+                    let a = with(base.clone(), &["--run", &k.to_string()]);
+                    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+                }
+            });
+        }
+    });
+    let leftovers: Vec<_> = walk_files(&spread).into_iter().filter(|p| s(p).ends_with(".lock")).collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    ok(&strs(&with(args(&spread), &["--collect"])));
+    let table = |d: &Path| std::fs::read_to_string(d.join("results.md")).unwrap();
+    assert_eq!(table(&spread), table(&one_go));
+    // Another experiment's settings in the same folder are refused.
+    let mut other = with(args(&spread), &["--run", "0"]);
+    other[8] = "3".into(); // --budget-steps
+    let e = fails(&strs(&other));
+    assert!(e.contains("another experiment's settings"), "{e}");
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+fn walk_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk_files(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
 }

@@ -63,8 +63,9 @@ pub struct TrainArgs {
     #[arg(long, value_enum)]
     pub recipe: Option<RecipeArg>,
     /// Strategy: start every network weight from this checkpoint (e.g. supervised
-    /// pre-training on synthetic scenes) and fine-tune all of them.
-    #[arg(long, conflicts_with_all = ["init_encoder", "frozen_encoder"])]
+    /// pre-training on synthetic scenes) and fine-tune all of them; with
+    /// --frozen-encoder, only the decoder (the GT-PCL bridge: a frozen arm's synthetic run).
+    #[arg(long, conflicts_with = "init_encoder")]
     pub init_from: Option<PathBuf>,
     /// Epochs.
     #[arg(long)]
@@ -253,9 +254,9 @@ pub struct ExperimentArgs {
     /// Adam stay fp32).
     #[arg(long, value_enum)]
     pub precision: Option<gtpcl_nets::precision::Precision>,
-    /// Cross-validation: `leave-one-object-out` or a number of image-wise folds; each run
-    /// is then scored on its held-out fold, chosen on a validation part of its training
-    /// images (--val-fraction).
+    /// Cross-validation: `leave-one-object-out` (`leave-one-scene-out` on CBRGD) or a number
+    /// of image-wise folds; each run is then scored on its held-out fold, chosen on a
+    /// validation part of its training images (--val-fraction).
     #[arg(long)]
     pub folds: Option<String>,
     /// Share of each fold's training images (whole objects for leave-one-object-out)
@@ -281,6 +282,17 @@ pub struct ExperimentArgs {
     /// Training recipe of every run.
     #[arg(long, value_enum)]
     pub recipe: Option<RecipeArg>,
+    /// Write every job (PCL and synthetic pre-training, each run of the table) to this
+    /// file with its command, folder and dependencies, and run none: for many machines.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["run", "collect"])]
+    pub plan: Option<PathBuf>,
+    /// Run job K of the plan only (its dependencies first; one that another process is
+    /// running is waited for). Finished jobs are skipped, half-finished ones resume.
+    #[arg(long, value_name = "K", conflicts_with = "collect")]
+    pub run: Option<usize>,
+    /// Write results.md, runs.json and the PNG from the runs that have finished so far.
+    #[arg(long)]
+    pub collect: bool,
 }
 
 /// `gtpcl probe`

@@ -79,6 +79,16 @@ impl ExperimentProgress for RunBar {
             );
         }
     }
+
+    fn waiting(&mut self, what: &str, holder: &str, lock: &std::path::Path) {
+        self.bar.suspend(|| {
+            eprintln!(
+                "waiting for {what}: another process runs it ({holder}); if that process is gone, \
+                 remove {}",
+                lock.display()
+            )
+        });
+    }
 }
 
 /// The base training config of a GT study: data, modality, the GT preset and view side.
@@ -102,10 +112,11 @@ fn gt_base(
 
 fn parse_folds(s: &str) -> Result<Folds> {
     match s {
-        "leave-one-object-out" | "loo" => Ok(Folds::LeaveOneObjectOut),
+        // CBRGD's object id is its scene: leave-one-scene-out is the same protocol there.
+        "leave-one-object-out" | "leave-one-scene-out" | "loo" => Ok(Folds::LeaveOneObjectOut),
         n => match n.parse::<usize>() {
             Ok(k) if k >= 2 => Ok(Folds::KFold { folds: k }),
-            _ => bail!("--folds {n}: expected `leave-one-object-out` or a number of folds ≥ 2"),
+            _ => bail!("--folds {n}: expected `leave-one-object-out`, `leave-one-scene-out` or a number of folds ≥ 2"),
         },
     }
 }
@@ -160,13 +171,69 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         }),
         recipe: a.recipe.map(super::train::recipe),
     };
+    use gtpcl_learn::experiment::plan;
+    let failed = || format!("experiment {} in {} failed", kind.name(), a.out.display());
+    if let Some(file) = &a.plan {
+        let args: Vec<String> = std::env::args().collect();
+        let p = plan::write_plan(&e, &a.out, &|k| job_command(&args, k)).with_context(failed)?;
+        let json = serde_json::to_string_pretty(&p).expect("serialises");
+        gtpcl_data::io::write_atomic(file, json.as_bytes())
+            .with_context(|| format!("cannot write {}", file.display()))?;
+        let runs = p.jobs.iter().filter(|j| matches!(j.kind, plan::JobKind::Train | plan::JobKind::ZeroShot));
+        println!(
+            "wrote {} ({} jobs: {} runs of the table and {} pre-trainings they share); run each with its \
+             `command` (--run K), then --collect",
+            file.display(),
+            p.jobs.len(),
+            runs.clone().count(),
+            p.jobs.len() - runs.count()
+        );
+        return Ok(());
+    }
     let mut p = run_bar();
-    let r = gtpcl_learn::experiment::run(&e, &a.out, &mut p)
-        .with_context(|| format!("experiment {} in {} failed", kind.name(), a.out.display()))?;
+    if let Some(k) = a.run {
+        let ran = plan::run_job(&e, &a.out, k, &mut p).with_context(failed)?;
+        p.bar.finish_and_clear();
+        println!("job {k}: ran {} job(s) {ran:?} (the others were finished)", ran.len());
+        return Ok(());
+    }
+    let (r, missing) = if a.collect {
+        plan::collect(&e, &a.out).with_context(failed)?
+    } else {
+        (gtpcl_learn::experiment::run(&e, &a.out, &mut p).with_context(failed)?, 0)
+    };
     p.bar.finish_and_clear();
     println!("{}", r.table);
+    if missing > 0 {
+        println!("{missing} run(s) of the table have not finished yet");
+    }
     println!("wrote {}/results.md, runs.json and {}.png", a.out.display(), kind.name());
     Ok(())
+}
+
+/// This process's command line with `--plan FILE` replaced by `--run K`, quoted for a
+/// POSIX shell.
+fn job_command(args: &[String], k: usize) -> String {
+    let mut out = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        if a == "--plan" {
+            it.next();
+        } else if !a.starts_with("--plan=") {
+            out.push(quote(a));
+        }
+    }
+    out.push(format!("--run {k}"));
+    out.join(" ")
+}
+
+fn quote(a: &str) -> String {
+    let plain = !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c));
+    if plain {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', "'\\''"))
+    }
 }
 
 pub fn probe(a: ProbeArgs) -> Result<()> {

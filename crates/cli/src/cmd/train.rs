@@ -136,11 +136,10 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     if let Some(p) = &a.init_encoder {
         c.strategy = Strategy::Joint { encoder: p.clone() };
     }
-    if let Some(p) = &a.frozen_encoder {
-        c.strategy = Strategy::Frozen { encoder: p.clone() };
-    }
-    if let Some(p) = &a.init_from {
-        c.strategy = Strategy::FineTune { weights: p.clone() };
+    match (&a.frozen_encoder, &a.init_from) {
+        (Some(e), start) => c.strategy = Strategy::Frozen { encoder: e.clone(), start: start.clone() },
+        (None, Some(p)) => c.strategy = Strategy::FineTune { weights: p.clone() },
+        (None, None) => {}
     }
     if let Some(r) = a.recipe {
         let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));

@@ -157,6 +157,10 @@ pub enum Strategy {
     Frozen {
         /// Safetensors file holding the encoder's tensors under their names.
         encoder: PathBuf,
+        /// Every weight first starts from this checkpoint (the synthetic pre-training of
+        /// the same frozen arm: its decoder), before the encoder is loaded and frozen.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        start: Option<PathBuf>,
     },
     /// Every weight of the network starts from `weights` (a checkpoint of the same
     /// network, e.g. supervised pre-training on synthetic scenes) and all of them train:
@@ -168,11 +172,19 @@ pub enum Strategy {
 }
 
 impl Strategy {
+    /// The whole-network checkpoint to start from, if any.
+    pub fn start(&self) -> Option<&Path> {
+        match self {
+            Strategy::FineTune { weights } | Strategy::Frozen { start: Some(weights), .. } => Some(weights),
+            _ => None,
+        }
+    }
+
     /// The encoder weights to start from, if any.
     pub fn encoder(&self) -> Option<&Path> {
         match self {
             Strategy::Scratch | Strategy::FineTune { .. } => None,
-            Strategy::Joint { encoder } | Strategy::Frozen { encoder } => Some(encoder),
+            Strategy::Joint { encoder } | Strategy::Frozen { encoder, .. } => Some(encoder),
         }
     }
 
@@ -576,7 +588,7 @@ mod tests {
             (
                 Box::new(|c| {
                     c.network = Preset::GgCnn.config(4);
-                    c.strategy = Strategy::Frozen { encoder: "e".into() };
+                    c.strategy = Strategy::Frozen { encoder: "e".into(), start: None };
                 }),
                 "strategy",
             ),
@@ -592,7 +604,7 @@ mod tests {
     #[test]
     fn config_round_trips_through_json_and_toml() {
         let mut c = TrainConfig::new("data/x".into());
-        c.strategy = Strategy::Frozen { encoder: "pcl.safetensors".into() };
+        c.strategy = Strategy::Frozen { encoder: "pcl.safetensors".into(), start: None };
         c.schedule.max_steps = Some(5);
         // A float that serde_json's default (fast) parser reads back one ulp off, found
         // by fuzzing: the round trip must be exact, or a resumed run would differ.

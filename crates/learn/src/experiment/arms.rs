@@ -142,13 +142,16 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
             out.push(arm("GG-CNN", real, baseline(&c, Preset::GgCnn), None));
             if e.synth.is_some() {
                 let (zero, bridge) = ("synthetic only (zero-shot)", "synthetic → real fine-tuned");
-                for (row, cfg) in [
-                    ("GT", c.clone()),
-                    ("GR-ConvNet", baseline(&c, Preset::GrConvNet)),
-                    ("GG-CNN", baseline(&c, Preset::GgCnn)),
+                // GT-PCL's bridge keeps its encoder frozen: the decoder learns from the
+                // synthetic labels on the PCL features, then from the real ones.
+                for (row, cfg, pcl) in [
+                    ("GT-PCL", c.clone(), Some((DEFAULT_ETA, true))),
+                    ("GT", c.clone(), None),
+                    ("GR-ConvNet", baseline(&c, Preset::GrConvNet), None),
+                    ("GG-CNN", baseline(&c, Preset::GgCnn), None),
                 ] {
-                    out.push(Arm { synth: true, zero_shot: true, ..arm(row, zero, cfg.clone(), None) });
-                    out.push(Arm { synth: true, ..arm(row, bridge, cfg, None) });
+                    out.push(Arm { synth: true, zero_shot: true, ..arm(row, zero, cfg.clone(), pcl) });
+                    out.push(Arm { synth: true, ..arm(row, bridge, cfg, pcl) });
                 }
             }
         }

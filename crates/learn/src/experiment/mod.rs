@@ -16,21 +16,22 @@
 //! an equal wall-clock budget (`--budget-minutes`) instead of, or beside, a step budget,
 //! since on a CPU they cost very different time per step. With `--synth-data`, the
 //! `arms` experiment adds each network fine-tuned from supervised pre-training on
-//! synthetic scenes (one per network × modality × seed, shared by the folds).
+//! synthetic scenes (one per network × modality × seed, shared by the folds); GT-PCL's
+//! encoder stays frozen through both stages, so only its decoder learns from either.
 
 mod arms;
 mod maps;
+pub mod plan;
 mod tables;
 
 use crate::config::{Recipe, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
-use crate::pcl::{pretrain, PclConfig, ENCODER_FILE};
+use crate::pcl::PclConfig;
 use crate::plot;
 use crate::run::{files, Progress};
 use crate::train::{train, Start, TrainReport};
 use arms::{arms, gt_of, Arm};
 use gtpcl_data::split::SplitKind;
-use gtpcl_nets::NetworkConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tables::{axes, chart, table_markdown};
@@ -200,7 +201,8 @@ fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> P
 }
 
 /// The supervised pre-training on synthetic scenes of an arm's network: its network,
-/// modality, size, optimiser and recipe, on every label of the scenes.
+/// modality, size, optimiser and recipe, on every label of the scenes; a frozen GT-PCL
+/// arm keeps its PCL encoder frozen there too (only its decoder learns).
 fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig {
     let mut c = arm.clone();
     c.data = crate::config::DataConfig {
@@ -209,7 +211,10 @@ fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig 
         augment: arm.data.augment,
         ..crate::config::DataConfig::new(s.dir.clone())
     };
-    c.strategy = Strategy::Scratch;
+    c.strategy = match &arm.strategy {
+        Strategy::Frozen { encoder, .. } => Strategy::Frozen { encoder: encoder.clone(), start: None },
+        _ => Strategy::Scratch,
+    };
     c.seed = seed;
     c.schedule.max_steps = Some(s.steps);
     c.schedule.max_minutes = s.minutes;
@@ -234,6 +239,9 @@ pub struct ExperimentReport {
 pub trait ExperimentProgress: Progress {
     /// A run starts (`skipped` when it was already finished).
     fn run_start(&mut self, _what: &str, _index: usize, _total: usize, _skipped: bool) {}
+    /// Another process (`holder`: its host and pid, from `lock`) runs this job; this one
+    /// waits for it to finish.
+    fn waiting(&mut self, _what: &str, _holder: &str, _lock: &Path) {}
 }
 
 /// A finished run is reused only when it was made with the same settings (runtime
@@ -315,46 +323,26 @@ fn check(e: &ExperimentConfig) -> Result<()> {
     Ok(())
 }
 
-/// Runs (or resumes) an experiment into `out`.
+/// Runs (or resumes) an experiment into `out`: every job of its plan in order (each
+/// skipped when finished, resumed when half-finished), then the tables.
 pub fn run(
     e: &ExperimentConfig,
     out: &Path,
     progress: &mut dyn ExperimentProgress,
 ) -> Result<ExperimentReport> {
-    check(e)?;
-    let folds = fold_ids(e.folds, &e.base)?;
+    let jobs = plan::plan_jobs(e, out)?;
     std::fs::create_dir_all(out).map_err(|err| LearnError::io(out, err))?;
     let json = serde_json::to_string_pretty(e).expect("serialises");
-    gtpcl_data::io::write_atomic(&out.join("experiment.json"), json.as_bytes())?;
-    let arms = arms(e);
-    let total = arms.len() * e.seeds as usize * folds.len();
-    let mut runs = Vec::new();
-    let mut k = 0;
-    for seed in 0..e.seeds {
-        for &fold in &folds {
-            for a in &arms {
-                k += 1;
-                let cfg = prepare(e, a, seed, fold, out, k, total, progress)?;
-                let dir = out.join("runs").join(format!("{}--{}", slug(&a.row), slug(&a.column))).join(
-                    match fold {
-                        Some(f) => format!("fold{f}-seed{seed}"),
-                        None => format!("seed{seed}"),
-                    },
-                );
-                let what = match fold {
-                    Some(f) => format!("{} / {} fold {f} seed {seed}", a.row, a.column),
-                    None => format!("{} / {} seed {seed}", a.row, a.column),
-                };
-                let r = if a.zero_shot {
-                    zero_shot(&cfg, &dir)?
-                } else {
-                    progress.run_start(&what, k, total, finished(&dir));
-                    train_once(&cfg, &dir, progress)?
-                };
-                runs.push(result(a, seed, fold, &r, dir));
-            }
-        }
+    gtpcl_data::io::write_atomic(&out.join(plan::EXPERIMENT_FILE), json.as_bytes())?;
+    for p in &jobs {
+        plan::execute(p, jobs.len(), progress)?;
     }
+    Ok(plan::collect_jobs(e, out, &jobs)?.0)
+}
+
+/// Writes `results.md`, `runs.json` and the experiment's PNG from `runs`.
+fn write_tables(e: &ExperimentConfig, out: &Path, runs: Vec<RunResult>) -> Result<ExperimentReport> {
+    let arms = arms(e);
     let (rows, cols) = axes(&arms);
     let table = table_markdown(e, &runs, &rows, &cols);
     gtpcl_data::io::write_atomic(&out.join("results.md"), table.as_bytes())?;
@@ -362,8 +350,10 @@ pub fn run(
     let json = serde_json::to_string_pretty(&report).expect("serialises");
     gtpcl_data::io::write_atomic(&out.join("runs.json"), json.as_bytes())?;
     if e.kind == Kind::Maps {
-        let png = out.join("maps.png");
-        gtpcl_data::io::save_rgb_png(&png, &maps::maps_picture(&report.runs)?)?;
+        if !report.runs.is_empty() {
+            let png = out.join("maps.png");
+            gtpcl_data::io::save_rgb_png(&png, &maps::maps_picture(&report.runs)?)?;
+        }
         return Ok(report);
     }
     let chart = chart(e, &report.runs, &rows, &cols);
@@ -374,85 +364,10 @@ pub fn run(
     Ok(report)
 }
 
-/// The training config of one run of an arm, after any PCL or synthetic pre-training it
-/// starts from (run here, or found finished and reused).
-#[allow(clippy::too_many_arguments)]
-fn prepare(
-    e: &ExperimentConfig,
-    a: &Arm,
-    seed: u64,
-    fold: Option<usize>,
-    out: &Path,
-    k: usize,
-    total: usize,
-    progress: &mut dyn ExperimentProgress,
-) -> Result<TrainConfig> {
-    let mut cfg = a.cfg.clone();
-    cfg.seed = seed;
-    cfg.schedule.max_steps = Some(e.train_steps);
-    cfg.schedule.max_minutes = e.budget_minutes;
-    cfg.schedule.epochs = cfg.schedule.epochs.max(100_000);
-    cfg.schedule.checkpoint_every = None;
-    if let Some(r) = e.recipe {
-        r.apply(&mut cfg.optim, matches!(cfg.network, NetworkConfig::Gt(_)));
-    }
-    if let (Some(folds), Some(f)) = (e.folds, fold) {
-        cfg.data.split = folds.split(f);
-        cfg.data.split_file = None;
-        cfg.data.val_fraction = Some(cfg.data.val_fraction.unwrap_or(0.2));
-    }
-    if let Some((eta, frozen)) = a.pcl {
-        let p = pcl_config(e, &cfg, eta, seed);
-        let key = format!(
-            "{}-{}-eta{eta}-seed{seed}-{:016x}",
-            p.modality.name(),
-            slug(&format!("{:?}{:?}", p.encoder.attention, p.encoder.ffl)),
-            hash_of(&p)
-        );
-        let pdir = out.join("pcl").join(key);
-        let skip = finished(&pdir);
-        progress.run_start(&format!("PCL η {eta} for {} / {} seed {seed}", a.row, a.column), k, total, skip);
-        if !skip {
-            pretrain(&p, &pdir, true, progress)?;
-        }
-        let enc = pdir.join(ENCODER_FILE);
-        cfg.strategy =
-            if frozen { Strategy::Frozen { encoder: enc } } else { Strategy::Joint { encoder: enc } };
-    }
-    if let (true, Some(s)) = (a.synth, &e.synth) {
-        let sc = synth_config(s, &cfg, seed);
-        let name = match &sc.network {
-            NetworkConfig::Gt(_) => "gt",
-            NetworkConfig::GrConvNet { .. } => "gr-convnet",
-            NetworkConfig::GgCnn { .. } => "gg-cnn",
-        };
-        let sdir = out.join("synth").join(format!(
-            "{name}-{}-seed{seed}-{:016x}",
-            sc.data.modality.name(),
-            hash_of(&TrainConfig {
-                runtime: crate::config::Runtime { precision: sc.runtime.precision, ..Default::default() },
-                ..sc.clone()
-            })
-        ));
-        progress.run_start(
-            &format!("synthetic pre-training for {} seed {seed}", a.row),
-            k,
-            total,
-            finished(&sdir),
-        );
-        train_once(&sc, &sdir, progress)?;
-        cfg.strategy = Strategy::FineTune { weights: sdir.join(files::LAST) };
-        if let Some(lr) = s.finetune_lr {
-            cfg.optim.lr = lr;
-        }
-    }
-    Ok(cfg)
-}
-
 /// The synthetic model of `cfg`'s strategy scored on the fold without any training on
 /// it; the report is written into `dir` like a training run's.
 fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
-    let Strategy::FineTune { weights } = &cfg.strategy else {
+    let Some(weights) = cfg.strategy.start() else {
         return Err(LearnError::config("experiment", "a zero-shot arm needs synthetic pre-training"));
     };
     let test = crate::train::score_checkpoint(cfg, weights)?;
@@ -499,7 +414,9 @@ fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pcl::DEFAULT_ETA;
     use gtpcl_data::Modality;
+    use gtpcl_nets::NetworkConfig;
 
     fn base() -> ExperimentConfig {
         ExperimentConfig {
@@ -533,9 +450,15 @@ mod tests {
             ..base()
         };
         let all = arms(&with_synth);
-        assert_eq!(all.len(), 11);
-        assert_eq!(all.iter().filter(|a| a.synth).count(), 6);
-        assert_eq!(all.iter().filter(|a| a.zero_shot).count(), 3);
+        assert_eq!(all.len(), 13);
+        assert_eq!(all.iter().filter(|a| a.synth).count(), 8);
+        assert_eq!(all.iter().filter(|a| a.zero_shot).count(), 4);
+        let gt_pcl = all.iter().filter(|a| a.synth && a.row == "GT-PCL").count();
+        assert_eq!(gt_pcl, 2, "GT-PCL gets the synthetic bridge too, encoder frozen");
+        assert!(all
+            .iter()
+            .filter(|a| a.synth && a.row == "GT-PCL")
+            .all(|a| a.pcl == Some((DEFAULT_ETA, true))));
         for a in &all {
             a.cfg.validate().unwrap_or_else(|e| panic!("{} / {}: {e}", a.row, a.column));
         }

@@ -160,7 +160,7 @@ impl Model {
             gtpcl_nets::init::transformer_init(&vs);
         }
         let parameters: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
-        if let Strategy::FineTune { weights } = &cfg.strategy {
+        if let Some(weights) = cfg.strategy.start() {
             let tensors: HashMap<String, Tensor> = checkpoint::load_tensors(weights)?
                 .into_iter()
                 .filter(|(k, _)| !k.starts_with("optimizer."))
@@ -566,7 +566,7 @@ mod tests {
         let source = checkpoint::load(&first.join(files::LAST)).unwrap();
 
         let mut c = tiny(&data);
-        c.strategy = Strategy::Frozen { encoder: first.join(files::LAST) };
+        c.strategy = Strategy::Frozen { encoder: first.join(files::LAST), start: None };
         c.optim.lr = 1e-2;
         let second = t.path().join("frozen");
         train(&c, &second, Start::Fresh { force: false }, &mut Quiet).unwrap();
