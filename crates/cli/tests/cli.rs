@@ -1220,6 +1220,9 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
     ok(&["dataset", "inspect", s(&rg), "--json", s(&j)]);
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
     assert_eq!((r["images"].as_u64(), r["modalities"]["labels"].as_u64()), (Some(7), Some(6)), "{r}");
+    let sheet = t.path().join("view.png");
+    ok(&["dataset", "render", s(&rg), "--id", "train/0/1", "-o", s(&sheet)]);
+    assert!(png_size(&sheet).0 > 0);
     let split = t.path().join("unseen.json");
     ok(&["dataset", "split", s(&rg), "--kind", "regrad-unseen", "-o", s(&split)]);
     let sp: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
@@ -1276,6 +1279,7 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
 
     let o = ok(&["dataset", "inspect", s(&cb)]);
     assert!(o.contains("cbrgd"), "{o}");
+    ok(&["dataset", "render", s(&cb), "--id", "floor/0002", "-o", s(&sheet)]);
     let run = t.path().join("cb-run");
     let args = [
         "train",
