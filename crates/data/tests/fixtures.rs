@@ -150,16 +150,19 @@ fn regrad(root: &Path, grasps: &Path) {
     write(&grasps.join("unseen_valid/9/3.json"), br#"[[4.0, [[70, 40], [29, 12], -5.0], [1.0, 0, 0, 1.0]]]"#);
 }
 
+fn opts_with(grasps: &Path) -> ScanOptions {
+    ScanOptions {
+        regrad: RegradOptions { grasp_root: Some(grasps.to_path_buf()), ..Default::default() },
+        ..Default::default()
+    }
+}
+
 #[test]
 fn regrad_release_layout() {
     let t = tempfile::tempdir().unwrap();
     let (root, grasps) = (t.path().join("regrad"), t.path().join("grasp-part"));
     regrad(&root, &grasps);
-    let opts = ScanOptions {
-        regrad: RegradOptions { grasp_root: Some(grasps.clone()), ..Default::default() },
-        ..Default::default()
-    };
-    let ds = Dataset::open(&root, opts).unwrap();
+    let ds = Dataset::open(&root, opts_with(&grasps)).unwrap();
     assert_eq!(ds.format, Format::Regrad);
     let ids: Vec<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
     assert_eq!(ids, ["seen_valid/5/1", "train/1/1", "train/1/2", "unseen_valid/9/3"]);
@@ -189,6 +192,12 @@ fn regrad_release_layout() {
     assert!(ds.samples[3].labels.is_none());
     let one = Dataset::open(&root.join("train/1"), ScanOptions::default()).unwrap();
     assert_eq!(one.samples.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(), ["1", "2"]);
+    assert_eq!(one.samples[0].object_id.as_deref(), Some("1"), "the root scene is the object");
+    assert!(one.samples[0].labels.is_some(), "1.json beside the view");
+    // A view folder as the root: its grasp file beside it, under the second root too.
+    let view = Dataset::open(&root.join("unseen_valid/9/3"), opts_with(&grasps)).unwrap();
+    assert_eq!(view.samples[0].id, "3");
+    assert!(view.samples[0].labels.is_none(), "the second root's layout is per split, not per view");
     let e = Dataset::open(
         &root,
         ScanOptions {

@@ -293,6 +293,9 @@ pub struct ExperimentArgs {
     /// Write results.md, runs.json and the PNG from the runs that have finished so far.
     #[arg(long)]
     pub collect: bool,
+    /// REGRAD flags.
+    #[command(flatten)]
+    pub regrad: super::RegradArgs,
 }
 
 /// `gtpcl probe`

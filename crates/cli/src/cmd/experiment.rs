@@ -147,6 +147,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     base.optim.batch_size = a.batch_size;
     base.optim.lr = a.lr;
     base.runtime.threads = a.threads;
+    base.data.regrad = a.regrad.apply(base.data.regrad.clone());
     if let Some(p) = a.precision {
         base.runtime.precision = p;
     }
@@ -174,8 +175,14 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     use gtpcl_learn::experiment::plan;
     let failed = || format!("experiment {} in {} failed", kind.name(), a.out.display());
     if let Some(file) = &a.plan {
-        let args: Vec<String> = std::env::args().collect();
-        let p = plan::write_plan(&e, &a.out, &|k| job_command(&args, k)).with_context(failed)?;
+        let mut args: Vec<String> = std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect();
+        if let Ok(exe) = std::env::current_exe() {
+            args[0] = exe.to_string_lossy().into_owned();
+        }
+        let cwd = std::env::current_dir().context("cannot read the working directory")?;
+        let cd = format!("cd {} && ", quote(&cwd.to_string_lossy()));
+        let p = plan::write_plan(&e, &a.out, &|k| format!("{cd}{}", job_command(&args, k)))
+            .with_context(failed)?;
         let json = serde_json::to_string_pretty(&p).expect("serialises");
         gtpcl_data::io::write_atomic(file, json.as_bytes())
             .with_context(|| format!("cannot write {}", file.display()))?;
@@ -211,8 +218,8 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     Ok(())
 }
 
-/// This process's command line with `--plan FILE` replaced by `--run K`, quoted for a
-/// POSIX shell.
+/// This process's command line (the binary by its absolute path) with `--plan FILE`
+/// replaced by `--run K`, quoted for a POSIX shell; run from the plan's working folder.
 fn job_command(args: &[String], k: usize) -> String {
     let mut out = Vec::new();
     let mut it = args.iter();

@@ -57,7 +57,8 @@ const CAMERA: &str = "camera_info.json";
 pub struct RegradOptions {
     /// Root of the grasp part when it is not unpacked into the relation part's tree.
     pub grasp_root: Option<PathBuf>,
-    /// Rectangles with a lower vertical score are dropped (0.5; 0 keeps every one).
+    /// Rectangles with a lower vertical score are dropped (0.5; 0 keeps every one with a
+    /// vertical score, a NaN score is dropped whatever the threshold).
     pub min_vertical: f64,
 }
 
@@ -68,6 +69,11 @@ impl Default for RegradOptions {
 }
 
 impl RegradOptions {
+    /// Whether these are the defaults.
+    pub fn is_default(&self) -> bool {
+        *self == RegradOptions::default()
+    }
+
     /// Checks the threshold.
     pub fn validate(&self) -> Result<()> {
         if (0.0..=1.0).contains(&self.min_vertical) {
@@ -102,24 +108,35 @@ pub fn scan(root: &Path, opts: &RegradOptions) -> Result<Vec<SampleRef>> {
             }
         }
     })?;
+    // Names come from the absolute path, so that a root given as `.` still has one.
+    let root_abs = root.canonicalize().unwrap_or_else(|_| root.to_path_buf());
+    let name_of = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned());
     let mut out = Vec::new();
     for v in views {
         let rel = v.strip_prefix(root).unwrap_or(&v);
         let rel_s = rel.to_string_lossy().replace('\\', "/");
-        let view = v.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let view = if v == root { name_of(&root_abs) } else { name_of(&v) }.unwrap_or_default();
         let json = format!("{view}.json");
-        let mut cands = vec![v.with_file_name(&json), v.join(&json)];
+        let beside = if v == root { root_abs.with_file_name(&json) } else { v.with_file_name(&json) };
+        let mut cands = vec![beside, v.join(&json)];
         if let Some(g) = &opts.grasp_root {
-            cands.push(g.join(rel).with_file_name(&json));
+            cands.push(if rel.as_os_str().is_empty() {
+                g.join(&json)
+            } else {
+                g.join(rel).with_file_name(&json)
+            });
         }
         let file = |n: &str| Some(v.join(n)).filter(|p| p.is_file());
         out.push(SampleRef {
             format: Format::Regrad,
             id: if rel_s.is_empty() { view.clone() } else { rel_s },
+            // The scene: the view's parent below the root, or the root itself when it is
+            // a scene folder.
             object_id: rel
                 .parent()
                 .filter(|p| !p.as_os_str().is_empty())
-                .map(|p| p.to_string_lossy().replace('\\', "/")),
+                .map(|p| p.to_string_lossy().replace('\\', "/"))
+                .or_else(|| (v != root).then(|| name_of(&root_abs)).flatten()),
             rgb: file(RGB),
             depth: file(DEPTH),
             point_cloud: None,

@@ -64,8 +64,9 @@ pub struct DataConfig {
     /// Jacquard depth file.
     #[serde(default)]
     pub jacquard_depth: JacquardDepth,
-    /// REGRAD: the grasp part's root and the vertical-score filter.
-    #[serde(default)]
+    /// REGRAD: the grasp part's root and the vertical-score filter (left out of the JSON
+    /// at their defaults, so that configs of other datasets read and hash as before).
+    #[serde(default, skip_serializing_if = "gtpcl_data::formats::regrad::RegradOptions::is_default")]
     pub regrad: gtpcl_data::formats::regrad::RegradOptions,
     /// How to split into training and validation images.
     #[serde(default = "default_split")]

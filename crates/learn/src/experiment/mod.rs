@@ -331,9 +331,7 @@ pub fn run(
     progress: &mut dyn ExperimentProgress,
 ) -> Result<ExperimentReport> {
     let jobs = plan::plan_jobs(e, out)?;
-    std::fs::create_dir_all(out).map_err(|err| LearnError::io(out, err))?;
-    let json = serde_json::to_string_pretty(e).expect("serialises");
-    gtpcl_data::io::write_atomic(&out.join(plan::EXPERIMENT_FILE), json.as_bytes())?;
+    plan::claim(e, out)?;
     for p in &jobs {
         plan::execute(p, jobs.len(), progress)?;
     }

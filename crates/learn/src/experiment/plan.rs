@@ -7,7 +7,8 @@
 //!
 //! Two processes never work in the same folder: a job takes `<folder>.lock` (created
 //! exclusively, holding `host pid`) before it starts, and a process that finds the lock
-//! taken waits until the job's report appears. A lock left by a process that died on the
+//! taken waits for it (then skips the job if its report appeared; a zero-shot cell, a
+//! scoring pass, is redone). A lock left by a process that died on the
 //! same host is taken over; one left by another host that died must be removed by hand
 //! (the waiting message names it). Finished jobs are skipped and half-finished training
 //! resumes from its `last` checkpoint, so a job array can be resubmitted as it is.
@@ -240,7 +241,11 @@ pub(super) fn claim(e: &ExperimentConfig, out: &Path) -> Result<()> {
         Ok(old) if old == json => Ok(()),
         Ok(_) => Err(LearnError::config(
             "experiment",
-            format!("{} holds another experiment's settings; use a new --out", path.display()),
+            format!(
+                "{} holds another experiment's settings (every process of a plan needs the same flags, \
+                 --threads included); use a new --out",
+                path.display()
+            ),
         )),
         Err(_) => Ok(gtpcl_data::io::write_atomic(&path, json.as_bytes())?),
     }
@@ -350,12 +355,15 @@ pub(super) fn collect_jobs(
     Ok((super::write_tables(e, out, runs)?, missing))
 }
 
-/// An exclusive lock on a job's folder, removed when dropped.
-struct Lock(PathBuf);
+/// An exclusive lock on a job's folder (the file and the `host pid` line it holds),
+/// removed when dropped if it is still ours.
+struct Lock(PathBuf, String);
 
 impl Drop for Lock {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
+        if std::fs::read_to_string(&self.0).is_ok_and(|h| h == self.1) {
+            let _ = std::fs::remove_file(&self.0);
+        }
     }
 }
 
@@ -387,13 +395,21 @@ impl Lock {
             }
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
-                    f.write_all(me.as_bytes()).map_err(|err| LearnError::io(&path, err))?;
-                    return Ok(Some(Lock(path)));
+                    let lock = Lock(path.clone(), me.clone());
+                    if let Err(err) = f.write_all(me.as_bytes()).and_then(|_| f.sync_all()) {
+                        let _ = std::fs::remove_file(&path);
+                        return Err(LearnError::io(&path, err));
+                    }
+                    return Ok(Some(lock));
                 }
                 Err(err) if err.kind() == std::io::ErrorKind::AlreadyExists => {
                     let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                    if stale(&holder) {
-                        let _ = std::fs::remove_file(&path);
+                    if stale(&holder, &path) {
+                        // Removed only if it still holds what was judged stale: another
+                        // process may have taken it over meanwhile.
+                        if std::fs::read_to_string(&path).is_ok_and(|h| h == holder) {
+                            let _ = std::fs::remove_file(&path);
+                        }
                         continue;
                     }
                     if !told {
@@ -408,12 +424,20 @@ impl Lock {
     }
 }
 
-/// Whether a lock's holder (`host pid`) is a process of this host that has ended.
-fn stale(holder: &str) -> bool {
+/// Whether a lock's holder (`host pid`) is a process of this host that has ended (judged
+/// only where `/proc` tells), or the lock has stayed empty for a minute (its writer died
+/// between creating and writing it).
+fn stale(holder: &str, path: &Path) -> bool {
+    if !Path::new("/proc/self").exists() {
+        return false;
+    }
     let mut it = holder.split_whitespace();
     match (it.next(), it.next().and_then(|p| p.parse::<u32>().ok())) {
         (Some(h), Some(pid)) => h == host() && !Path::new(&format!("/proc/{pid}")).exists(),
-        // Being written this instant, or not ours to judge.
+        _ if holder.is_empty() => std::fs::metadata(path)
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t.elapsed().is_ok_and(|d| d.as_secs() > 60)),
+        // Not ours to judge.
         _ => false,
     }
 }
@@ -424,10 +448,13 @@ mod tests {
 
     #[test]
     fn a_lock_of_a_dead_process_on_this_host_is_stale() {
-        assert!(!stale(&format!("{} {}", host(), std::process::id())));
-        assert!(stale(&format!("{} {}", host(), u32::MAX - 1)));
-        assert!(!stale("another-host 1"));
-        assert!(!stale(""));
+        let t = tempfile::tempdir().unwrap();
+        let p = t.path().join("x.lock");
+        std::fs::write(&p, "").unwrap();
+        assert!(!stale(&format!("{} {}", host(), std::process::id()), &p));
+        assert!(stale(&format!("{} {}", host(), u32::MAX - 1), &p));
+        assert!(!stale("another-host 1", &p));
+        assert!(!stale("", &p), "an empty lock just created is being written");
     }
 
     #[test]
@@ -443,7 +470,9 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join(files::REPORT), "{}").unwrap();
         assert!(Lock::take(&dir, true, "b", &mut Quiet).unwrap().is_none());
+        // A lock that is no longer ours (taken over) is left alone on drop.
+        std::fs::write(t.path().join("run.lock"), "other-host 7").unwrap();
         drop(a);
-        assert!(!t.path().join("run.lock").exists());
+        assert_eq!(std::fs::read_to_string(t.path().join("run.lock")).unwrap(), "other-host 7");
     }
 }
