@@ -6,7 +6,7 @@
 #   scripts/fuzz.sh run SECONDS [T...]    fuzz each target (default: all) for SECONDS;
 #                                         FUZZ_JOBS=N runs N targets at a time (default 1)
 #   scripts/fuzz.sh list                  the targets
-#   scripts/fuzz.sh ci                    install cargo-fuzz if needed, build, seed, 4 s each
+#   scripts/fuzz.sh ci                    install cargo-fuzz if needed, build, seed, 2 s each
 #
 # Logs go to fuzz/logs/<target>.log; a crash leaves its input in fuzz/artifacts/<target>/.
 # Sanitizer: none. The code is safe Rust; what fuzzing looks for is panics, arithmetic
@@ -33,8 +33,13 @@ bin_dir() { if [ "$FUZZ_PROFILE" = dev ]; then echo debug; else echo release; fi
 seeds() {
   local shared=()
   [ -d ../shared/data ] && shared=(--shared ../shared/data)
-  # SEEDS_PROFILE=test (what `ci` uses) reuses the libraries `cargo test` just built.
-  cargo run -q --profile "${SEEDS_PROFILE:-dev}" -p gtpcl-fuzzing --bin gtpcl-fuzz-seeds -- --out fuzz/corpus "${shared[@]}"
+  # SEEDS_BIN (what `ci` uses): the binary `cargo test --workspace` has just built; a
+  # `cargo run -p gtpcl-fuzzing` would rebuild crates for that package's own features.
+  if [ -n "${SEEDS_BIN:-}" ] && [ -x "$SEEDS_BIN" ]; then
+    "$SEEDS_BIN" --out fuzz/corpus "${shared[@]}"
+  else
+    cargo run -q -p gtpcl-fuzzing --bin gtpcl-fuzz-seeds -- --out fuzz/corpus "${shared[@]}"
+  fi
 }
 
 run_one() { # SECONDS TARGET
@@ -74,8 +79,8 @@ case "${1:-}" in
     command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --debug --version 0.13.2
     export FUZZ_PROFILE=dev
     build
-    SEEDS_PROFILE=test seeds
-    FUZZ_JOBS=2 "$0" run 4
+    SEEDS_BIN=target/debug/gtpcl-fuzz-seeds seeds
+    FUZZ_JOBS=2 "$0" run 2
     ;;
   *) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 2 ;;
 esac

@@ -4,15 +4,33 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// Runs the binary. The commands of all tests run one at a time: each uses both cores
+/// (its libtorch threads and loaders), so two at once only contend (the file took 121 s
+/// with two tests at a time against 87 s one after another); a test that needs
+/// processes at once (the plan's) spawns them with [`ok_at_once`].
 fn gtpcl(args: &[&str]) -> Output {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    spawn_gtpcl(args)
+}
+
+fn spawn_gtpcl(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_gtpcl")).args(args).output().expect("the binary runs")
 }
 
-fn ok(args: &[&str]) -> String {
-    let o = gtpcl(args);
+fn succeeded(args: &[&str], o: Output) -> String {
     let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "gtpcl {args:?} failed:\n{out}\n{err}");
     out.into_owned()
+}
+
+fn ok(args: &[&str]) -> String {
+    succeeded(args, gtpcl(args))
+}
+
+/// [`ok`] without waiting for the other tests' commands.
+fn ok_at_once(args: &[&str]) -> String {
+    succeeded(args, spawn_gtpcl(args))
 }
 
 fn fails(args: &[&str]) -> String {
@@ -783,31 +801,8 @@ fn pretrain_then_a_frozen_encoder_and_every_experiment_in_miniature() {
 
     for name in ["attention", "components", "eta", "strategy", "ratio", "maps", "arms"] {
         let dir = t.path().join(format!("exp-{name}"));
-        let args = [
-            "experiment",
-            name,
-            &data,
-            "--out",
-            s(&dir),
-            "--seeds",
-            "1",
-            "--budget-steps",
-            "2",
-            "--pcl-steps",
-            "2",
-            "--network",
-            "gt-small",
-            "--size",
-            "64",
-            "--batch-size",
-            "4",
-            "--threads",
-            "2",
-            "--split",
-            "image-wise",
-            "--test-fraction",
-            "0.25",
-        ];
+        let owned = tiny_experiment(name, &data, &dir, "2", "0.25");
+        let args = strs(&owned);
         let out = ok(&args);
         if name == "maps" {
             assert!(png_size(&dir.join("maps.png")).0 > 64 * 4, "{name}");
@@ -929,9 +924,9 @@ fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
     let runs: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(exp.join("runs.json")).unwrap()).unwrap();
     let runs = runs["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 13 * 4);
+    assert_eq!(runs.len(), 15 * 4);
     for f in 0..4 {
-        assert_eq!(runs.iter().filter(|r| r["fold"] == f).count(), 13);
+        assert_eq!(runs.iter().filter(|r| r["fold"] == f).count(), 15);
     }
     // GT-PCL's bridge: its decoder pre-trained on the synthetic scenes over the frozen
     // PCL encoder, then fine-tuned with the encoder still frozen.
@@ -939,11 +934,14 @@ fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert!(synth.iter().any(|n| n.starts_with("gt-pcl-")), "{synth:?}");
+    assert!(synth.iter().any(|n| n.starts_with("gt-pcl-rgbd")), "{synth:?}");
+    assert!(synth.iter().any(|n| n.starts_with("gt-pcl-j-")), "{synth:?}");
     assert!(runs.iter().all(|r| r["no_grasp"].is_number()));
     let md = std::fs::read_to_string(exp.join("results.md")).unwrap();
-    let gt_pcl = md.lines().find(|l| l.starts_with("| GT-PCL |")).unwrap_or_else(|| panic!("{md}"));
-    assert!(!gt_pcl.contains("| – |"), "GT-PCL has every column, the bridge included: {gt_pcl}");
+    for row in ["| GT-PCL |", "| GT-PCL[J] |"] {
+        let line = md.lines().find(|l| l.starts_with(row)).unwrap_or_else(|| panic!("{md}"));
+        assert!(!line.contains("| – |"), "{row} has every column, the bridge included: {line}");
+    }
     assert!(
         md.contains("4 folds (leave-one-object-out) × 1 seed(s)") && md.contains("Images with no grasp"),
         "{md}"
@@ -1207,6 +1205,14 @@ fn released_layouts(scenes: &Path, regrad: &Path, cbrgd: &Path) {
     }
 }
 
+/// A 3-step GG-CNN run at 64² (the layouts' end-to-end check, not a learning test).
+fn tiny_ggcnn<'a>(data: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec!["train", data, "--out", out, "--network", "gg-cnn", "--size", "64", "--batch-size", "2"];
+    v.extend(["--max-steps", "3", "--epochs", "100", "--seed", "1", "--threads", "2"]);
+    v.extend_from_slice(extra);
+    v
+}
+
 #[test]
 fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate() {
     let t = tempfile::tempdir().unwrap();
@@ -1230,31 +1236,7 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
     assert_eq!(sp["test"], serde_json::json!(["unseen_valid/3/1"]));
 
     let run = t.path().join("rg-run");
-    let args = [
-        "train",
-        s(&rg),
-        "--out",
-        s(&run),
-        "--network",
-        "gg-cnn",
-        "--size",
-        "64",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "3",
-        "--epochs",
-        "100",
-        "--seed",
-        "1",
-        "--threads",
-        "2",
-        "--split",
-        "regrad-seen",
-        "--regrad-min-vertical",
-        "0.6",
-    ];
-    ok(&args);
+    ok(&tiny_ggcnn(s(&rg), s(&run), &["--split", "regrad-seen", "--regrad-min-vertical", "0.6"]));
     let cfg: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["data"]["split"]["kind"], "regrad-seen");
@@ -1281,31 +1263,7 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
     assert!(o.contains("cbrgd"), "{o}");
     ok(&["dataset", "render", s(&cb), "--id", "floor/0002", "-o", s(&sheet)]);
     let run = t.path().join("cb-run");
-    let args = [
-        "train",
-        s(&cb),
-        "--out",
-        s(&run),
-        "--network",
-        "gg-cnn",
-        "--size",
-        "64",
-        "--batch-size",
-        "2",
-        "--max-steps",
-        "3",
-        "--epochs",
-        "100",
-        "--seed",
-        "1",
-        "--threads",
-        "2",
-        "--split",
-        "leave-one-scene-out",
-        "--fold",
-        "1",
-    ];
-    ok(&args);
+    ok(&tiny_ggcnn(s(&cb), s(&run), &["--split", "leave-one-scene-out", "--fold", "1"]));
     let sp: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("split.json")).unwrap()).unwrap();
     // Scenes sorted: floor, tablecloth, tabletop; fold 1 holds out the tablecloth.
@@ -1317,34 +1275,7 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
 fn a_plan_run_out_of_order_by_three_processes_at_once_gives_the_one_go_table() {
     let t = tempfile::tempdir().unwrap();
     let data = tiny_scenes(t.path(), 6);
-    let args = |out: &Path| -> Vec<String> {
-        let v = [
-            "experiment",
-            "eta",
-            &data,
-            "--out",
-            s(out),
-            "--seeds",
-            "1",
-            "--budget-steps",
-            "2",
-            "--pcl-steps",
-            "2",
-            "--network",
-            "gt-small",
-            "--size",
-            "64",
-            "--batch-size",
-            "4",
-            "--threads",
-            "1",
-            "--split",
-            "image-wise",
-            "--test-fraction",
-            "0.34",
-        ];
-        v.iter().map(|a| a.to_string()).collect()
-    };
+    let args = |out: &Path| tiny_experiment("eta", &data, out, "1", "0.34");
     let with = |base: Vec<String>, more: &[&str]| -> Vec<String> {
         base.into_iter().chain(more.iter().map(|m| m.to_string())).collect()
     };
@@ -1380,7 +1311,7 @@ fn a_plan_run_out_of_order_by_three_processes_at_once_gives_the_one_go_table() {
             sc.spawn(move || {
                 for k in order {
                     let a = with(base.clone(), &["--run", &k.to_string()]);
-                    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+                    ok_at_once(&a.iter().map(String::as_str).collect::<Vec<_>>());
                 }
             });
         }
@@ -1395,6 +1326,17 @@ fn a_plan_run_out_of_order_by_three_processes_at_once_gives_the_one_go_table() {
     other[8] = "3".into(); // --budget-steps
     let e = fails(&strs(&other));
     assert!(e.contains("another experiment's settings"), "{e}");
+}
+
+/// An experiment in miniature: 1 seed, 2 steps per run and per PCL encoder, gt-small at 64².
+#[rustfmt::skip] // flag and value on one line
+fn tiny_experiment(name: &str, data: &str, out: &Path, threads: &str, test_fraction: &str) -> Vec<String> {
+    let v = [
+        "experiment", name, data, "--out", s(out), "--seeds", "1", "--budget-steps", "2", "--pcl-steps", "2",
+        "--network", "gt-small", "--size", "64", "--batch-size", "4", "--threads", threads,
+        "--split", "image-wise", "--test-fraction", test_fraction,
+    ];
+    v.iter().map(|a| a.to_string()).collect()
 }
 
 fn strs(v: &[String]) -> Vec<&str> {

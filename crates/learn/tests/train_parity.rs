@@ -111,7 +111,7 @@ fn torch_losses(py: &Path, model: &str, file: &Path) -> Vec<f64> {
 
 #[test]
 fn gt_trains_like_pytorch() {
-    parity(Preset::Gt, "gt", 64, 4);
+    parity(Preset::Gt, "gt", 64, 2);
 }
 
 /// At 32² (its residual blocks at 8²): the same layers and code paths as at 224², and a

@@ -143,9 +143,11 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
             if e.synth.is_some() {
                 let (zero, bridge) = ("synthetic only (zero-shot)", "synthetic → real fine-tuned");
                 // GT-PCL's bridge keeps its encoder frozen: the decoder learns from the
-                // synthetic labels on the PCL features, then from the real ones.
+                // synthetic labels on the PCL features, then from the real ones; GT-PCL[J]
+                // starts from the PCL encoder and trains every weight in both stages.
                 for (row, cfg, pcl) in [
                     ("GT-PCL", c.clone(), Some((DEFAULT_ETA, true))),
+                    ("GT-PCL[J]", c.clone(), Some((DEFAULT_ETA, false))),
                     ("GT", c.clone(), None),
                     ("GR-ConvNet", baseline(&c, Preset::GrConvNet), None),
                     ("GG-CNN", baseline(&c, Preset::GgCnn), None),

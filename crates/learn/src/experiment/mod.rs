@@ -202,7 +202,8 @@ fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> P
 
 /// The supervised pre-training on synthetic scenes of an arm's network: its network,
 /// modality, size, optimiser and recipe, on every label of the scenes; a frozen GT-PCL
-/// arm keeps its PCL encoder frozen there too (only its decoder learns).
+/// arm keeps its PCL encoder frozen there too (only its decoder learns), a GT-PCL[J] arm
+/// starts from its PCL encoder.
 fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig {
     let mut c = arm.clone();
     c.data = crate::config::DataConfig {
@@ -213,7 +214,8 @@ fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig 
     };
     c.strategy = match &arm.strategy {
         Strategy::Frozen { encoder, .. } => Strategy::Frozen { encoder: encoder.clone(), start: None },
-        _ => Strategy::Scratch,
+        Strategy::Joint { encoder } => Strategy::Joint { encoder: encoder.clone() },
+        Strategy::Scratch | Strategy::FineTune { .. } => Strategy::Scratch,
     };
     c.seed = seed;
     c.schedule.max_steps = Some(s.steps);
@@ -448,9 +450,9 @@ mod tests {
             ..base()
         };
         let all = arms(&with_synth);
-        assert_eq!(all.len(), 13);
-        assert_eq!(all.iter().filter(|a| a.synth).count(), 8);
-        assert_eq!(all.iter().filter(|a| a.zero_shot).count(), 4);
+        assert_eq!(all.len(), 15);
+        assert_eq!(all.iter().filter(|a| a.synth).count(), 10);
+        assert_eq!(all.iter().filter(|a| a.zero_shot).count(), 5);
         let gt_pcl = all.iter().filter(|a| a.synth && a.row == "GT-PCL").count();
         assert_eq!(gt_pcl, 2, "GT-PCL gets the synthetic bridge too, encoder frozen");
         assert!(all

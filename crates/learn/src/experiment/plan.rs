@@ -146,6 +146,7 @@ fn resolve(
         let sc = synth_config(s, &cfg, seed);
         let name = match &sc.network {
             NetworkConfig::Gt(_) if matches!(sc.strategy, Strategy::Frozen { .. }) => "gt-pcl",
+            NetworkConfig::Gt(_) if matches!(sc.strategy, Strategy::Joint { .. }) => "gt-pcl-j",
             NetworkConfig::Gt(_) => "gt",
             NetworkConfig::GrConvNet { .. } => "gr-convnet",
             NetworkConfig::GgCnn { .. } => "gg-cnn",
@@ -164,6 +165,8 @@ fn resolve(
             sdir,
             Step::Synth(Box::new(sc)),
         ));
+        // Frozen stays frozen over its synthetic decoder; anything else (GT-PCL[J] too,
+        // whose PCL start is inside the synthetic weights) fine-tunes every weight.
         cfg.strategy = match &cfg.strategy {
             Strategy::Frozen { encoder, .. } => {
                 Strategy::Frozen { encoder: encoder.clone(), start: Some(weights) }
