@@ -53,28 +53,48 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let want = |n: &str| a.only.is_empty() || a.only.iter().any(|o| o == n);
     let reps = a.reps.max(1);
     let mut figs = Vec::new();
+    let groups = ["data", "iou", "postprocess", "extra", "predict", "nets"];
+    let meter = crate::progress::Meter::items(
+        groups.iter().filter(|g| **g == "extra" || want(g)).count(),
+        "bench",
+        "groups",
+    );
+    let next = |what: &str| {
+        meter.set_message(what.to_string());
+    };
     if want("data") {
+        next("data");
         let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
         let ds = Dataset::open(&dir, ScanOptions::default())
             .with_context(|| format!("pipeline benchmark needs a Jacquard folder: {}", dir.display()))?;
         figs.push(bench_pipeline(&ds, threads(a.threads), reps)?);
         figs.push(bench_pipeline(&ds, 1, reps.min(3))?);
+        meter.inc(1);
     }
     if want("iou") {
+        next("iou");
         figs.extend(bench_iou(reps));
+        meter.inc(1);
     }
     if want("postprocess") {
+        next("postprocess");
         figs.push(bench_postprocess(reps));
+        meter.inc(1);
     }
+    next("synth, targets, loss, memory");
     figs.extend(extra_benches(&a, &want, reps)?);
+    meter.inc(1);
     let mut table = None;
     if want("predict") {
+        next("predict");
         let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
         let ds = Dataset::open(&dir, ScanOptions::default())
             .with_context(|| format!("predict benchmark needs a Jacquard folder: {}", dir.display()))?;
         figs.extend(crate::bench_nets::predict_path(&ds, threads(a.threads), reps)?);
+        meter.inc(1);
     }
     if want("nets") {
+        next("networks");
         let reference = a.compare_torch.then(|| crate::bench_nets::Reference {
             python: a.python.clone().unwrap_or_else(gtpcl_learn::export::default_python),
             script: a
@@ -89,6 +109,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
         table = Some(crate::bench_nets::run(&mut figs, t, runs, reference.as_ref(), device, a.precision)?);
     }
+    meter.finish();
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {
         println!(

@@ -9,9 +9,14 @@ use std::process::{Command, Output};
 /// with two tests at a time against 87 s one after another); a test that needs
 /// processes at once (the plan's) spawns them with [`ok_at_once`].
 fn gtpcl(args: &[&str]) -> Output {
-    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = gtpcl_turn();
     spawn_gtpcl(args)
+}
+
+/// This test's turn to run a command (see [`gtpcl`]).
+fn gtpcl_turn() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn spawn_gtpcl(args: &[&str]) -> Output {
@@ -1354,4 +1359,29 @@ fn walk_files(dir: &Path) -> Vec<PathBuf> {
         }
     }
     out
+}
+
+#[test]
+fn off_a_terminal_long_commands_print_plain_progress_lines() {
+    // stderr is a pipe here, as under nohup, CI or a cluster job: no bar, plain lines
+    // with the whole run's position, rate and ETA (every update with the interval at 0).
+    let t = tempfile::tempdir().unwrap();
+    let scenes = tiny_scenes(t.path(), 6);
+    let out = t.path().join("run");
+    let args = tiny_ggcnn(&scenes, s(&out), &[]);
+    let o = {
+        let _turn = gtpcl_turn();
+        Command::new(env!("CARGO_BIN_EXE_gtpcl"))
+            .args(&args)
+            .env("GTPCL_PROGRESS_SECONDS", "0")
+            .output()
+            .expect("the binary runs")
+    };
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("train · epoch")).collect();
+    assert!(lines.len() >= 3, "one line per step at interval 0:\n{err}");
+    let last = lines.last().unwrap();
+    assert!(last.contains(": 3/3 (100%)") && last.contains("img/s") && last.contains("eta 0s"), "{last}");
+    assert!(!err.contains('\r') && !err.contains('\u{1b}'), "no terminal control codes in a log:\n{err:?}");
 }

@@ -32,6 +32,9 @@ pub mod files {
 
 /// Callbacks for a progress display; every method has an empty default.
 pub trait Progress {
+    /// A run of `total_steps` steps of `batch` images starts, `done` of them already done
+    /// (a resumed run), with `budget_s` seconds of its wall-clock budget left, if any.
+    fn training_start(&mut self, _total_steps: u64, _done: u64, _batch: usize, _budget_s: Option<f64>) {}
     /// An epoch starts with `steps` steps of `batch` images (`done` already done).
     fn epoch_start(&mut self, _epoch: u64, _epochs: u64, _steps: u64, _done: u64, _batch: usize) {}
     /// A step finished with this loss.

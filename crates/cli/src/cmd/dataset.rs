@@ -24,7 +24,7 @@ pub fn inspect(a: InspectArgs) -> Result<()> {
     let pb = bar(ds.samples.len(), "loading");
     let r = scan(&ds, policy, |i, _| pb.set_position(i as u64))
         .context("a sample failed to load (--on-bad stop)")?;
-    pb.finish_and_clear();
+    pb.finish();
     println!("dataset   {} ({})", r.root, r.format);
     println!("images    {}  objects {}", r.images, r.objects);
     let m = &r.modalities;

@@ -62,7 +62,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, device, 2, &mut |n| {
                 pb.set_position(n as u64)
             })?;
-            pb.finish_and_clear();
+            pb.finish();
             if let Some(dir) = &a.jacquard_submission {
                 write_submission(dir, &v)?;
             }
@@ -79,7 +79,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let pb = bar(ids.len(), "scoring");
     let r = evaluate(&ds, &ids, &preds, &metric, |i, _| pb.set_position(i as u64))?;
-    pb.finish_and_clear();
+    pb.finish();
     print_report(&r, &metric);
     if let Some(p) = &a.json {
         write_json(p, &r)?;

@@ -2,6 +2,7 @@
 
 use super::train::{device, modality, preset};
 use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs, ProbeArgs};
+use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::config::TrainConfig;
 use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Folds, Kind, SynthPretrain};
@@ -10,17 +11,15 @@ use gtpcl_learn::run::{EpochRow, Progress};
 use gtpcl_nets::NetworkConfig;
 use indicatif::{ProgressBar, ProgressStyle};
 
-struct Lines;
-impl Progress for Lines {
-    fn epoch_end(&mut self, row: &EpochRow) {
-        println!(
-            "epoch {:>3}  step {:>6}  PCL loss {:.4}  {:.1} img/s",
-            row.epoch + 1,
-            row.step,
-            row.train_loss,
-            row.images_per_s
-        );
-    }
+/// The line printed at the end of each PCL epoch.
+fn pcl_line(row: &EpochRow) -> String {
+    format!(
+        "epoch {:>3}  step {:>6}  PCL loss {:.4}  {:.1} img/s",
+        row.epoch + 1,
+        row.step,
+        row.train_loss,
+        row.images_per_s
+    )
 }
 
 pub fn pretrain(a: PretrainArgs) -> Result<()> {
@@ -43,8 +42,10 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     if let Some(p) = a.precision {
         c.runtime.precision = p;
     }
-    let r = pcl_pretrain(&c, &a.out, a.force, &mut Lines)
-        .with_context(|| format!("PCL in {} failed", a.out.display()))?;
+    let mut meter = TrainMeter::new("PCL", Some(pcl_line));
+    let r = pcl_pretrain(&c, &a.out, a.force, &mut meter);
+    meter.finish();
+    let r = r.with_context(|| format!("PCL in {} failed", a.out.display()))?;
     println!(
         "done: {} images, {} steps, {:.0} s; loss {:.4} → {:.4}; {:.2} positives per matched cell; encoder in {}",
         r.images,
@@ -58,23 +59,60 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// The experiment's bar over its runs, with the current run's own progress (steps,
+/// images/s, its ETA, loss) in the bar's message; off a terminal, a plain line per run
+/// and the run's plain progress lines.
 struct RunBar {
     bar: ProgressBar,
     started: std::time::Instant,
+    what: String,
+    run: TrainMeter,
+    terminal: bool,
 }
 
-impl Progress for RunBar {}
+impl RunBar {
+    fn show(&self) {
+        if self.terminal {
+            self.bar.set_message(format!("{}  {}", self.what, self.run.summary()));
+        }
+    }
+}
+
+impl Progress for RunBar {
+    fn training_start(&mut self, total_steps: u64, done: u64, batch: usize, budget_s: Option<f64>) {
+        self.run.training_start(total_steps, done, batch, budget_s);
+        self.show();
+    }
+    fn epoch_start(&mut self, epoch: u64, epochs: u64, steps: u64, done: u64, batch: usize) {
+        self.run.epoch_start(epoch, epochs, steps, done, batch);
+    }
+    fn step(&mut self, loss: f64) {
+        self.run.step(loss);
+        self.show();
+    }
+    fn validating(&mut self, done: usize, total: usize) {
+        self.run.validating(done, total);
+        self.show();
+    }
+    fn epoch_end(&mut self, row: &EpochRow) {
+        self.run.epoch_end(row);
+    }
+}
+
 impl ExperimentProgress for RunBar {
     fn run_start(&mut self, what: &str, index: usize, total: usize, skipped: bool) {
+        self.run.finish();
+        self.run = TrainMeter::inner(what);
+        self.what = format!("{}{what}", if skipped { "done: " } else { "" });
         self.bar.set_length(total as u64);
         self.bar.set_position(index.saturating_sub(1) as u64);
-        self.bar.set_message(format!("{}{what}", if skipped { "done: " } else { "" }));
-        if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        self.bar.set_message(self.what.clone());
+        if !self.terminal {
             // No bar off a terminal (nohup, CI, a cluster job): one plain line per run.
             let t = self.started.elapsed().as_secs_f64();
             eprintln!(
-                "run {index}/{total} at {:.0} min: {}{what}",
-                t / 60.0,
+                "run {index}/{total} at {}: {}{what}",
+                crate::progress::duration(t),
                 if skipped { "already done: " } else { "" }
             );
         }
@@ -128,7 +166,17 @@ fn run_bar() -> RunBar {
             .expect("static template is valid")
             .progress_chars("=> "),
     );
-    RunBar { bar, started: std::time::Instant::now() }
+    let terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    if !terminal {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    RunBar {
+        bar,
+        started: std::time::Instant::now(),
+        what: String::new(),
+        run: TrainMeter::inner(""),
+        terminal,
+    }
 }
 
 pub fn run(a: ExperimentArgs) -> Result<()> {
@@ -200,6 +248,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     let mut p = run_bar();
     if let Some(k) = a.run {
         let ran = plan::run_job(&e, &a.out, k, &mut p).with_context(failed)?;
+        p.run.finish();
         p.bar.finish_and_clear();
         println!("job {k}: ran {} job(s) {ran:?} (the others were finished)", ran.len());
         return Ok(());
@@ -209,6 +258,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     } else {
         (gtpcl_learn::experiment::run(&e, &a.out, &mut p).with_context(failed)?, 0)
     };
+    p.run.finish();
     p.bar.finish_and_clear();
     println!("{}", r.table);
     if missing > 0 {
@@ -266,6 +316,7 @@ pub fn probe(a: ProbeArgs) -> Result<()> {
     let mut p = run_bar();
     let r = run_probe(&cfg, &a.out, a.force, &mut p)
         .with_context(|| format!("probe in {} failed", a.out.display()))?;
+    p.run.finish();
     p.bar.finish_and_clear();
     println!("{}", r.table);
     println!("wrote {}/probe.md, probe.json and probe.png", a.out.display());

@@ -184,7 +184,7 @@ pub fn loadtest(a: LoadtestArgs) -> Result<()> {
         }
     });
     let seconds = t0.elapsed().as_secs_f64();
-    pb.finish_and_clear();
+    pb.finish();
     let mut l = lat.into_inner().expect("latency lock");
     l.sort_by(f64::total_cmp);
     let q = |f: f64| l[((l.len() as f64 * f).ceil() as usize).clamp(1, l.len()) - 1];

@@ -51,7 +51,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
         }
         Ok(labels)
     })?;
-    pb.finish_and_clear();
+    pb.finish();
     println!("wrote {} scenes ({} labels) to {}", a.scenes, labels, a.out.display());
     Ok(())
 }

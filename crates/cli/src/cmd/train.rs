@@ -2,13 +2,13 @@
 //! library trains; a progress bar shows loss, images/s and ETA.
 
 use crate::args::{DeviceArg, ModalityArg, NetworkArg, RecipeArg, TrainArgs};
+use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::split::SplitKind;
 use gtpcl_data::{JacquardDepth, Modality};
 use gtpcl_learn::config::{DeviceKind, Preset, Recipe, Strategy, TrainConfig};
-use gtpcl_learn::run::{EpochRow, Progress};
+use gtpcl_learn::run::EpochRow;
 use gtpcl_learn::train::{train, Start};
-use indicatif::{ProgressBar, ProgressStyle};
 
 pub fn modality(m: ModalityArg) -> Modality {
     match m {
@@ -160,69 +160,25 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     Ok(c)
 }
 
-/// A bar per epoch: step count, loss, images/s and ETA.
-struct Bars {
-    bar: Option<ProgressBar>,
-    batch: usize,
-    loss: f64,
-    n: u64,
-}
-
-impl Progress for Bars {
-    fn epoch_start(&mut self, epoch: u64, epochs: u64, steps: u64, done: u64, batch: usize) {
-        let pb = ProgressBar::new(steps);
-        pb.set_style(
-            ProgressStyle::with_template(
-                "epoch {prefix} [{bar:25}] {pos}/{len} steps  loss {msg}  {per_sec} eta {eta}",
-            )
-            .expect("static template is valid")
-            .progress_chars("=> "),
-        );
-        pb.set_prefix(format!("{}/{epochs}", epoch + 1));
-        pb.set_position(done);
-        pb.reset_eta();
-        self.bar = Some(pb);
-        self.batch = batch;
-        (self.loss, self.n) = (0.0, 0);
-    }
-
-    fn step(&mut self, loss: f64) {
-        self.loss += loss;
-        self.n += 1;
-        if let Some(pb) = &self.bar {
-            pb.set_message(format!("{:.4} ({} img/step)", self.loss / self.n as f64, self.batch));
-            pb.inc(1);
-        }
-    }
-
-    fn validating(&mut self, done: usize, total: usize) {
-        if let Some(pb) = &self.bar {
-            pb.set_message(format!("{:.4}  validating {done}/{total}", self.loss / self.n.max(1) as f64));
-        }
-    }
-
-    fn epoch_end(&mut self, row: &EpochRow) {
-        if let Some(pb) = self.bar.take() {
-            pb.finish_and_clear();
-        }
-        let val = match (row.val_top1, row.val_strongest_peak) {
-            (Some(a), Some(p)) => format!("val top-1 {:.1}% (strongest peak {:.1}%)", 100.0 * a, 100.0 * p),
-            (Some(a), None) => format!("val top-1 {:.1}%", 100.0 * a),
-            _ => "not validated".into(),
-        };
-        let p = &row.phase_ms;
-        println!(
-            "epoch {:>3}  step {:>6}  loss {:.4}  {val}  {:.1} img/s  (ms/step: data {:.0}, forward {:.0}, backward {:.0}, adam {:.0})",
-            row.epoch + 1,
-            row.step,
-            row.train_loss,
-            row.images_per_s,
-            p.data,
-            p.forward,
-            p.backward,
-            p.optimizer
-        );
-    }
+/// The line printed at the end of each training epoch.
+fn epoch_line(row: &EpochRow) -> String {
+    let val = match (row.val_top1, row.val_strongest_peak) {
+        (Some(a), Some(p)) => format!("val top-1 {:.1}% (strongest peak {:.1}%)", 100.0 * a, 100.0 * p),
+        (Some(a), None) => format!("val top-1 {:.1}%", 100.0 * a),
+        _ => "not validated".into(),
+    };
+    let p = &row.phase_ms;
+    format!(
+        "epoch {:>3}  step {:>6}  loss {:.4}  {val}  {:.1} img/s  (ms/step: data {:.0}, forward {:.0}, backward {:.0}, adam {:.0})",
+        row.epoch + 1,
+        row.step,
+        row.train_loss,
+        row.images_per_s,
+        p.data,
+        p.forward,
+        p.backward,
+        p.optimizer
+    )
 }
 
 pub fn run(a: TrainArgs) -> Result<()> {
@@ -243,9 +199,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
             a.out.display()
         );
     }
-    let mut bars = Bars { bar: None, batch: 0, loss: 0.0, n: 0 };
-    let r = train(&cfg, &a.out, start, &mut bars)
-        .with_context(|| format!("training in {} failed", a.out.display()))?;
+    let mut meter = TrainMeter::new("train", Some(epoch_line));
+    let r = train(&cfg, &a.out, start, &mut meter);
+    meter.finish();
+    let r = r.with_context(|| format!("training in {} failed", a.out.display()))?;
     match r.best {
         Some((acc, epoch)) => println!(
             "done: {} epochs, {} steps, {:.0} s; best val top-1 {:.1}% at epoch {} ({} train / {} val images)",

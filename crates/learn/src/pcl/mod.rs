@@ -278,11 +278,12 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     let mut adam = Adam::new(params, cfg.optim);
     let n = ds.samples.len();
     let per_epoch = n.div_ceil(cfg.optim.batch_size) as u64;
-    let total = cfg.schedule.max_steps.unwrap_or(u64::MAX).min(per_epoch * cfg.schedule.epochs);
+    let total = cfg.schedule.max_steps.unwrap_or(u64::MAX).min(per_epoch.saturating_mul(cfg.schedule.epochs));
     let (s, ch, g) = (cfg.size as i64, cfg.modality.channels() as i64, (cfg.size / CELL) as i64);
     let mut rows: Vec<MetricRow> = Vec::new();
     let mut step = 0u64;
     let (mut first, mut last, mut pos_sum, mut pos_n) = (None, 0.0, 0.0, 0.0);
+    progress.training_start(total, 0, cfg.optim.batch_size, None);
     'epochs: for epoch in 0..cfg.schedule.epochs {
         let order = epoch_order(n, cfg.seed, epoch);
         let all = batches(&order, cfg.optim.batch_size, false);

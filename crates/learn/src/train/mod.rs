@@ -361,6 +361,7 @@ pub fn train(
     let elapsed = || seconds_before + t_train.elapsed().as_secs_f64();
     let out_of_time = |e: f64| budget_s.is_some_and(|b| e >= b);
     let mut stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
+    progress.training_start(total_steps, state.step, bs, budget_s.map(|b| b - elapsed()));
     while state.epoch < s.epochs && !stop {
         let epoch = state.epoch;
         let order: Vec<usize> =
