@@ -138,7 +138,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
 /// Synthetic scenes per second at 1024² (render + labels + all files written), and
 /// simulated trials per second.
 fn extra_benches(a: &BenchArgs, want: &dyn Fn(&str) -> bool, reps: usize) -> Result<Vec<Figure>> {
-    use gtpcl_data::synth::trial::TrialGrasp;
     use gtpcl_data::synth::{generate_scene, height_map, trial_scene, write_scene, SynthConfig};
     let mut out = Vec::new();
     let cfg = SynthConfig::default();
@@ -178,12 +177,14 @@ fn extra_benches(a: &BenchArgs, want: &dyn Fn(&str) -> bool, reps: usize) -> Res
         let ts = trial_scene(&scene, &heights);
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let b = scene.objects[0].bounds();
-        let grasps: Vec<TrialGrasp> = (0..2000)
-            .map(|_| TrialGrasp {
-                centre: [rng.gen_range(b[0]..b[2]), rng.gen_range(b[1]..b[3])],
+        let grasps: Vec<Grasp> = (0..2000)
+            .map(|_| Grasp {
+                x: rng.gen_range(b[0]..b[2]),
+                y: rng.gen_range(b[1]..b[3]),
                 angle: rng.gen_range(-1.57..1.57),
                 opening: rng.gen_range(40.0..250.0),
                 jaw: rng.gen_range(20.0..60.0),
+                quality: 1.0,
             })
             .collect();
         let mut rates = Vec::new();

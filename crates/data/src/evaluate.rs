@@ -4,9 +4,9 @@
 
 use crate::error::{DataError, Result};
 use crate::formats::{Dataset, Labels, LoadOptions};
-use crate::synth::trial::{TrialGrasp, Verdict};
 use crate::synth::{height_map, load_scene, trial_scene};
 use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricConfig, MetricSummary};
+use gtpcl_grasp::trial::Verdict;
 use gtpcl_grasp::Grasp;
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -85,8 +85,7 @@ pub fn evaluate(
             (Some(p), Some(g)) => {
                 let scene = load_scene(p)?;
                 let (heights, _) = height_map(&scene);
-                let tg = TrialGrasp { centre: [g.x, g.y], angle: g.angle, opening: g.opening, jaw: g.jaw };
-                let v = trial_scene(&scene, &heights).trial(&tg, &scene.gripper);
+                let v = trial_scene(&scene, &heights).trial(g, &scene.gripper);
                 trials += 1;
                 successes += v.success() as usize;
                 Some(v)

@@ -18,6 +18,8 @@ pub mod iou;
 pub mod metric;
 pub mod postprocess;
 pub mod raster;
+pub mod shape;
+pub mod trial;
 
 pub use geometry::{angle_difference, normalize_angle, Grasp, GraspRect, Point};
 pub use iou::{iou, iou_exact, iou_raster, IouMode};

@@ -143,7 +143,6 @@ fn judge_grasps(
     view: &gtpcl_data::transform::View,
     sheet: &mut gtpcl_data::image::RgbImage,
 ) -> Result<Vec<serde_json::Value>> {
-    use gtpcl_data::synth::trial::TrialGrasp;
     use gtpcl_data::synth::{height_map, load_scene, trial_scene};
     let preds = gtpcl_data::evaluate::load_predictions(path)?;
     let grasps = preds.get(id).with_context(|| format!("{} has no grasps for `{id}`", path.display()))?;
@@ -156,10 +155,7 @@ fn judge_grasps(
     let ts = trial_scene(&scene, &heights);
     let mut out = Vec::new();
     for g in grasps {
-        let v = ts.trial(
-            &TrialGrasp { centre: [g.x, g.y], angle: g.angle, opening: g.opening, jaw: g.jaw },
-            &scene.gripper,
-        );
+        let v = ts.trial(g, &scene.gripper);
         let colour = if v.success() { [40, 220, 60] } else { [255, 150, 0] };
         let rect = g.to_rect().transformed(view.affine.a, view.affine.b);
         viz::draw_rect(sheet, &rect, colour, colour);

@@ -3,8 +3,8 @@
 use crate::args::SynthArgs;
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
-use gtpcl_data::synth::trial::Gripper;
 use gtpcl_data::synth::{write_scene, SynthConfig};
+use gtpcl_grasp::trial::Gripper;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 

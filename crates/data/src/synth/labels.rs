@@ -1,7 +1,7 @@
 //! Dense antipodal labels of a scene, each kept only if it passes the simulated trial.
 
-use super::trial::{TrialGrasp, TrialScene, Verdict};
 use super::{Scene, SynthConfig};
+use gtpcl_grasp::trial::{TrialScene, Verdict};
 use gtpcl_grasp::Grasp;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -60,7 +60,15 @@ pub fn make_labels(scene: &Scene, heights: &[f32], cfg: &SynthConfig) -> Vec<Gra
                         let centre = [x + shift * u[0], y + shift * u[1]];
                         let opening = tp + tm + 2.0 * clearance;
                         for &jaw_mm in &cfg.jaw_sizes_mm {
-                            let tg = TrialGrasp { centre, angle: a, opening, jaw: jaw_mm / mmpp };
+                            // The angle as drawn (not wrapped): the trial walks the axis as given.
+                            let tg = Grasp {
+                                x: centre[0],
+                                y: centre[1],
+                                angle: a,
+                                opening,
+                                jaw: jaw_mm / mmpp,
+                                quality: 1.0,
+                            };
                             if let Verdict::Success { object } = ts.trial(&tg, g) {
                                 if object == o.id {
                                     out.push(Grasp::new(centre[0], centre[1], a, opening, tg.jaw));

@@ -16,9 +16,7 @@
 
 mod labels;
 mod render;
-pub mod shape;
 mod texture;
-pub mod trial;
 
 pub use labels::{make_labels, trial_scene};
 pub use render::{height_map, render, Rendered};
@@ -28,14 +26,14 @@ use crate::error::{DataError, Result};
 use crate::formats::jacquard::format_grasp;
 use crate::io;
 use crate::sparse::keyed_seed;
+use gtpcl_grasp::shape::{Object, ObjectKind, Part, Pose, Primitive, Texture};
+use gtpcl_grasp::trial::Gripper;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use shape::{Object, ObjectKind, Part, Pose, Primitive, Texture};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
-use trial::Gripper;
 
 /// Settings of the generator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -336,7 +334,8 @@ mod tests {
     use super::*;
     use crate::formats::{Dataset, LoadOptions, ScanOptions};
     use crate::Format;
-    use trial::{TrialGrasp, Verdict};
+    use gtpcl_grasp::trial::Verdict;
+    use gtpcl_grasp::Grasp;
 
     /// A 512² scene at 0.5 mm/px with a 100 × 30 mm box, 40 mm tall, centred at
     /// (256, 256) and lying along x, plus any extra parts as neighbours.
@@ -380,11 +379,13 @@ mod tests {
     }
 
     fn try_grasp(scene: &Scene, h: &[f32], deg: f64, opening_mm: f64, jaw_mm: f64, g: &Gripper) -> Verdict {
-        let tg = TrialGrasp {
-            centre: [256.0, 256.0],
+        let tg = Grasp {
+            x: 256.0,
+            y: 256.0,
             angle: deg.to_radians(),
             opening: opening_mm / 0.5,
             jaw: jaw_mm / 0.5,
+            quality: 1.0,
         };
         trial_scene(scene, h).trial(&tg, g)
     }
@@ -451,7 +452,7 @@ mod tests {
     #[test]
     fn empty_table_is_no_object() {
         let (s, h) = box_scene(&[]);
-        let tg = TrialGrasp { centre: [60.0, 60.0], angle: 0.0, opening: 60.0, jaw: 20.0 };
+        let tg = Grasp::new(60.0, 60.0, 0.0, 60.0, 20.0);
         assert_eq!(trial_scene(&s, &h).trial(&tg, &Gripper::default()), Verdict::NoObject);
     }
 
@@ -511,8 +512,7 @@ mod tests {
             assert!(sample.mask.unwrap().data.contains(&255));
             for rect in &sample.rects {
                 let g = rect.to_grasp();
-                let tg = TrialGrasp { centre: [g.x, g.y], angle: g.angle, opening: g.opening, jaw: g.jaw };
-                let v = ts.trial(&tg, &scene.gripper);
+                let v = ts.trial(&g, &scene.gripper);
                 assert!(v.success(), "{}: label {g:?} fails its trial: {v:?}", sample.id);
             }
         }

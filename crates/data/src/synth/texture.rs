@@ -1,7 +1,7 @@
 //! Surface colours and textures of synthetic objects: seeded value noise, stripes and
 //! checks, and random colours.
 
-use super::shape::Texture;
+use gtpcl_grasp::shape::Texture;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;

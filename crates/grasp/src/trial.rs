@@ -16,7 +16,8 @@
 //! Contacts and normals come from the analytic signed distances of the parts; pad
 //! clearance from the rendered height map, as a sensor would see it.
 
-use super::shape::Object;
+use crate::shape::Object;
+use crate::Grasp;
 use serde::{Deserialize, Serialize};
 
 /// The parallel-jaw gripper and the physics of a trial.
@@ -117,19 +118,6 @@ pub struct TrialScene<'a> {
     pub height: usize,
 }
 
-/// A grasp to try, in image pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrialGrasp {
-    /// Centre (x, y).
-    pub centre: [f64; 2],
-    /// Angle, radians, counter-clockwise on screen.
-    pub angle: f64,
-    /// Opening L, px.
-    pub opening: f64,
-    /// Jaw size W, px.
-    pub jaw: f64,
-}
-
 impl TrialScene<'_> {
     fn height(&self, x: f64, y: f64) -> Option<f32> {
         if x < 0.0 || y < 0.0 {
@@ -185,7 +173,7 @@ impl TrialScene<'_> {
     }
 
     /// Runs the trial.
-    pub fn trial(&self, grasp: &TrialGrasp, g: &Gripper) -> Verdict {
+    pub fn trial(&self, grasp: &Grasp, g: &Gripper) -> Verdict {
         let opening_mm = grasp.opening * self.mm_per_px;
         let in_range = (g.min_opening_mm..=g.max_opening_mm).contains(&opening_mm);
         if !in_range || grasp.jaw.is_nan() || grasp.jaw <= 0.0 {
@@ -194,7 +182,7 @@ impl TrialScene<'_> {
         let (sin, cos) = grasp.angle.sin_cos();
         let u = [cos, -sin];
         let nrm = [sin, cos];
-        let c = grasp.centre;
+        let c = [grasp.x, grasp.y];
         let half = grasp.opening / 2.0;
         let Some(target) = self.target(c, u, half) else {
             return Verdict::NoObject;
