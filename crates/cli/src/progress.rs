@@ -249,9 +249,9 @@ impl Meter {
     }
 }
 
-/// A meter over `total` items of `what` (the count's unit per second).
-pub fn bar(total: usize, what: &str) -> Meter {
-    Meter::items(total, what, what)
+/// A meter named `what` over `total` items (`unit` per second).
+pub fn bar(total: usize, what: &str, unit: &str) -> Meter {
+    Meter::items(total, what, unit)
 }
 
 /// Training progress (`train`, `pretrain`, each run of `experiment`): one meter over

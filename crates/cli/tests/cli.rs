@@ -361,9 +361,19 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
         s(&cases),
         "--jacquard-submission",
         s(&sub),
+        "--save-predictions",
+        s(&t.path().join("saved.json")),
     ]);
     assert!(out.contains("top-1 accuracy") && out.contains("trial success"), "{out}");
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // One scorer: the same grasps scored from the file give the same report, image by
+    // image and trial by trial, as the checkpoint's single pass did.
+    let again = t.path().join("again.json");
+    let saved = t.path().join("saved.json");
+    let split_file = a.join("split.json");
+    ok(&["eval", &data, "--predictions", s(&saved), "--split", s(&split_file), "--json", s(&again)]);
+    let again: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    assert_eq!(report, again);
     let split: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("split.json")).unwrap()).unwrap();
     assert_eq!(report["summary"]["images"], split["test"].as_array().unwrap().len());

@@ -1,15 +1,19 @@
 //! Scoring predicted grasps on a dataset: the rectangle metric on every image and, on
 //! synthetic scenes (those with a `_scene.json`), the simulated grasp trial of the
-//! top-1 grasp. `gtpcl eval` reports both.
+//! top-1 grasp. [`score_image`] is the one scorer: training validation, the held-out
+//! test of a run and `gtpcl eval` (from a checkpoint or a predictions file) all go
+//! through it, in source pixels.
 
 use crate::error::{DataError, Result};
 use crate::formats::{Dataset, Labels, LoadOptions};
 use crate::synth::{height_map, load_scene, trial_scene};
+use crate::Format;
 use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricConfig, MetricSummary};
 use gtpcl_grasp::trial::Verdict;
-use gtpcl_grasp::Grasp;
+use gtpcl_grasp::{Grasp, GraspRect};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
 
 /// The result for one image.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -57,52 +61,44 @@ pub struct SubsetSummary {
     pub top1_accuracy: f64,
 }
 
-/// Scores `predictions` (image id → grasps in source pixels, best first) on the images
-/// `ids` of `ds`. Unknown ids are an error; images without predictions count as wrong.
-pub fn evaluate(
-    ds: &Dataset,
-    ids: &[String],
-    predictions: &HashMap<String, Vec<Grasp>>,
-    metric: &MetricConfig,
-    mut progress: impl FnMut(usize, usize),
-) -> Result<EvalReport> {
-    let opts = LoadOptions { rgb: true, depth: false, mask: false, labels: Labels::Required };
-    let mut images = Vec::with_capacity(ids.len());
-    let mut missing = 0;
-    let (mut trials, mut successes) = (0usize, 0usize);
-    for (k, id) in ids.iter().enumerate() {
-        let i = ds.index_of(id).ok_or_else(|| {
-            DataError::invalid(format!("image `{id}`"), format!("not in {}", ds.root.display()))
-        })?;
-        let r = &ds.samples[i];
-        let sample = ds.load(i, &LoadOptions { rgb: r.rgb.is_some(), ..opts })?;
-        let preds = predictions.get(id).map(Vec::as_slice).unwrap_or(&[]);
-        if preds.is_empty() {
-            missing += 1;
+/// One image as the scorer needs it: every ground-truth rectangle in source pixels and,
+/// for a synthetic scene, its `_scene.json` (for the trial).
+#[derive(Debug, Clone, Copy)]
+pub struct Truth<'a> {
+    /// Image id.
+    pub id: &'a str,
+    /// Every labelled rectangle, source pixels.
+    pub rects: &'a [GraspRect],
+    /// The scene description, when the image is a synthetic scene and trials are wanted.
+    pub scene: Option<&'a Path>,
+}
+
+/// Scores one image's predictions (source pixels, best first): the rectangle metric and,
+/// when the image has a scene, the simulated trial of the top-1 grasp. Every accuracy
+/// gtpcl reports, in training validation as in `gtpcl eval`, is computed here.
+pub fn score_image(truth: &Truth, preds: &[Grasp], metric: &MetricConfig) -> Result<ImageEval> {
+    let result = evaluate_image(preds, truth.rects, metric);
+    let trial = match (truth.scene, preds.first()) {
+        (Some(p), Some(g)) => {
+            let scene = load_scene(p)?;
+            let (heights, _) = height_map(&scene);
+            Some(trial_scene(&scene, &heights).trial(g, &scene.gripper))
         }
-        let res = evaluate_image(preds, &sample.rects, metric);
-        let trial = match (&r.scene, preds.first()) {
-            (Some(p), Some(g)) => {
-                let scene = load_scene(p)?;
-                let (heights, _) = height_map(&scene);
-                let v = trial_scene(&scene, &heights).trial(g, &scene.gripper);
-                trials += 1;
-                successes += v.success() as usize;
-                Some(v)
-            }
-            (Some(_), None) => {
-                trials += 1;
-                Some(Verdict::NoObject)
-            }
-            _ => None,
-        };
-        images.push(ImageEval { id: id.clone(), result: res, trial });
-        progress(k + 1, ids.len());
-    }
+        (Some(_), None) => Some(Verdict::NoObject),
+        _ => None,
+    };
+    Ok(ImageEval { id: truth.id.to_string(), result, trial })
+}
+
+/// The report over scored images (`missing`: how many had no prediction), with the
+/// per-release-folder subsets of a REGRAD dataset.
+pub fn report(images: Vec<ImageEval>, metric: &MetricConfig, format: Format, missing: usize) -> EvalReport {
     let results: Vec<ImageResult> = images.iter().map(|e| e.result.clone()).collect();
     let summary = MetricSummary::from_results(&results, metric.top_k);
+    let trials = images.iter().filter(|e| e.trial.is_some()).count();
+    let successes = images.iter().filter(|e| e.trial.as_ref().is_some_and(Verdict::success)).count();
     let mut subsets: BTreeMap<String, SubsetSummary> = BTreeMap::new();
-    if ds.format == crate::Format::Regrad {
+    if format == Format::Regrad {
         for e in &images {
             if let Some(part) = crate::formats::regrad::release_split(&e.id) {
                 let s = subsets.entry(part.to_string()).or_insert(SubsetSummary {
@@ -118,7 +114,7 @@ pub fn evaluate(
             s.top1_accuracy = s.correct_top1 as f64 / s.images as f64;
         }
     }
-    Ok(EvalReport {
+    EvalReport {
         metric: *metric,
         top1_accuracy: summary.top1(),
         summary,
@@ -127,7 +123,35 @@ pub fn evaluate(
         missing_predictions: missing,
         subsets,
         images,
-    })
+    }
+}
+
+/// Scores `predictions` (image id → grasps in source pixels, best first) on the images
+/// `ids` of `ds`, loading each image's labels. Unknown ids are an error; images without
+/// predictions count as wrong.
+pub fn evaluate(
+    ds: &Dataset,
+    ids: &[String],
+    predictions: &HashMap<String, Vec<Grasp>>,
+    metric: &MetricConfig,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<EvalReport> {
+    let opts = LoadOptions { rgb: true, depth: false, mask: false, labels: Labels::Required };
+    let mut images = Vec::with_capacity(ids.len());
+    let mut missing = 0;
+    for (k, id) in ids.iter().enumerate() {
+        let i = ds.index_of(id).ok_or_else(|| {
+            DataError::invalid(format!("image `{id}`"), format!("not in {}", ds.root.display()))
+        })?;
+        let r = &ds.samples[i];
+        let sample = ds.load(i, &LoadOptions { rgb: r.rgb.is_some(), ..opts })?;
+        let preds = predictions.get(id).map(Vec::as_slice).unwrap_or(&[]);
+        missing += preds.is_empty() as usize;
+        let truth = Truth { id, rects: &sample.rects, scene: r.scene.as_deref() };
+        images.push(score_image(&truth, preds, metric)?);
+        progress(k + 1, ids.len());
+    }
+    Ok(report(images, metric, ds.format, missing))
 }
 
 /// Reads a predictions file: a JSON object mapping image id → list of grasps

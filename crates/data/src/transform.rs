@@ -232,6 +232,8 @@ pub struct View {
     pub depth: Option<Vec<f32>>,
     /// Every rectangle of the sample in view coordinates.
     pub rects: Vec<GraspRect>,
+    /// The same rectangles in source pixels, as labelled (what the metric scores).
+    pub source_rects: Vec<GraspRect>,
     /// The source → view map.
     pub affine: Affine,
 }
@@ -258,7 +260,7 @@ pub fn make_view(sample: &Sample, framing: Framing, aug: &Augmentation, size: us
         None => None,
     };
     let rects = sample.rects.iter().map(|r| r.transformed(affine.a, affine.b)).collect();
-    Ok(View { size, rgb, depth, rects, affine })
+    Ok(View { size, rgb, depth, rects, source_rects: sample.rects.clone(), affine })
 }
 
 /// The four source pixels (flat indices) and bilinear weights that view pixel `(x, y)`
@@ -465,6 +467,7 @@ mod tests {
             rgb: Some(vec![0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8, 0.2, 0.4, 0.6, 0.8]),
             depth: Some(vec![0.5, 0.5, 3.5, 0.5]),
             rects: vec![],
+            source_rects: vec![],
             affine: view_affine(2, 2, Framing::Resize, &[], &Augmentation::NONE, 2),
         };
         let x = v.input(Modality::Rgbd).unwrap();

@@ -3,23 +3,27 @@
 //! `predict` and the service all go through here, and training's validation uses
 //! [`validate`] with its live network.
 //!
-//! The metric is computed in view coordinates (the 224² frame the network sees), as the
-//! reference code does; IoU and angle are unchanged by the view's uniform scale and
-//! translation, and grasps are mapped back to source pixels for output.
+//! Grasps are detected in view coordinates (the 224² frame the network sees), mapped
+//! back to source pixels and scored there by `gtpcl_data::evaluate::score_image`, the
+//! one scorer, against the rectangles as labelled (the reference code scores in the
+//! view; with exact IoU the two agree, since IoU and angle are unchanged by the view's
+//! uniform scale and translation, and scoring in source pixels makes `eval
+//! --checkpoint` and `eval --predictions` of the same grasps agree in every IoU mode).
 
 use crate::checkpoint::{self, ModelCard};
 use crate::config::EvalConfig;
 use crate::error::{LearnError, Result};
 use crate::loader::{BatchData, Loader};
+use gtpcl_data::evaluate::{self, EvalReport, ImageEval, Truth};
 use gtpcl_data::pipeline::PipelineConfig;
 use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
 use gtpcl_data::{Dataset, Sample};
-use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricSummary};
+use gtpcl_grasp::metric::MetricSummary;
 use gtpcl_grasp::postprocess::{detect_grasps, GraspMaps, PostprocessConfig};
 use gtpcl_grasp::Grasp;
 use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::{GraspOutput, Network};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
 use tch::{nn, Device, Kind, Tensor};
@@ -63,47 +67,50 @@ pub fn map_grasp(g: &Grasp, a: &Affine) -> Grasp {
     out
 }
 
-/// One validated image.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// One predicted image.
+#[derive(Debug, Clone, Serialize)]
 pub struct ImagePrediction {
     /// Image id.
     pub id: String,
-    /// Metric result.
-    pub result: ImageResult,
-    /// Predicted grasps, best first, in source pixels.
+    /// Predicted grasps, best first, in source pixels (what is scored).
     pub grasps: Vec<Grasp>,
-    /// Predicted grasps in view pixels.
+    /// The same grasps in view pixels (for pictures of the view).
     pub view_grasps: Vec<Grasp>,
     /// Whether the strongest quality peak, taken whatever its value (no threshold), is
     /// correct: a diagnostic of maps that rank well but are too weak.
-    #[serde(default)]
     pub strongest_correct: bool,
 }
 
+/// Validation or evaluation over images: the scorer's report and the predictions.
+#[derive(Debug, Clone, Serialize)]
+pub struct ValReport {
+    /// The metric over the images ([`gtpcl_data::evaluate::score_image`] on each).
+    pub report: EvalReport,
+    /// Mean training loss over the images against all their rectangles, when asked.
+    pub loss: Option<f64>,
+    /// Per image, in the order given (the same order as `report.images`).
+    pub predictions: Vec<ImagePrediction>,
+}
+
 impl ValReport {
+    /// Accuracy at top-1 … top-k.
+    pub fn summary(&self) -> &MetricSummary {
+        &self.report.summary
+    }
+
     /// Share of images whose strongest peak (no quality threshold) is correct.
     pub fn strongest_peak_top1(&self) -> f64 {
-        let n = self.images.len().max(1) as f64;
-        self.images.iter().filter(|i| i.strongest_correct).count() as f64 / n
+        let n = self.predictions.len().max(1) as f64;
+        self.predictions.iter().filter(|i| i.strongest_correct).count() as f64 / n
     }
 }
 
-/// Validation or evaluation over images.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ValReport {
-    /// Accuracy.
-    pub summary: MetricSummary,
-    /// Mean training loss over the images against all their rectangles, when asked.
-    #[serde(default)]
-    pub loss: Option<f64>,
-    /// Per image, in the order given.
-    pub images: Vec<ImagePrediction>,
-}
-
 /// Runs `forward` over dataset positions `indices` (un-augmented views, every
-/// rectangle), detects grasps and scores them; with `loss` (δ and map weights of the
-/// training loss) also the mean loss against the full targets, the tie-breaker of model
-/// selection. `on_batch(images_done)` reports progress.
+/// rectangle), detects grasps, maps them to source pixels and scores them there with
+/// the one scorer (with `trials`, synthetic scenes also get the simulated trial of their
+/// top-1 grasp); with `loss` (δ and map weights of the training loss) also the mean loss
+/// against the full targets, the tie-breaker of model selection. Each image is loaded
+/// once. `on_batch(images_done)` reports progress.
 #[allow(clippy::too_many_arguments)]
 pub fn validate(
     forward: &dyn Fn(&Tensor) -> GraspOutput,
@@ -112,17 +119,19 @@ pub fn validate(
     pipeline: &PipelineConfig,
     eval: &EvalConfig,
     loss: Option<(f64, [f64; 4])>,
+    trials: bool,
     device: Device,
     workers: usize,
     on_batch: &mut dyn FnMut(usize),
 ) -> Result<ValReport> {
     let batches: Vec<Vec<usize>> = indices.chunks(eval.batch_size).map(|c| c.to_vec()).collect();
     let pcfg = PipelineConfig { augment: None, label_ratio: 1.0, ..*pipeline };
-    let loader = Loader::spawn(ds.clone(), batches, pcfg, 0, false, workers, 2);
+    let loader = Loader::spawn(ds.clone(), batches.clone(), pcfg, 0, false, workers, 2);
     let channels = pcfg.modality.channels();
-    let mut images = Vec::with_capacity(indices.len());
-    let mut loss_sum = 0.0;
-    for b in loader {
+    let (mut scored, mut predictions) =
+        (Vec::with_capacity(indices.len()), Vec::with_capacity(indices.len()));
+    let (mut loss_sum, mut missing) = (0.0, 0);
+    for (b, items) in loader.zip(&batches) {
         let b = b?;
         let out = tch::no_grad(|| forward(&input_tensor(&b, channels, pcfg.size, device)));
         if let Some((delta, weights)) = loss {
@@ -132,27 +141,41 @@ pub fn validate(
             let l = crate::train::grasp_loss(&out, &targets, delta, &weights);
             loss_sum += l.double_value(&[]) * b.len as f64;
         }
-        for ((maps, view), id) in output_maps(&out).iter().zip(&b.views).zip(&b.ids) {
-            images.push(score_view(id, maps, view, eval));
+        for (((maps, view), id), &i) in output_maps(&out).iter().zip(&b.views).zip(&b.ids).zip(items) {
+            let scene = if trials { ds.samples[i].scene.as_deref() } else { None };
+            let (eval_image, p) = score_view(id, maps, view, scene, eval)?;
+            missing += p.grasps.is_empty() as usize;
+            scored.push(eval_image);
+            predictions.push(p);
         }
-        on_batch(images.len());
+        on_batch(predictions.len());
     }
-    let results: Vec<ImageResult> = images.iter().map(|i| i.result.clone()).collect();
-    let loss = loss.map(|_| loss_sum / images.len().max(1) as f64);
-    Ok(ValReport { summary: MetricSummary::from_results(&results, eval.metric.top_k), loss, images })
+    let loss = loss.map(|_| loss_sum / predictions.len().max(1) as f64);
+    let report = evaluate::report(scored, &eval.metric, ds.format, missing);
+    Ok(ValReport { report, loss, predictions })
 }
 
-fn score_view(id: &str, maps: &GraspMaps, view: &View, eval: &EvalConfig) -> ImagePrediction {
+fn score_view(
+    id: &str,
+    maps: &GraspMaps,
+    view: &View,
+    scene: Option<&Path>,
+    eval: &EvalConfig,
+) -> Result<(ImageEval, ImagePrediction)> {
+    let inv = view.affine.inverse();
+    let to_source = |gs: &[Grasp]| -> Vec<Grasp> { gs.iter().map(|g| map_grasp(g, &inv)).collect() };
     let view_grasps = detect_grasps(maps, &eval.postprocess, eval.metric.top_k.max(1));
-    let result = evaluate_image(&view_grasps, &view.rects, &eval.metric);
+    let grasps = to_source(&view_grasps);
+    let truth = Truth { id, rects: &view.source_rects, scene };
+    let scored = evaluate::score_image(&truth, &grasps, &eval.metric)?;
     // Diagnostic: the strongest peak taken whatever its quality (no 0.2 floor), which
     // tells a map that ranks the right place but is still too weak from a wrong one.
     let any = PostprocessConfig { threshold: f32::NEG_INFINITY, ..eval.postprocess };
-    let strongest = detect_grasps(maps, &any, 1);
-    let strongest_correct = evaluate_image(&strongest, &view.rects, &eval.metric).top1();
-    let inv = view.affine.inverse();
-    let grasps = view_grasps.iter().map(|g| map_grasp(g, &inv)).collect();
-    ImagePrediction { id: id.to_string(), result, grasps, view_grasps, strongest_correct }
+    let strongest = to_source(&detect_grasps(maps, &any, 1));
+    let strongest_correct =
+        evaluate::score_image(&Truth { scene: None, ..truth }, &strongest, &eval.metric)?.result.top1();
+    let p = ImagePrediction { id: id.to_string(), grasps, view_grasps, strongest_correct };
+    Ok((scored, p))
 }
 
 /// A network rebuilt from a checkpoint, ready for inference.

@@ -21,7 +21,7 @@ pub fn inspect(a: InspectArgs) -> Result<()> {
         OnBad::Skip => BadSamples::Skip,
         OnBad::Stop => BadSamples::Stop,
     };
-    let pb = bar(ds.samples.len(), "loading");
+    let pb = bar(ds.samples.len(), "loading", "images");
     let r = scan(&ds, policy, |i, _| pb.set_position(i as u64))
         .context("a sample failed to load (--on-bad stop)")?;
     pb.finish();

@@ -43,7 +43,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     };
     metric.validate().map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
     let ds = Arc::new(ds);
-    let preds: HashMap<String, Vec<Grasp>> = match (&a.checkpoint, &a.predictions) {
+    // From a checkpoint, the validation path predicts and scores each image as it loads
+    // it (once); a predictions file is scored by loading the labels. One scorer either way.
+    let (preds, r): (HashMap<String, Vec<Grasp>>, EvalReport) = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {
             let device = super::train::device(a.device).resolve()?;
             let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
@@ -57,9 +59,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
             };
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
             let eval = EvalConfig { metric, ..Default::default() };
-            let pb = bar(ids.len(), "predicting");
+            let pb = bar(ids.len(), "predicting", "images");
             let forward = |x: &tch::Tensor| p.forward(x);
-            let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, device, 2, &mut |n| {
+            let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, true, device, 2, &mut |n| {
                 pb.set_position(n as u64)
             })?;
             pb.finish();
@@ -69,17 +71,20 @@ pub fn run(a: EvalArgs) -> Result<()> {
             if let Some(png) = &a.cases {
                 write_cases(png, &ds, &positions, &pcfg, &v)?;
             }
-            v.images.into_iter().map(|i| (i.id, i.grasps)).collect()
+            (v.predictions.into_iter().map(|i| (i.id, i.grasps)).collect(), v.report)
         }
-        (None, Some(p)) => load_predictions(p).context("cannot read the predictions")?,
+        (None, Some(p)) => {
+            let preds = load_predictions(p).context("cannot read the predictions")?;
+            let pb = bar(ids.len(), "scoring", "images");
+            let r = evaluate(&ds, &ids, &preds, &metric, |i, _| pb.set_position(i as u64))?;
+            pb.finish();
+            (preds, r)
+        }
         (None, None) => bail!("give --checkpoint or --predictions"),
     };
     if let Some(p) = &a.save_predictions {
         write_json(p, &preds)?;
     }
-    let pb = bar(ids.len(), "scoring");
-    let r = evaluate(&ds, &ids, &preds, &metric, |i, _| pb.set_position(i as u64))?;
-    pb.finish();
     print_report(&r, &metric);
     if let Some(p) = &a.json {
         write_json(p, &r)?;
@@ -107,7 +112,7 @@ fn print_report(r: &EvalReport, metric: &MetricConfig) {
 /// One `<id>_grasps.txt` per image with its top-1 grasp in Jacquard's line format.
 fn write_submission(dir: &Path, v: &ValReport) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    for i in &v.images {
+    for i in &v.predictions {
         let text = match i.grasps.first() {
             Some(g) => format!("{}\n", gtpcl_data::formats::jacquard::format_grasp(g)),
             None => String::new(),
@@ -115,7 +120,7 @@ fn write_submission(dir: &Path, v: &ValReport) -> Result<()> {
         let path = dir.join(format!("{}_grasps.txt", i.id));
         gtpcl_data::io::write_atomic(&path, text.as_bytes())?;
     }
-    println!("wrote {} submission files to {}", v.images.len(), dir.display());
+    println!("wrote {} submission files to {}", v.predictions.len(), dir.display());
     Ok(())
 }
 
@@ -127,9 +132,10 @@ fn write_cases(
     pcfg: &PipelineConfig,
     v: &ValReport,
 ) -> Result<()> {
-    let mut order: Vec<usize> = (0..v.images.len()).collect();
+    let scored = &v.report.images;
+    let mut order: Vec<usize> = (0..scored.len()).collect();
     order.sort_by(|&a, &b| {
-        let (x, y) = (&v.images[a].result, &v.images[b].result);
+        let (x, y) = (&scored[a].result, &scored[b].result);
         (x.top1(), x.top1_best_iou).partial_cmp(&(y.top1(), y.top1_best_iou)).expect("finite IoU")
     });
     let n = order.len().min(4);
@@ -138,17 +144,18 @@ fn write_cases(
     let pick: Vec<usize> = worst.iter().chain(best).copied().collect();
     let mut cases = Vec::new();
     for &k in &pick {
-        let img = &v.images[k];
+        // Only the (at most 8) pictured images are read again, for their pixels.
+        let (img, result) = (&v.predictions[k], &scored[k].result);
         let view = make_example(ds, positions[k], pcfg, 0, false)?.view;
         cases.push(Case {
             caption: format!(
                 "{} IOU {:.2}",
                 img.id.chars().take(14).collect::<String>(),
-                img.result.top1_best_iou
+                result.top1_best_iou
             ),
             view,
             grasps: img.view_grasps.clone(),
-            correct: img.result.top1(),
+            correct: result.top1(),
         });
     }
     gtpcl_data::io::save_rgb_png(png, &case_grid(&cases, 4))?;

@@ -137,7 +137,7 @@ pub fn loadtest(a: LoadtestArgs) -> Result<()> {
     let next = AtomicUsize::new(0);
     let (errors, sent_bad, done) = (AtomicUsize::new(0), AtomicUsize::new(0), AtomicUsize::new(0));
     let lat = Mutex::new(Vec::with_capacity(a.requests));
-    let pb = crate::progress::bar(a.requests, "requests");
+    let pb = crate::progress::bar(a.requests, "requests", "requests");
     let t0 = Instant::now();
     std::thread::scope(|s| {
         for _ in 0..a.concurrency.max(1) {

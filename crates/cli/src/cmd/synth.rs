@@ -24,7 +24,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
     let threads =
         a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let next = AtomicUsize::new(0);
-    let pb = bar(a.scenes, "scenes");
+    let pb = bar(a.scenes, "scenes", "scenes");
     let (tx, rx) = mpsc::channel();
     let labels = std::thread::scope(|s| -> Result<usize> {
         for _ in 0..threads.min(a.scenes.max(1)) {

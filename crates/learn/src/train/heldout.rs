@@ -53,10 +53,10 @@ impl TestScore {
     pub(super) fn of(v: &ValReport, epoch: u64, top_k: usize) -> Self {
         TestScore {
             epoch,
-            topk: (1..=top_k.max(1)).map(|k| v.summary.topk(k)).collect(),
-            no_grasp: v.summary.no_grasp_share(),
+            topk: (1..=top_k.max(1)).map(|k| v.summary().topk(k)).collect(),
+            no_grasp: v.summary().no_grasp_share(),
             strongest_peak_top1: v.strongest_peak_top1(),
-            images: v.images.iter().map(|i| (i.id.clone(), i.result.first_match_rank)).collect(),
+            images: v.report.images.iter().map(|i| (i.id.clone(), i.result.first_match_rank)).collect(),
         }
     }
 }
@@ -79,6 +79,7 @@ pub(super) fn score(
         &run.cfg.data.pipeline(run.cfg.seed, false),
         &run.cfg.eval,
         Some((o.huber_delta, o.map_weights)),
+        false,
         run.device,
         run.cfg.runtime.workers,
         &mut |done| progress.validating(done, total),

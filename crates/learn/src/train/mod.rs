@@ -447,7 +447,7 @@ pub fn train(
         } else {
             None
         };
-        let val_top1 = val.as_ref().map(|v| v.summary.top1());
+        let val_top1 = val.as_ref().map(|v| v.summary().top1());
         let val_loss = val.as_ref().and_then(|v| v.loss);
         let row = EpochRow {
             epoch,
@@ -458,7 +458,7 @@ pub fn train(
             val_loss,
             val_topk: val
                 .as_ref()
-                .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary.topk(k)).collect()),
+                .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary().topk(k)).collect()),
             images_per_s,
             phase_ms: phases.mean(steps_here),
         };
