@@ -15,12 +15,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tch::{nn, Device, Kind, Tensor};
 
-/// The networks benchmarked: (our preset, the reference's model name, display name).
-pub const NETWORKS: [(Preset, &str, &str); 3] = [
-    (Preset::Gt, "gt", "GT"),
-    (Preset::GrConvNet, "grconvnet", "GR-ConvNet"),
-    (Preset::GgCnn, "ggcnn", "GG-CNN"),
-];
+/// The networks benchmarked: (our preset, the reference's model name).
+pub const NETWORKS: [(Preset, &str); 3] =
+    [(Preset::Gt, "gt"), (Preset::GrConvNet, "grconvnet"), (Preset::GgCnn, "ggcnn")];
 
 fn sync(device: Device) {
     if let Device::Cuda(i) = device {
@@ -183,7 +180,8 @@ pub fn run(
     );
     let exe = std::env::current_exe()?;
     let mib = |b: u64| b as f64 / 1048576.0;
-    for (preset, model, name) in NETWORKS {
+    for (preset, model) in NETWORKS {
+        let name = preset.config(4).name();
         let [fwd, fwd8, step] = ours(preset, 224, runs, 16, device, precision)?;
         let f = stats(fwd);
         let f8 = stats(fwd8);

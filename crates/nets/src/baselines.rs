@@ -10,18 +10,37 @@
 //!
 //! Module names follow the reference's `nn.Sequential` indices (`body.3.c1`, `body.10`).
 
-use crate::{GraspOutput, NetError};
+use crate::{check_in_channels as check_in, GraspOutput, NetError, NetworkConfig};
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
 
-fn check_in(c: i64) -> Result<(), NetError> {
-    if (1..=16).contains(&c) {
+/// Largest base width of GR-ConvNet (32 in the paper).
+pub const MAX_GRCONVNET_CHANNELS: i64 = 512;
+
+/// GR-ConvNet's base width in 1..=[`MAX_GRCONVNET_CHANNELS`].
+pub fn check_grconvnet_width(ch: i64) -> Result<(), NetError> {
+    if (1..=MAX_GRCONVNET_CHANNELS).contains(&ch) {
         Ok(())
     } else {
-        Err(NetError::Config { field: "in_channels".into(), msg: format!("{c} is not in 1..=16") })
+        Err(NetError::config("channels", format!("{ch} is not in 1..={MAX_GRCONVNET_CHANNELS}")))
     }
 }
+
+impl NetworkConfig {
+    /// GR-ConvNet as its paper sizes it (base width 32).
+    pub fn grconvnet(in_channels: i64) -> NetworkConfig {
+        NetworkConfig::GrConvNet { in_channels, channels: GRCONVNET_WIDTH }
+    }
+
+    /// GG-CNN with gtpcl's 224 padding layout.
+    pub fn ggcnn(in_channels: i64) -> NetworkConfig {
+        NetworkConfig::GgCnn { in_channels, layout: GgCnnLayout::default() }
+    }
+}
+
+/// GR-ConvNet's base width in the paper.
+pub const GRCONVNET_WIDTH: i64 = 32;
 
 fn conv(p: nn::Path, i: i64, o: i64, k: i64, stride: i64, padding: i64) -> nn::Conv2D {
     nn::conv2d(p, i, o, k, nn::ConvConfig { stride, padding, ..Default::default() })
@@ -83,9 +102,7 @@ impl GrConvNet {
     /// Builds GR-ConvNet with base width `ch` (32 in the paper).
     pub fn new(p: &nn::Path, in_channels: i64, ch: i64) -> Result<Self, NetError> {
         check_in(in_channels)?;
-        if ch < 1 {
-            return Err(NetError::Config { field: "channels".into(), msg: format!("{ch} must be ≥ 1") });
-        }
+        check_grconvnet_width(ch)?;
         let b = p / "body";
         let bn = |q: nn::Path, c| nn::batch_norm2d(q, c, Default::default());
         let convs = vec![

@@ -10,12 +10,27 @@ pub mod flops;
 pub mod gt;
 pub mod init;
 pub mod precision;
+pub mod preset;
 pub mod weights;
+
+pub use preset::Preset;
 
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::Tensor;
 use thiserror::Error;
+
+/// Most input channels a network takes (RGB-D is 4; the bound refuses nonsense).
+pub const MAX_IN_CHANNELS: i64 = 16;
+
+/// Input channels in 1..=[`MAX_IN_CHANNELS`]: the one check every network uses.
+pub fn check_in_channels(c: i64) -> Result<(), NetError> {
+    if (1..=MAX_IN_CHANNELS).contains(&c) {
+        Ok(())
+    } else {
+        Err(NetError::config("in_channels", format!("{c} is not in 1..={MAX_IN_CHANNELS}")))
+    }
+}
 
 /// Errors of network construction and loading.
 #[derive(Debug, Error)]
@@ -36,6 +51,13 @@ pub enum NetError {
         /// Why.
         msg: String,
     },
+}
+
+impl NetError {
+    /// A config error naming `field`.
+    pub fn config(field: &str, msg: String) -> NetError {
+        NetError::Config { field: field.into(), msg }
+    }
 }
 
 /// The same NCHW tensor stored channels-last (NHWC), so that libtorch's CPU
@@ -128,6 +150,29 @@ impl NetworkConfig {
         }
     }
 
+    /// Rejects a config that cannot be built, naming the field: the input channels,
+    /// GT's own checks ([`gt::GtConfig::validate`]), GR-ConvNet's width — the checks the
+    /// constructors make, run without building anything.
+    pub fn validate(&self) -> Result<(), NetError> {
+        match self {
+            NetworkConfig::Gt(g) => g.validate(),
+            NetworkConfig::GrConvNet { in_channels, channels } => {
+                check_in_channels(*in_channels)?;
+                baselines::check_grconvnet_width(*channels)
+            }
+            NetworkConfig::GgCnn { in_channels, .. } => check_in_channels(*in_channels),
+        }
+    }
+
+    /// The network's name as the papers write it: `GT`, `GR-ConvNet`, `GG-CNN`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            NetworkConfig::Gt(_) => "GT",
+            NetworkConfig::GrConvNet { .. } => "GR-ConvNet",
+            NetworkConfig::GgCnn { .. } => "GG-CNN",
+        }
+    }
+
     /// What the input side must be a multiple of: GT's patch embedding and two
     /// downsamplings need 32; the CNNs' two stride-2 stages need 4 (GG-CNN's maps are
     /// fitted to any side; the authors' layout runs at 300).
@@ -140,7 +185,7 @@ impl NetworkConfig {
 }
 
 fn grconvnet_width() -> i64 {
-    32
+    baselines::GRCONVNET_WIDTH
 }
 
 /// A built network.

@@ -34,9 +34,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Loadtest(a) => serve::loadtest(a),
         Command::Bench(a) => crate::bench::run(a),
         Command::BenchMemoryChild(a) => {
-            let (preset, _, _) = crate::bench_nets::NETWORKS
+            let (preset, _) = crate::bench_nets::NETWORKS
                 .into_iter()
-                .find(|(_, m, _)| *m == a.network)
+                .find(|(_, m)| *m == a.network)
                 .with_context(|| format!("unknown network `{}`", a.network))?;
             crate::bench_nets::memory_child(preset, a.runs, a.threads, a.precision)
         }

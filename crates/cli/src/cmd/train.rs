@@ -187,11 +187,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     if !a.resume {
         println!(
             "training {} ({}) on {} · {} · labels {:.0}% · run folder {}",
-            match &cfg.network {
-                gtpcl_nets::NetworkConfig::Gt(_) => "GT",
-                gtpcl_nets::NetworkConfig::GrConvNet { .. } => "GR-ConvNet",
-                gtpcl_nets::NetworkConfig::GgCnn { .. } => "GG-CNN",
-            },
+            cfg.network.name(),
             cfg.strategy.label(&cfg.network),
             cfg.data.dir.display(),
             cfg.data.modality.name(),

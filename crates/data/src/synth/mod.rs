@@ -2,13 +2,13 @@
 //! dense analytic labels and simulated grasp trials: the embedded default dataset.
 //!
 //! A scene is a table plane seen from above (slightly tilted, 1.0–1.3 m away) with one to
-//! four objects of varied shapes ([`shape::ObjectKind`]), sizes, heights, colours,
+//! four objects of varied shapes ([`gtpcl_grasp::shape::ObjectKind`]), sizes, heights, colours,
 //! textures and poses, sometimes overlapping (the taller occludes). Rendering gives:
 //! RGB with Lambertian shading of a bevelled height map and soft shadows, perfect depth
 //! (metres, float32 LZW TIFF), stereo-like depth with noise and −1 holes at depth edges
 //! and in random blobs, and the object mask. Labels are antipodal grasps across each
 //! object's local width at several jaw sizes, kept only when they pass the simulated
-//! [`trial`]; they are written as Jacquard `grasps.txt` lines. A `_scene.json` side file
+//! [`gtpcl_grasp::trial`]; they are written as Jacquard `grasps.txt` lines. A `_scene.json` side file
 //! holds the exact shapes, so trials can be rerun on any predicted grasp.
 //!
 //! Every scene draws from its own generator keyed by (seed, scene index): the same seed

@@ -15,7 +15,6 @@ use gtpcl_data::transform::AugmentConfig;
 use gtpcl_data::{Format, JacquardDepth, Modality};
 use gtpcl_grasp::metric::MetricConfig;
 use gtpcl_grasp::postprocess::PostprocessConfig;
-use gtpcl_nets::gt::GtConfig;
 use gtpcl_nets::precision::Precision;
 use gtpcl_nets::NetworkConfig;
 use serde::{Deserialize, Serialize};
@@ -258,44 +257,7 @@ impl Default for Runtime {
     }
 }
 
-/// Network presets by name, with the input channels of a modality.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Preset {
-    /// GT as the paper sizes it (C 64/128, 2+2 blocks).
-    Gt,
-    /// A smaller GT for CPU demos: C 32/64, 1+1 blocks, heads 2/4.
-    GtSmall,
-    /// GT with single-query shunted attention (the SSA row of Table 2).
-    GtSsa,
-    /// GR-ConvNet (32 channels).
-    GrConvNet,
-    /// GG-CNN.
-    GgCnn,
-}
-
-impl Preset {
-    /// The network config for `channels` input channels.
-    pub fn config(self, channels: i64) -> NetworkConfig {
-        match self {
-            Preset::Gt => NetworkConfig::Gt(GtConfig { in_channels: channels, ..Default::default() }),
-            Preset::GtSmall => NetworkConfig::Gt(GtConfig {
-                in_channels: channels,
-                dims: [32, 64],
-                depths: [1, 1],
-                heads: [2, 4],
-                ..Default::default()
-            }),
-            Preset::GtSsa => NetworkConfig::Gt(GtConfig {
-                in_channels: channels,
-                attention: gtpcl_nets::gt::Attention::Ssa,
-                ..Default::default()
-            }),
-            Preset::GrConvNet => NetworkConfig::GrConvNet { in_channels: channels, channels: 32 },
-            Preset::GgCnn => NetworkConfig::GgCnn { in_channels: channels, layout: Default::default() },
-        }
-    }
-}
+pub use gtpcl_nets::Preset;
 
 /// Largest network input side, pixels (the paper trains at 224; 2048 refuses what no machine trains).
 pub const MAX_INPUT_SIZE: usize = 2048;
@@ -310,33 +272,13 @@ pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), Strin
     }
 }
 
-/// Largest base width of GR-ConvNet (32 in the paper).
-pub const MAX_GRCONVNET_CHANNELS: i64 = 512;
-
-/// Rejects a network config that cannot be built, naming the field: every variant's
-/// input channels in 1..=16, GT's own checks ([`GtConfig::validate`]), GR-ConvNet's
-/// width in 1..=[`MAX_GRCONVNET_CHANNELS`].
+/// Rejects a network config that cannot be built, naming the field under `network.`
+/// (the checks are the network's own: [`NetworkConfig::validate`]).
 pub fn validate_network(n: &NetworkConfig) -> Result<()> {
-    let c = n.in_channels();
-    if !(1..=16).contains(&c) {
-        return Err(LearnError::config("network.in_channels", format!("{c} is not in 1..=16")));
-    }
-    match n {
-        NetworkConfig::Gt(g) => g.validate().map_err(|e| match e {
-            gtpcl_nets::NetError::Config { field, msg } => {
-                LearnError::config(&format!("network.{field}"), msg)
-            }
-            e => e.into(),
-        })?,
-        NetworkConfig::GrConvNet { channels, .. } if !(1..=MAX_GRCONVNET_CHANNELS).contains(channels) => {
-            return Err(LearnError::config(
-                "network.channels",
-                format!("{channels} is not in 1..={MAX_GRCONVNET_CHANNELS}"),
-            ))
-        }
-        _ => {}
-    }
-    Ok(())
+    n.validate().map_err(|e| match e {
+        gtpcl_nets::NetError::Config { field, msg } => LearnError::config(&format!("network.{field}"), msg),
+        e => e.into(),
+    })
 }
 
 impl TrainConfig {

@@ -127,8 +127,9 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                     Some((DEFAULT_ETA, true)),
                 ));
                 out.push(arm("GT", &ratio_label(r), sparse(&with_gt(b, |_| {}), r), None));
-                for (p, name) in [(Preset::GrConvNet, "GR-ConvNet"), (Preset::GgCnn, "GG-CNN")] {
-                    out.push(arm(name, &ratio_label(r), baseline(&sparse(b, r), p), None));
+                for p in [Preset::GrConvNet, Preset::GgCnn] {
+                    let c = baseline(&sparse(b, r), p);
+                    out.push(arm(c.network.name(), &ratio_label(r), c, None));
                 }
             }
         }
@@ -138,8 +139,10 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
             out.push(arm("GT-PCL", real, c.clone(), Some((DEFAULT_ETA, true))));
             out.push(arm("GT-PCL[J]", real, c.clone(), Some((DEFAULT_ETA, false))));
             out.push(arm("GT", real, c.clone(), None));
-            out.push(arm("GR-ConvNet", real, baseline(&c, Preset::GrConvNet), None));
-            out.push(arm("GG-CNN", real, baseline(&c, Preset::GgCnn), None));
+            for p in [Preset::GrConvNet, Preset::GgCnn] {
+                let b = baseline(&c, p);
+                out.push(arm(b.network.name(), real, b, None));
+            }
             if e.synth.is_some() {
                 let (zero, bridge) = ("synthetic only (zero-shot)", "synthetic → real fine-tuned");
                 // GT-PCL's bridge keeps its encoder frozen: the decoder learns from the
@@ -149,8 +152,8 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                     ("GT-PCL", c.clone(), Some((DEFAULT_ETA, true))),
                     ("GT-PCL[J]", c.clone(), Some((DEFAULT_ETA, false))),
                     ("GT", c.clone(), None),
-                    ("GR-ConvNet", baseline(&c, Preset::GrConvNet), None),
-                    ("GG-CNN", baseline(&c, Preset::GgCnn), None),
+                    (NetworkConfig::grconvnet(0).name(), baseline(&c, Preset::GrConvNet), None),
+                    (NetworkConfig::ggcnn(0).name(), baseline(&c, Preset::GgCnn), None),
                 ] {
                     out.push(Arm { synth: true, zero_shot: true, ..arm(row, zero, cfg.clone(), pcl) });
                     out.push(Arm { synth: true, ..arm(row, bridge, cfg, pcl) });

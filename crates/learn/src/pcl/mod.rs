@@ -99,7 +99,7 @@ impl PclConfig {
             size: gtpcl_grasp::encoding::INPUT_SIZE,
             augment: AugmentConfig::default(),
             colour_jitter: 0.4,
-            encoder: GtConfig { in_channels: modality.channels() as i64, ..Default::default() },
+            encoder: GtConfig::paper(modality.channels() as i64),
             projector_hidden: 512,
             projector_out: 128,
             eta: DEFAULT_ETA,

@@ -75,12 +75,25 @@ impl Default for GtConfig {
 }
 
 impl GtConfig {
+    /// GT as the paper sizes it (C 64/128, 2+2 blocks, GSA, cross-token FFL).
+    pub fn paper(in_channels: i64) -> GtConfig {
+        GtConfig { in_channels, ..Default::default() }
+    }
+
+    /// A smaller GT for CPU demos: C 32/64, 1+1 blocks, heads 2/4.
+    pub fn small(in_channels: i64) -> GtConfig {
+        GtConfig { in_channels, dims: [32, 64], depths: [1, 1], heads: [2, 4], ..Default::default() }
+    }
+
+    /// GT with single-query shunted attention (the SSA row of Table 2).
+    pub fn ssa(in_channels: i64) -> GtConfig {
+        GtConfig { in_channels, attention: Attention::Ssa, ..Default::default() }
+    }
+
     /// Rejects impossible settings with a message naming the field.
     pub fn validate(&self) -> Result<(), NetError> {
         let bad = |field: &str, msg: String| Err(NetError::Config { field: field.into(), msg });
-        if !(1..=16).contains(&self.in_channels) {
-            return bad("in_channels", format!("{} is not in 1..=16", self.in_channels));
-        }
+        crate::check_in_channels(self.in_channels)?;
         for s in 0..2 {
             let (d, h) = (self.dims[s], self.heads[s]);
             if d <= 0 || h <= 0 || d % h != 0 {
