@@ -1,9 +1,8 @@
 //! `gtpcl`: grasp detection with GT-PCL. A thin binary: parse arguments, resolve them
 //! into settings, call one library function per subcommand, print the result.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // the one crate that prints
 
 mod args;
-mod bench;
-mod bench_nets;
 mod cmd;
 mod progress;
 

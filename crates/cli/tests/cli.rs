@@ -1,5 +1,6 @@
 //! Integration tests of the `gtpcl` binary: each runs the real executable on real or
 //! generated data in a temporary folder. Shared helpers at the top.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -395,7 +395,10 @@ mod tests {
             }
         }
         assert!(root.is_dir(), "{} is missing", root.display());
-        eprintln!("{n} regression inputs");
+        #[allow(clippy::print_stderr)] // tells whoever runs the test how many were replayed
+        {
+            eprintln!("{n} regression inputs");
+        }
     }
 
     /// Every target is a cargo-fuzz binary with its entry point, and `scripts/fuzz.sh`

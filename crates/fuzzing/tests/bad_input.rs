@@ -6,6 +6,7 @@
 //! asserts a typed error of the expected variant that names the file (with its line,
 //! where the format has lines) or the request field. A cell that cannot exist for a
 //! kind (non-UTF-8 in a PNG) is listed with the reason, so the table stays complete.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_data::formats::{Dataset, LoadOptions, ScanOptions};
 use gtpcl_data::image::DepthImage;

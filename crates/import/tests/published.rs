@@ -1,6 +1,7 @@
 //! The GR-ConvNet authors' published Cornell model (`../shared/weights`, see its README),
 //! read from the pickled whole module and from the plain state dict: both give the same
 //! 100 tensors under gtpcl's names, and damage to the file is refused by name.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_import::{read_published, torchfile, Architecture, SourceFormat};
 use std::path::PathBuf;

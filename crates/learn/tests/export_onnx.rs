@@ -3,6 +3,7 @@
 //! layouts. Each random-initialised network is saved as a checkpoint, traced, converted
 //! to ONNX and run by ONNX Runtime (the project's .venv, scripts/setup.sh); its four maps
 //! must equal gtpcl's to 1e-4.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_data::{Format, Modality};
 use gtpcl_grasp::metric::MetricConfig;

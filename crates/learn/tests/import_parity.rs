@@ -2,6 +2,7 @@
 //! imported by `gtpcl import`, fed through gtpcl's own prediction path: on both real
 //! Cornell frames our input tensor is the authors' `.input`, and our four raw maps are
 //! the maps their module returned in PyTorch, to 1e-4.
+#![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_data::transform::{make_view, Augmentation};
 use gtpcl_learn::import::{import_checkpoint, ImportOptions};

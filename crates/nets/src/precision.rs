@@ -37,6 +37,7 @@ impl Precision {
 
 /// Runs `f` with autocast as `p` says on `device`. Outputs made inside may be bf16:
 /// callers convert what they keep (`to_kind(Kind::Float)`).
+#[allow(unsafe_code)] // the FFI calls into the C++ shim (build.rs); the workspace denies unsafe elsewhere
 pub fn with_precision<T>(p: Precision, device: Device, f: impl FnOnce() -> T) -> T {
     match (p, device) {
         (Precision::Fp32, _) => f(),
@@ -52,12 +53,14 @@ pub fn with_precision<T>(p: Precision, device: Device, f: impl FnOnce() -> T) ->
 }
 
 /// Whether CPU autocast is on in this thread.
+#[allow(unsafe_code)] // the FFI call into the C++ shim
 pub fn cpu_autocast_enabled() -> bool {
     // SAFETY: reads libtorch's thread-local autocast state.
     unsafe { gtpcl_autocast_cpu_enabled() }
 }
 
 #[cfg(test)]
+#[allow(clippy::print_stderr)] // the tolerance test reports the differences it measured
 mod tests {
     use super::*;
     use tch::{Kind, Tensor};

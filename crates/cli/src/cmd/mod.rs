@@ -1,6 +1,7 @@
 //! One function per subcommand: resolve arguments into library settings, call the
 //! library, print or write the result.
 
+mod bench;
 mod dataset;
 mod eval;
 mod experiment;
@@ -32,13 +33,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Export(a) => export::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Loadtest(a) => serve::loadtest(a),
-        Command::Bench(a) => crate::bench::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::BenchMemoryChild(a) => {
-            let (preset, _) = crate::bench_nets::NETWORKS
+            let (preset, _) = bench::nets::NETWORKS
                 .into_iter()
                 .find(|(_, m)| *m == a.network)
                 .with_context(|| format!("unknown network `{}`", a.network))?;
-            crate::bench_nets::memory_child(preset, a.runs, a.threads, a.precision)
+            bench::nets::memory_child(preset, a.runs, a.threads, a.precision)
         }
     }
 }

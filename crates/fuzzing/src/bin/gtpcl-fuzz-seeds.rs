@@ -1,6 +1,7 @@
 //! Writes the seed corpora: `gtpcl-fuzz-seeds [--out fuzz/corpus] [--shared ../shared/data]`
 //! puts each target's seeds into `OUT/<target>/` (existing files are kept, so a corpus
 //! grown by fuzzing survives a rerun).
+#![allow(clippy::print_stdout, clippy::print_stderr)] // a binary reports what it wrote
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
 

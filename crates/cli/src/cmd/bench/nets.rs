@@ -4,7 +4,7 @@
 //! RGB-D, with PyTorch's figures from `shared/bench/torch_reference.py` measured in the
 //! same session beside them as ratios (ours / PyTorch; below 1 is faster).
 
-use crate::bench::{stats, Figure};
+use super::{stats, Figure};
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::adam::Adam;
 use gtpcl_learn::config::{OptimConfig, Preset};

@@ -1,6 +1,8 @@
 //! `gtpcl bench`: speed figures as medians over repetitions, printed as a table and
 //! optionally written as JSON. Targets live here, never in timed tests.
 
+pub mod nets;
+
 use crate::args::BenchArgs;
 use anyhow::{Context, Result};
 use gtpcl_data::formats::{Dataset, ScanOptions};
@@ -90,24 +92,24 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
         let ds = Dataset::open(&dir, ScanOptions::default())
             .with_context(|| format!("predict benchmark needs a Jacquard folder: {}", dir.display()))?;
-        figs.extend(crate::bench_nets::predict_path(&ds, threads(a.threads), reps)?);
+        figs.extend(nets::predict_path(&ds, threads(a.threads), reps)?);
         meter.inc(1);
     }
     if want("nets") {
         next("networks");
-        let reference = a.compare_torch.then(|| crate::bench_nets::Reference {
+        let reference = a.compare_torch.then(|| nets::Reference {
             python: a.python.clone().unwrap_or_else(gtpcl_learn::export::default_python),
             script: a
                 .torch_reference
                 .clone()
                 .unwrap_or_else(|| PathBuf::from("../shared/bench/torch_reference.py")),
         });
-        let device = crate::cmd::train_device(a.device)?;
+        let device = super::train_device(a.device)?;
         if device.is_cuda() && reference.is_some() {
             anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
         }
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
-        table = Some(crate::bench_nets::run(&mut figs, t, runs, reference.as_ref(), device, a.precision)?);
+        table = Some(nets::run(&mut figs, t, runs, reference.as_ref(), device, a.precision)?);
     }
     meter.finish();
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
@@ -130,7 +132,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     }
     if let Some(p) = &a.json {
-        crate::cmd::write_json(p, &figs)?;
+        super::write_json(p, &figs)?;
     }
     Ok(())
 }
