@@ -48,7 +48,7 @@ pub fn prediction_sheet(
         colour_map(&angle, s, diverging),
         colour_map(&width, s, viridis),
     ];
-    for (p, t) in panels.iter_mut().zip(["GRASPS", "QUALITY", "ANGLE", "WIDTH"]) {
+    for (p, t) in panels.iter_mut().zip(["grasps", "quality", "angle", "width"]) {
         draw_text(p, 4, 4, t, [255, 255, 255], 1);
     }
     hstack(&panels, 4)
@@ -137,7 +137,7 @@ pub fn source_overlay(
         upscale(&colour_map(&angle, s, diverging), km),
         upscale(&colour_map(&width, s, viridis), km),
     ];
-    for (p, t) in panels.iter_mut().zip(["QUALITY 0 - 1", "ANGLE -90 - +90 DEG", "OPENING 0 - 150 PX"]) {
+    for (p, t) in panels.iter_mut().zip(["quality 0–1", "angle −90° … +90°", "opening 0–150 px"]) {
         draw_text(p, 9, 9, t, [0, 0, 0], 2);
         draw_text(p, 8, 8, t, [255, 255, 255], 2);
     }

@@ -79,9 +79,9 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
     let mut img = RgbImage::from_raw(width, height, vec![255; width * height * 3]);
     let black = [0, 0, 0];
     let grey = [220, 220, 220];
-    let (left, right, top, bottom) = (70i64, 20i64, 30i64, 45i64);
+    let (left, right, top, bottom) = (70i64, 20i64, 44i64, 45i64);
     let (pw, ph) = (width as i64 - left - right, height as i64 - top - bottom);
-    draw_text(&mut img, left, 8, &chart.title, black, 2);
+    draw_text(&mut img, left, 4, &chart.title, black, 2);
     let xs = range(chart.series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
     let ys = chart.y_range.or_else(|| {
         range(chart.series.iter().flat_map(|s| {
@@ -92,7 +92,7 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
         }))
     });
     let (Some((x0, x1)), Some((y0, y1))) = (xs, ys) else {
-        draw_text(&mut img, left, top + ph / 2, "NO DATA", black, 2);
+        draw_text(&mut img, left, top + ph / 2, "no data", black, 2);
         return img;
     };
     let px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * pw as f64;
@@ -106,7 +106,7 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
                 let y = py(v);
                 draw_line(&mut img, [left as f64, y], [(left + pw) as f64, y], grey, 1);
                 let w = text_width(&label, 1) as i64;
-                draw_text(&mut img, left - 6 - w, y as i64 - 3, &label, black, 1);
+                draw_text(&mut img, left - 6 - w, y as i64 - HEIGHT as i64 / 2, &label, black, 1);
             } else {
                 let x = px(v);
                 draw_line(&mut img, [x, (top + ph) as f64], [x, (top + ph + 4) as f64], black, 1);
@@ -121,7 +121,7 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
     draw_line(&mut img, [l, t], [l, b], black, 1);
     let xw = text_width(&chart.x_label, 1) as i64;
     draw_text(&mut img, left + pw / 2 - xw / 2, top + ph + 24, &chart.x_label, black, 1);
-    draw_text(&mut img, 4, top - 14, &chart.y_label, black, 1);
+    draw_text(&mut img, 4, top - HEIGHT as i64 - 2, &chart.y_label, black, 1);
     for (k, s) in chart.series.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
         let pts: Vec<[f64; 2]> = s.points.iter().map(|&(x, y)| [px(x), py(y)]).collect();
@@ -140,7 +140,8 @@ pub fn render(chart: &Chart, width: usize, height: usize) -> RgbImage {
         }
         let ly = top + 6 + k as i64 * (HEIGHT as i64 + 6);
         let lx = left + pw - 150;
-        draw_line(&mut img, [lx as f64, (ly + 3) as f64], [(lx + 16) as f64, (ly + 3) as f64], c, 3);
+        let mid = (ly + HEIGHT as i64 / 2) as f64;
+        draw_line(&mut img, [lx as f64, mid], [(lx + 16) as f64, mid], c, 3);
         draw_text(&mut img, lx + 22, ly, &s.name, black, 1);
     }
     img
@@ -154,7 +155,7 @@ mod tests {
     fn lines_are_drawn_in_their_colour_and_empty_charts_say_so() {
         let chart = Chart {
             title: "LOSS".into(),
-            x_label: "STEP".into(),
+            x_label: "step".into(),
             y_label: "LOSS".into(),
             series: vec![Series {
                 name: "TRAIN".into(),

@@ -149,7 +149,7 @@ fn write_cases(
         let view = make_example(ds, positions[k], pcfg, 0, false)?.view;
         cases.push(Case {
             caption: format!(
-                "{} IOU {:.2}",
+                "{} IoU {:.2}",
                 img.id.chars().take(14).collect::<String>(),
                 result.top1_best_iou
             ),

@@ -39,7 +39,7 @@ pub(super) fn maps_picture(runs: &[RunResult]) -> Result<gtpcl_data::image::RgbI
                 let c = crate::plot::PALETTE[k];
                 gtpcl_data::viz::draw_rect(&mut panels[0], &best.to_rect(), c, c);
             }
-            let label = if k == 0 { "GT (BLUE)" } else { "GT-PCL (ORANGE)" };
+            let label = if k == 0 { "GT (blue)" } else { "GT-PCL (orange)" };
             gtpcl_data::font::draw_text(&mut q, 3, 3, label, [255, 255, 255], 1);
             panels.push(q);
             panels.push(colour_map(&angle, pcfg.size, diverging));

@@ -147,22 +147,18 @@ pub(super) fn chart(e: &ExperimentConfig, runs: &[RunResult], rows: &[String], c
                     sd.push(s);
                 }
             }
-            Series { name: r.to_uppercase(), points: pts, spread: Some(sd) }
+            Series { name: r.to_string(), points: pts, spread: Some(sd) }
         })
         .collect();
     let x_label = if e.kind == Kind::Ratio {
-        "ANNOTATION RATIO R".to_string()
+        "annotation ratio r".to_string()
     } else {
-        cols.iter()
-            .enumerate()
-            .map(|(i, c)| format!("{}={}", i + 1, c.to_uppercase()))
-            .collect::<Vec<_>>()
-            .join("  ")
+        cols.iter().enumerate().map(|(i, c)| format!("{}={}", i + 1, c)).collect::<Vec<_>>().join("  ")
     };
     Chart {
         title: format!("{}: TOP-1 % (MEAN ± STD)", e.kind.name().to_uppercase()),
         x_label,
-        y_label: "TOP-1 %".into(),
+        y_label: "top-1 %".into(),
         series,
         y_range: Some((0.0, 100.0)),
     }

@@ -23,12 +23,12 @@ pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
     }
     let l = plot::render(
         &Chart {
-            title: format!("{title}: TRAINING LOSS"),
-            x_label: "STEP".into(),
-            y_label: "HUBER LOSS".into(),
+            title: format!("{title}: training loss"),
+            x_label: "step".into(),
+            y_label: "Huber loss".into(),
             series: vec![
-                Series { name: "STEP".into(), points: loss, spread: None },
-                Series { name: "EPOCH MEAN".into(), points: epoch_loss, spread: None },
+                Series { name: "step".into(), points: loss, spread: None },
+                Series { name: "epoch mean".into(), points: epoch_loss, spread: None },
             ],
             y_range: None,
         },
@@ -37,10 +37,10 @@ pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
     );
     let a = plot::render(
         &Chart {
-            title: "VALIDATION ACCURACY".into(),
-            x_label: "EPOCH".into(),
-            y_label: "TOP-1 %".into(),
-            series: vec![Series { name: "TOP-1".into(), points: acc, spread: None }],
+            title: "Validation accuracy".into(),
+            x_label: "epoch".into(),
+            y_label: "top-1 %".into(),
+            series: vec![Series { name: "top-1".into(), points: acc, spread: None }],
             y_range: Some((0.0, 100.0)),
         },
         640,
