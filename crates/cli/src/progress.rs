@@ -8,6 +8,7 @@
 //! covers the whole run, capped by a wall-clock budget when there is one.
 
 use gtpcl_learn::run::{EpochRow, Progress};
+use gtpcl_learn::tensorboard::EventWriter;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::sync::Mutex;
@@ -268,6 +269,10 @@ pub struct TrainMeter {
     n: u64,
     /// The line printed at each epoch's end (`None`: none).
     line: Option<fn(&EpochRow) -> String>,
+    /// TensorBoard events, and the first error writing them.
+    tensorboard: Option<EventWriter>,
+    tb_error: Option<gtpcl_learn::error::LearnError>,
+    step: u64,
 }
 
 impl TrainMeter {
@@ -282,6 +287,31 @@ impl TrainMeter {
             loss: 0.0,
             n: 0,
             line,
+            tensorboard: None,
+            tb_error: None,
+            step: 0,
+        }
+    }
+
+    /// Also writes TensorBoard events into `dir` (see `gtpcl_learn::tensorboard`).
+    pub fn with_tensorboard(mut self, dir: Option<&std::path::Path>) -> gtpcl_learn::error::Result<Self> {
+        if let Some(d) = dir {
+            self.tensorboard = Some(EventWriter::create(d)?);
+        }
+        Ok(self)
+    }
+
+    /// The first error writing TensorBoard events, if any (training goes on without them).
+    pub fn tensorboard_error(&mut self) -> Option<gtpcl_learn::error::LearnError> {
+        self.tb_error.take()
+    }
+
+    fn log(&mut self, step: u64, scalars: &[(&str, f64)]) {
+        if let Some(w) = &mut self.tensorboard {
+            if let Err(e) = w.scalars(step, scalars) {
+                self.tb_error.get_or_insert(e);
+                self.tensorboard = None;
+            }
         }
     }
 
@@ -311,6 +341,7 @@ impl Progress for TrainMeter {
         m.restart(total_steps, done, budget_s);
         self.meter = Some(m);
         self.total = total_steps;
+        self.step = done;
     }
 
     fn epoch_start(&mut self, epoch: u64, epochs: u64, steps: u64, _done: u64, _batch: usize) {
@@ -325,6 +356,8 @@ impl Progress for TrainMeter {
     fn step(&mut self, loss: f64) {
         self.loss += loss;
         self.n += 1;
+        self.step += 1;
+        self.log(self.step, &[("train/loss", loss)]);
         if let Some(m) = &self.meter {
             // The message first, so the step's update shows the new loss.
             m.lock().msg = format!("loss {:.4}", self.loss / self.n as f64);
@@ -339,6 +372,16 @@ impl Progress for TrainMeter {
     }
 
     fn epoch_end(&mut self, row: &EpochRow) {
+        let nan = f64::NAN;
+        self.log(
+            row.step,
+            &[
+                ("epoch/train_loss", row.train_loss),
+                ("val/top1", row.val_top1.unwrap_or(nan)),
+                ("val/loss", row.val_loss.unwrap_or(nan)),
+                ("speed/images_per_s", row.images_per_s),
+            ],
+        );
         if let (Some(line), Some(m)) = (self.line, &self.meter) {
             m.println(&line(row));
         }

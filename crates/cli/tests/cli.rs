@@ -1379,7 +1379,8 @@ fn off_a_terminal_long_commands_print_plain_progress_lines() {
     let t = tempfile::tempdir().unwrap();
     let scenes = tiny_scenes(t.path(), 6);
     let out = t.path().join("run");
-    let args = tiny_ggcnn(&scenes, s(&out), &[]);
+    let tb = t.path().join("tb");
+    let args = tiny_ggcnn(&scenes, s(&out), &["--tensorboard", s(&tb)]);
     let o = {
         let _turn = gtpcl_turn();
         Command::new(env!("CARGO_BIN_EXE_gtpcl"))
@@ -1395,4 +1396,13 @@ fn off_a_terminal_long_commands_print_plain_progress_lines() {
     let last = lines.last().unwrap();
     assert!(last.contains(": 3/3 (100%)") && last.contains("img/s") && last.contains("eta 0s"), "{last}");
     assert!(!err.contains('\r') && !err.contains('\u{1b}'), "no terminal control codes in a log:\n{err:?}");
+    // --tensorboard: one event file with the version record, 3 step losses and the epochs'.
+    let files: Vec<_> = std::fs::read_dir(&tb).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let name = files[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(name.starts_with("events.out.tfevents."), "{name}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let count = |tag: &[u8]| bytes.windows(tag.len()).filter(|w| *w == tag).count();
+    assert_eq!((count(b"brain.Event:2"), count(b"train/loss")), (1, 3));
+    assert!(count(b"epoch/train_loss") >= 1);
 }

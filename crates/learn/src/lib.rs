@@ -26,6 +26,7 @@ pub mod plot;
 pub mod probe;
 pub mod request;
 pub mod run;
+pub mod tensorboard;
 pub mod train;
 
 pub use error::{LearnError, Result};

@@ -103,6 +103,10 @@ pub struct TrainArgs {
     /// Data-loading worker threads.
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Also write TensorBoard event files into this folder (loss per step; per epoch the
+    /// mean loss, validation top-1 and loss, images/s).
+    #[arg(long)]
+    pub tensorboard: Option<std::path::PathBuf>,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
     #[arg(long, value_enum)]
@@ -168,6 +172,10 @@ pub struct PretrainArgs {
     /// libtorch threads.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Also write TensorBoard event files into this folder (loss per step; per epoch the
+    /// mean loss, validation top-1 and loss, images/s).
+    #[arg(long)]
+    pub tensorboard: Option<std::path::PathBuf>,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
     #[arg(long, value_enum)]

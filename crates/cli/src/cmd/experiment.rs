@@ -42,10 +42,15 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     if let Some(p) = a.precision {
         c.runtime.precision = p;
     }
-    let mut meter = TrainMeter::new("PCL", Some(pcl_line));
+    let mut meter = TrainMeter::new("PCL", Some(pcl_line))
+        .with_tensorboard(a.tensorboard.as_deref())
+        .context("--tensorboard")?;
     let r = pcl_pretrain(&c, &a.out, a.force, &mut meter);
     meter.finish();
     let r = r.with_context(|| format!("PCL in {} failed", a.out.display()))?;
+    if let Some(e) = meter.tensorboard_error() {
+        eprintln!("warning: TensorBoard events stopped: {e}");
+    }
     println!(
         "done: {} images, {} steps, {:.0} s; loss {:.4} → {:.4}; {:.2} positives per matched cell; encoder in {}",
         r.images,

@@ -195,10 +195,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
             a.out.display()
         );
     }
-    let mut meter = TrainMeter::new("train", Some(epoch_line));
+    let mut meter = TrainMeter::new("train", Some(epoch_line))
+        .with_tensorboard(a.tensorboard.as_deref())
+        .context("--tensorboard")?;
     let r = train(&cfg, &a.out, start, &mut meter);
     meter.finish();
     let r = r.with_context(|| format!("training in {} failed", a.out.display()))?;
+    if let Some(e) = meter.tensorboard_error() {
+        eprintln!("warning: TensorBoard events stopped: {e}");
+    }
     match r.best {
         Some((acc, epoch)) => println!(
             "done: {} epochs, {} steps, {:.0} s; best val top-1 {:.1}% at epoch {} ({} train / {} val images)",
