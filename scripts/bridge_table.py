@@ -7,7 +7,6 @@ def paths(s, arm):
         return "runs/bridge", f"synth-{arm}", (lambda k: f"runs/bridge/zero-{arm}{k}.json"), f"bridge-{arm}"
     R = f"runs/seeds/s{s}"
     return R, f"synth-{arm}", (lambda k: f"{R}/zero-{arm}{k}.json"), f"bridge-{arm}"
-rows = []
 for arm, name in ARMS:
     per_seed = {"zero": [], "fine": []}
     detail = []
@@ -42,4 +41,3 @@ for arm, name in ARMS:
         v = per_seed[key]
         sd = st.stdev(v) if len(v) > 1 else 0.0
         print(f"  {key}: mean over {len(v)} seeds {st.mean(v):.1f} (std of seed means {sd:.1f})")
-    rows.append((name, per_seed))

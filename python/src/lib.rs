@@ -51,10 +51,12 @@ fn rects_of(what: &str, a: &PyReadonlyArray3<f64>) -> PyResult<Vec<GraspRect>> {
     let v = a.as_array();
     let flat: Vec<f64> = v.iter().copied().collect();
     finite(what, &flat)?;
-    Ok(flat
-        .chunks_exact(8)
-        .map(|c| GraspRect { corners: [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]], [c[6], c[7]]] })
-        .collect())
+    Ok(flat.chunks_exact(8).map(corners).collect())
+}
+
+/// Eight values `x0 y0 … x3 y3` → a rectangle.
+fn corners(c: &[f64]) -> GraspRect {
+    GraspRect { corners: [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]], [c[6], c[7]]] }
 }
 
 fn rect_of(what: &str, a: &PyReadonlyArray2<f64>) -> PyResult<GraspRect> {
@@ -64,7 +66,7 @@ fn rect_of(what: &str, a: &PyReadonlyArray2<f64>) -> PyResult<GraspRect> {
     }
     let c: Vec<f64> = a.as_array().iter().copied().collect();
     finite(what, &c)?;
-    Ok(GraspRect { corners: [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]], [c[6], c[7]]] })
+    Ok(corners(&c))
 }
 
 /// `(K, 5)` or `(K, 6)` rows → grasps (best first).

@@ -44,7 +44,6 @@ struct State {
 /// A progress display over `len` steps (see the module header). Shareable across
 /// threads: every method takes `&self`.
 pub struct Meter {
-    what: String,
     unit: String,
     /// Units (e.g. images) per step, for the rate.
     per_step: f64,
@@ -93,7 +92,6 @@ impl Meter {
             pb
         });
         Meter {
-            what: what.into(),
             unit: unit.into(),
             per_step,
             bar,
@@ -236,9 +234,9 @@ impl Meter {
                 };
                 if last || due {
                     s.last_line = Some(Instant::now());
-                    let prefix = if s.prefix == self.what { self.what.clone() } else { s.prefix.clone() };
                     eprintln!(
-                        "{prefix}: {}/{} ({:.0}%)  {tail}  [{} elapsed]",
+                        "{}: {}/{} ({:.0}%)  {tail}  [{} elapsed]",
+                        s.prefix,
                         s.pos,
                         s.len,
                         100.0 * s.pos as f64 / s.len.max(1) as f64,

@@ -90,9 +90,9 @@ pub fn score_image(truth: &Truth, preds: &[Grasp], metric: &MetricConfig) -> Res
     Ok(ImageEval { id: truth.id.to_string(), result, trial })
 }
 
-/// The report over scored images (`missing`: how many had no prediction), with the
-/// per-release-folder subsets of a REGRAD dataset.
-pub fn report(images: Vec<ImageEval>, metric: &MetricConfig, format: Format, missing: usize) -> EvalReport {
+/// The report over scored images, with the per-release-folder subsets of a REGRAD dataset.
+pub fn report(images: Vec<ImageEval>, metric: &MetricConfig, format: Format) -> EvalReport {
+    let missing = images.iter().filter(|e| e.result.predictions == 0).count();
     let results: Vec<ImageResult> = images.iter().map(|e| e.result.clone()).collect();
     let summary = MetricSummary::from_results(&results, metric.top_k);
     let trials = images.iter().filter(|e| e.trial.is_some()).count();
@@ -138,7 +138,6 @@ pub fn evaluate(
 ) -> Result<EvalReport> {
     let opts = LoadOptions { rgb: true, depth: false, mask: false, labels: Labels::Required };
     let mut images = Vec::with_capacity(ids.len());
-    let mut missing = 0;
     for (k, id) in ids.iter().enumerate() {
         let i = ds.index_of(id).ok_or_else(|| {
             DataError::invalid(format!("image `{id}`"), format!("not in {}", ds.root.display()))
@@ -146,12 +145,11 @@ pub fn evaluate(
         let r = &ds.samples[i];
         let sample = ds.load(i, &LoadOptions { rgb: r.rgb.is_some(), ..opts })?;
         let preds = predictions.get(id).map(Vec::as_slice).unwrap_or(&[]);
-        missing += preds.is_empty() as usize;
         let truth = Truth { id, rects: &sample.rects, scene: r.scene.as_deref() };
         images.push(score_image(&truth, preds, metric)?);
         progress(k + 1, ids.len());
     }
-    Ok(report(images, metric, ds.format, missing))
+    Ok(report(images, metric, ds.format))
 }
 
 /// Reads a predictions file: a JSON object mapping image id → list of grasps

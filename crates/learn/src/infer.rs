@@ -19,7 +19,9 @@ use gtpcl_data::pipeline::PipelineConfig;
 use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
 use gtpcl_data::{Dataset, Sample};
 use gtpcl_grasp::metric::MetricSummary;
-use gtpcl_grasp::postprocess::{detect_grasps, GraspMaps, PostprocessConfig};
+use gtpcl_grasp::postprocess::{
+    decode_maps, detect_grasps, grasps_from_decoded, GraspMaps, PostprocessConfig,
+};
 use gtpcl_grasp::Grasp;
 use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::{GraspOutput, Network};
@@ -130,7 +132,7 @@ pub fn validate(
     let channels = pcfg.modality.channels();
     let (mut scored, mut predictions) =
         (Vec::with_capacity(indices.len()), Vec::with_capacity(indices.len()));
-    let (mut loss_sum, mut missing) = (0.0, 0);
+    let mut loss_sum = 0.0;
     for (b, items) in loader.zip(&batches) {
         let b = b?;
         let out = tch::no_grad(|| forward(&input_tensor(&b, channels, pcfg.size, device)));
@@ -144,14 +146,13 @@ pub fn validate(
         for (((maps, view), id), &i) in output_maps(&out).iter().zip(&b.views).zip(&b.ids).zip(items) {
             let scene = if trials { ds.samples[i].scene.as_deref() } else { None };
             let (eval_image, p) = score_view(id, maps, view, scene, eval)?;
-            missing += p.grasps.is_empty() as usize;
             scored.push(eval_image);
             predictions.push(p);
         }
         on_batch(predictions.len());
     }
     let loss = loss.map(|_| loss_sum / predictions.len().max(1) as f64);
-    let report = evaluate::report(scored, &eval.metric, ds.format, missing);
+    let report = evaluate::report(scored, &eval.metric, ds.format);
     Ok(ValReport { report, loss, predictions })
 }
 
@@ -164,14 +165,17 @@ fn score_view(
 ) -> Result<(ImageEval, ImagePrediction)> {
     let inv = view.affine.inverse();
     let to_source = |gs: &[Grasp]| -> Vec<Grasp> { gs.iter().map(|g| map_grasp(g, &inv)).collect() };
-    let view_grasps = detect_grasps(maps, &eval.postprocess, eval.metric.top_k.max(1));
+    // Smoothed once; the thresholded peaks and the diagnostic's strongest peak both
+    // come from the same decoded maps.
+    let decoded = decode_maps(maps, &eval.postprocess);
+    let view_grasps = grasps_from_decoded(&decoded, &eval.postprocess, eval.metric.top_k.max(1));
     let grasps = to_source(&view_grasps);
     let truth = Truth { id, rects: &view.source_rects, scene };
     let scored = evaluate::score_image(&truth, &grasps, &eval.metric)?;
     // Diagnostic: the strongest peak taken whatever its quality (no 0.2 floor), which
     // tells a map that ranks the right place but is still too weak from a wrong one.
     let any = PostprocessConfig { threshold: f32::NEG_INFINITY, ..eval.postprocess };
-    let strongest = to_source(&detect_grasps(maps, &any, 1));
+    let strongest = to_source(&grasps_from_decoded(&decoded, &any, 1));
     let strongest_correct =
         evaluate::score_image(&Truth { scene: None, ..truth }, &strongest, &eval.metric)?.result.top1();
     let p = ImagePrediction { id: id.to_string(), grasps, view_grasps, strongest_correct };
