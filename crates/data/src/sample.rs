@@ -8,12 +8,13 @@ use std::path::PathBuf;
 
 /// The dataset layouts this crate reads (SPEC §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
     /// Cornell raw layout: `pcdNNNNr.png`, `cpos.txt`, `d.tiff` or the PCD point cloud.
     Cornell,
-    /// Jacquard layout: one folder per object, `<scene>_<object>_RGB.png` and companions.
-    /// The synthetic scenes of [`crate::synth`] use it too.
+    /// Jacquard layout: one folder per object, `<scene>_<object>_RGB.png` and companions
+    /// (the synthetic scenes too).
     Jacquard,
     /// The ivalab 224×224 Cornell RGB crops with `cls xmin ymin xmax ymax` annotations.
     Ivalab,

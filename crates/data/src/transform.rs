@@ -180,6 +180,7 @@ pub fn view_affine(
 
 /// Which channels feed the network (SPEC §3: RGB-D stacks depth first).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Modality {
     /// R, G, B.

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 /// How the metric computes IoU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum IouMode {
     /// Exact polygon intersection (the default).

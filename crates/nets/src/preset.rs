@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 /// Network presets by name, with the input channels of a modality.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// GT as the paper sizes it (C 64/128, 2+2 blocks).

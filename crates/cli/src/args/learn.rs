@@ -1,7 +1,11 @@
 //! Flags of the learning subcommands: `train`, `pretrain` and `experiment`.
 
-use super::{DeviceArg, ModalityArg, NetworkArg, SplitKindArg};
-use clap::{Args, ValueEnum};
+use super::SplitKindArg;
+use clap::Args;
+use gtpcl_data::Modality;
+use gtpcl_learn::config::{DeviceKind, Preset, Recipe};
+use gtpcl_learn::experiment::Kind as ExperimentKind;
+use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
 /// `gtpcl train`
@@ -23,10 +27,10 @@ pub struct TrainArgs {
     pub force: bool,
     /// Network preset.
     #[arg(long, value_enum)]
-    pub network: Option<NetworkArg>,
+    pub network: Option<Preset>,
     /// Input channels.
     #[arg(long, value_enum)]
-    pub modality: Option<ModalityArg>,
+    pub modality: Option<Modality>,
     /// Share of each training image's rectangles kept (0.3 = the paper's sparse setting).
     #[arg(long)]
     pub label_ratio: Option<f64>,
@@ -61,7 +65,7 @@ pub struct TrainArgs {
     /// the first 10% of the run, cosine decay, transformer-style init for GT); it sets
     /// those fields over --config's.
     #[arg(long, value_enum)]
-    pub recipe: Option<RecipeArg>,
+    pub recipe: Option<Recipe>,
     /// Strategy: start every network weight from this checkpoint (e.g. supervised
     /// pre-training on synthetic scenes) and fine-tune all of them; with
     /// --frozen-encoder, only the decoder (the GT-PCL bridge: a frozen arm's synthetic run).
@@ -110,25 +114,16 @@ pub struct TrainArgs {
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
     #[arg(long, value_enum)]
-    pub precision: Option<gtpcl_nets::precision::Precision>,
+    pub precision: Option<Precision>,
     /// Compute device.
     #[arg(long, value_enum)]
-    pub device: Option<DeviceArg>,
+    pub device: Option<DeviceKind>,
     /// Read Jacquard's stereo depth.
     #[arg(long)]
     pub stereo: bool,
     /// REGRAD flags.
     #[command(flatten)]
     pub regrad: super::RegradArgs,
-}
-
-/// Training recipes.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum RecipeArg {
-    /// The paper's: Adam at a constant learning rate, PyTorch's default initialisation.
-    Paper,
-    /// Linear warm-up, cosine decay, truncated-normal(0.02) linear layers, fan-out convs.
-    Tuned,
 }
 
 /// `gtpcl pretrain`
@@ -141,10 +136,10 @@ pub struct PretrainArgs {
     pub out: PathBuf,
     /// Input channels.
     #[arg(long, value_enum, default_value = "rgbd")]
-    pub modality: ModalityArg,
+    pub modality: Modality,
     /// Encoder preset (gt or gt-small; gt-ssa for the SSA encoder).
     #[arg(long, value_enum, default_value = "gt")]
-    pub network: NetworkArg,
+    pub network: Preset,
     /// View side.
     #[arg(long, default_value_t = 224)]
     pub size: usize,
@@ -179,33 +174,13 @@ pub struct PretrainArgs {
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
     #[arg(long, value_enum)]
-    pub precision: Option<gtpcl_nets::precision::Precision>,
+    pub precision: Option<Precision>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceArg,
+    pub device: DeviceKind,
     /// Replace an existing run.
     #[arg(long)]
     pub force: bool,
-}
-
-/// Experiments.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum ExperimentArg {
-    /// SSA vs GSA vs GSA + PCL, dense and sparse (Table 2).
-    Attention,
-    /// ViT / shunted × plain FFN / cross-token FFL (Table 3).
-    Components,
-    /// η sweep (Table 4).
-    Eta,
-    /// GT / GT-PCL[J] / GT-PCL × RGB / D / RGB-D (Table 5).
-    Strategy,
-    /// Accuracy against annotation ratio (Fig. 2).
-    Ratio,
-    /// Maps with and without PCL (Fig. 3).
-    Maps,
-    /// The real-data yardstick: GT-PCL, GT-PCL[J], GT, GR-ConvNet, GG-CNN (and, with
-    /// --synth-data, each network fine-tuned from synthetic pre-training).
-    Arms,
 }
 
 /// `gtpcl experiment`
@@ -213,7 +188,7 @@ pub enum ExperimentArg {
 pub struct ExperimentArgs {
     /// Which experiment.
     #[arg(value_enum)]
-    pub name: ExperimentArg,
+    pub name: ExperimentKind,
     /// Labelled dataset folder.
     pub dir: PathBuf,
     /// Output folder (re-running resumes: finished runs are skipped).
@@ -233,13 +208,13 @@ pub struct ExperimentArgs {
     pub pcl_data: Option<PathBuf>,
     /// GT preset of the arms (gt, gt-small).
     #[arg(long, value_enum, default_value = "gt")]
-    pub network: NetworkArg,
+    pub network: Preset,
     /// View side.
     #[arg(long, default_value_t = 224)]
     pub size: usize,
     /// Input channels (where the experiment does not vary them).
     #[arg(long, value_enum, default_value = "rgbd")]
-    pub modality: ModalityArg,
+    pub modality: Modality,
     /// Split kind.
     #[arg(long, value_enum, default_value = "object-wise")]
     pub split: SplitKindArg,
@@ -261,7 +236,7 @@ pub struct ExperimentArgs {
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
     #[arg(long, value_enum)]
-    pub precision: Option<gtpcl_nets::precision::Precision>,
+    pub precision: Option<Precision>,
     /// Cross-validation: `leave-one-object-out` (`leave-one-scene-out` on CBRGD) or a number
     /// of image-wise folds; each run is then scored on its held-out fold, chosen on a
     /// validation part of its training images (--val-fraction).
@@ -289,7 +264,7 @@ pub struct ExperimentArgs {
     pub finetune_lr: Option<f64>,
     /// Training recipe of every run.
     #[arg(long, value_enum)]
-    pub recipe: Option<RecipeArg>,
+    pub recipe: Option<Recipe>,
     /// Write every job (PCL and synthetic pre-training, each run of the table) to this
     /// file with its command, folder and dependencies, and run none: for many machines.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["run", "collect"])]
@@ -321,13 +296,13 @@ pub struct ProbeArgs {
     pub encoders: Vec<String>,
     /// GT preset the encoders were made with (gt, gt-small, gt-ssa).
     #[arg(long, value_enum, default_value = "gt")]
-    pub network: NetworkArg,
+    pub network: Preset,
     /// View side.
     #[arg(long, default_value_t = 224)]
     pub size: usize,
     /// Input channels.
     #[arg(long, value_enum, default_value = "rgbd")]
-    pub modality: ModalityArg,
+    pub modality: Modality,
     /// `leave-one-object-out` or a number of image-wise folds.
     #[arg(long, default_value = "leave-one-object-out")]
     pub folds: String,

@@ -2,10 +2,14 @@
 //! into library settings by its function in `cmd`.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use gtpcl_data::{BadSamples, Format, Modality};
+use gtpcl_grasp::iou::IouMode;
+use gtpcl_learn::config::DeviceKind;
+use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
 mod learn;
-pub use learn::{ExperimentArg, ExperimentArgs, PretrainArgs, ProbeArgs, RecipeArg, TrainArgs};
+pub use learn::{ExperimentArgs, PretrainArgs, ProbeArgs, TrainArgs};
 
 /// Grasp detection with GT-PCL: datasets, synthetic scenes, training, evaluation,
 /// prediction, benchmarks.
@@ -73,30 +77,6 @@ pub enum DatasetCommand {
     Split(SplitArgs),
 }
 
-/// Layout names.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum FormatArg {
-    /// Cornell raw layout.
-    Cornell,
-    /// Jacquard layout (also the synthetic scenes).
-    Jacquard,
-    /// ivalab Cornell RGB crops.
-    Ivalab,
-    /// REGRAD V1: `<split>/<scene>/<view>/` with the grasp part's `<view>.json`.
-    Regrad,
-    /// CBRGD, Cornell-style: a folder per scene of `NNNN.png`, `NNNNcpos.txt`, `NNNNd.tiff`.
-    Cbrgd,
-}
-
-/// What to do with a sample that fails to load.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum OnBad {
-    /// Report it and go on.
-    Skip,
-    /// Stop with its error.
-    Stop,
-}
-
 /// Where a dataset is and how to read it.
 #[derive(Debug, Args)]
 pub struct DatasetArgs {
@@ -104,7 +84,7 @@ pub struct DatasetArgs {
     pub dir: PathBuf,
     /// Layout (detected when omitted).
     #[arg(long, value_enum)]
-    pub format: Option<FormatArg>,
+    pub format: Option<Format>,
     /// Read Jacquard's stereo depth instead of the perfect depth.
     #[arg(long)]
     pub stereo: bool,
@@ -145,7 +125,7 @@ pub struct InspectArgs {
     pub dataset: DatasetArgs,
     /// Bad samples: skip and report, or stop at the first.
     #[arg(long, value_enum, default_value = "skip")]
-    pub on_bad: OnBad,
+    pub on_bad: BadSamples,
     /// Also write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -286,7 +266,7 @@ pub struct EvalArgs {
     pub run_split: bool,
     /// IoU computation.
     #[arg(long, value_enum, default_value = "exact")]
-    pub iou: IouArg,
+    pub iou: IouMode,
     /// Report top-k accuracy up to this k.
     #[arg(long, default_value_t = 5)]
     pub top_k: usize,
@@ -305,45 +285,10 @@ pub struct EvalArgs {
     pub cases: Option<PathBuf>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceArg,
+    pub device: DeviceKind,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
     #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: gtpcl_nets::precision::Precision,
-}
-
-/// Compute devices.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum DeviceArg {
-    /// The CPU.
-    Cpu,
-    /// The first CUDA GPU (an error when libtorch sees none).
-    Cuda,
-}
-
-/// Network presets.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum NetworkArg {
-    /// GT as the paper sizes it.
-    Gt,
-    /// A smaller GT (C 32/64, 1+1 blocks) for CPU demos.
-    GtSmall,
-    /// GT with single-query shunted attention.
-    GtSsa,
-    /// GR-ConvNet.
-    GrConvNet,
-    /// GG-CNN.
-    GgCnn,
-}
-
-/// Input modalities.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum ModalityArg {
-    /// RGB.
-    Rgb,
-    /// Depth.
-    Depth,
-    /// Depth + RGB.
-    Rgbd,
+    pub precision: Precision,
 }
 
 /// `gtpcl bench-memory-child` (internal).
@@ -360,7 +305,7 @@ pub struct BenchMemoryChildArgs {
     pub threads: usize,
     /// Precision.
     #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: gtpcl_nets::precision::Precision,
+    pub precision: Precision,
 }
 
 /// `gtpcl serve`
@@ -392,10 +337,10 @@ pub struct ServeArgs {
     pub threads: Option<usize>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceArg,
+    pub device: DeviceKind,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
     #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: gtpcl_nets::precision::Precision,
+    pub precision: Precision,
     /// Bearer token every request but /healthz must carry (`Authorization: Bearer T`);
     /// required to listen on anything but loopback.
     #[arg(long, conflicts_with = "token_file")]
@@ -459,7 +404,7 @@ pub struct ImportArgs {
     pub out: PathBuf,
     /// What the input channels are (default: from their count; 4 = RGB-D as D, R, G, B).
     #[arg(long, value_enum)]
-    pub modality: Option<ModalityArg>,
+    pub modality: Option<Modality>,
     /// Input side the weights were trained at (default: the authors', 224 for
     /// GR-ConvNet, 300 for GG-CNN).
     #[arg(long)]
@@ -532,19 +477,10 @@ pub struct PredictArgs {
     pub png: Option<PathBuf>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceArg,
+    pub device: DeviceKind,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
     #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: gtpcl_nets::precision::Precision,
-}
-
-/// IoU modes.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum IouArg {
-    /// Exact polygon intersection.
-    Exact,
-    /// Lattice-point counting, as the reference code.
-    Raster,
+    pub precision: Precision,
 }
 
 /// `gtpcl bench`
@@ -580,10 +516,10 @@ pub struct BenchArgs {
     pub markdown: Option<PathBuf>,
     /// Device of the network figures.
     #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceArg,
+    pub device: DeviceKind,
     /// Precision of our networks' figures (PyTorch is measured in both).
     #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: gtpcl_nets::precision::Precision,
+    pub precision: Precision,
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

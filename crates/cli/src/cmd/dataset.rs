@@ -1,10 +1,10 @@
 //! `gtpcl dataset inspect | render | split`.
 
 use super::{open_dataset, write_json};
-use crate::args::{InspectArgs, OnBad, RenderArgs, SplitArgs};
+use crate::args::{InspectArgs, RenderArgs, SplitArgs};
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
-use gtpcl_data::formats::{BadSamples, Labels, LoadOptions};
+use gtpcl_data::formats::{Labels, LoadOptions};
 use gtpcl_data::inspect::inspect as scan;
 use gtpcl_data::sparse::{keyed_seed, sparse_indices, validate_ratio};
 use gtpcl_data::split::make_split;
@@ -17,10 +17,7 @@ use serde_json::json;
 
 pub fn inspect(a: InspectArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
-    let policy = match a.on_bad {
-        OnBad::Skip => BadSamples::Skip,
-        OnBad::Stop => BadSamples::Stop,
-    };
+    let policy = a.on_bad;
     let pb = bar(ds.samples.len(), "loading", "images");
     let r = scan(&ds, policy, |i, _| pb.set_position(i as u64))
         .context("a sample failed to load (--on-bad stop)")?;

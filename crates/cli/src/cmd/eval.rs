@@ -2,14 +2,14 @@
 //! predictions or of a predictions file.
 
 use super::{open_dataset, write_json};
-use crate::args::{EvalArgs, IouArg};
+use crate::args::EvalArgs;
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::evaluate::{evaluate, load_predictions, EvalReport};
 use gtpcl_data::pipeline::{make_example, PipelineConfig};
 use gtpcl_data::split::Split;
 use gtpcl_data::Dataset;
-use gtpcl_grasp::{Grasp, IouMode, MetricConfig};
+use gtpcl_grasp::{Grasp, MetricConfig};
 use gtpcl_learn::config::EvalConfig;
 use gtpcl_learn::infer::{validate, Predictor, ValReport};
 use gtpcl_learn::pictures::{case_grid, Case};
@@ -33,21 +33,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
         (None, true, None) => bail!("--run-split needs --checkpoint"),
         (None, false, _) => ds.split_items().into_iter().map(|(id, _)| id).collect(),
     };
-    let metric = MetricConfig {
-        iou_mode: match a.iou {
-            IouArg::Exact => IouMode::Exact,
-            IouArg::Raster => IouMode::Raster,
-        },
-        top_k: a.top_k,
-        ..MetricConfig::default()
-    };
+    let metric = MetricConfig { iou_mode: a.iou, top_k: a.top_k, ..MetricConfig::default() };
     metric.validate().map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
     let ds = Arc::new(ds);
     // From a checkpoint, the validation path predicts and scores each image as it loads
     // it (once); a predictions file is scored by loading the labels. One scorer either way.
     let (preds, r): (HashMap<String, Vec<Grasp>>, EvalReport) = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {
-            let device = super::train::device(a.device).resolve()?;
+            let device = a.device.resolve()?;
             let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
             p.precision = a.precision;
             let pcfg = PipelineConfig {

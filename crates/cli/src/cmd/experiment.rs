@@ -1,11 +1,10 @@
 //! `gtpcl pretrain` (PCL) and `gtpcl experiment` (the paper's sweeps).
 
-use super::train::{device, modality, preset};
-use crate::args::{ExperimentArg, ExperimentArgs, PretrainArgs, ProbeArgs};
+use crate::args::{ExperimentArgs, PretrainArgs, ProbeArgs};
 use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::config::TrainConfig;
-use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Folds, Kind, SynthPretrain};
+use gtpcl_learn::experiment::{ExperimentConfig, ExperimentProgress, Folds, SynthPretrain};
 use gtpcl_learn::pcl::{pretrain as pcl_pretrain, PclConfig};
 use gtpcl_learn::run::{EpochRow, Progress};
 use gtpcl_nets::NetworkConfig;
@@ -23,9 +22,9 @@ fn pcl_line(row: &EpochRow) -> String {
 }
 
 pub fn pretrain(a: PretrainArgs) -> Result<()> {
-    let m = modality(a.modality);
+    let m = a.modality;
     let mut c = PclConfig::new(a.dir.clone(), m);
-    c.encoder = match preset(a.network).config(m.channels() as i64) {
+    c.encoder = match a.network.config(m.channels() as i64) {
         NetworkConfig::Gt(g) => g,
         _ => bail!("PCL pre-trains the GT encoder: use --network gt, gt-small or gt-ssa"),
     };
@@ -38,7 +37,7 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     c.optim.lr = a.lr;
     c.seed = a.seed;
     c.runtime.threads = a.threads;
-    c.runtime.device = device(a.device);
+    c.runtime.device = a.device;
     if let Some(p) = a.precision {
         c.runtime.precision = p;
     }
@@ -137,15 +136,14 @@ impl ExperimentProgress for RunBar {
 /// The base training config of a GT study: data, modality, the GT preset and view side.
 fn gt_base(
     dir: &std::path::Path,
-    m: crate::args::ModalityArg,
-    network: crate::args::NetworkArg,
+    m: gtpcl_data::Modality,
+    network: gtpcl_learn::config::Preset,
     size: usize,
     why: &str,
 ) -> Result<TrainConfig> {
-    let m = modality(m);
     let mut base = TrainConfig::new(dir.to_path_buf());
     base.data.modality = m;
-    base.network = preset(network).config(m.channels() as i64);
+    base.network = network.config(m.channels() as i64);
     if !matches!(base.network, NetworkConfig::Gt(_)) {
         bail!("{why}: use --network gt, gt-small or gt-ssa");
     }
@@ -185,15 +183,7 @@ fn run_bar() -> RunBar {
 }
 
 pub fn run(a: ExperimentArgs) -> Result<()> {
-    let kind = match a.name {
-        ExperimentArg::Attention => Kind::Attention,
-        ExperimentArg::Components => Kind::Components,
-        ExperimentArg::Eta => Kind::Eta,
-        ExperimentArg::Strategy => Kind::Strategy,
-        ExperimentArg::Ratio => Kind::Ratio,
-        ExperimentArg::Maps => Kind::Maps,
-        ExperimentArg::Arms => Kind::Arms,
-    };
+    let kind = a.name;
     let folds = a.folds.as_deref().map(parse_folds).transpose()?;
     let mut base = gt_base(&a.dir, a.modality, a.network, a.size, "the experiments vary GT")?;
     base.data.split = super::split_kind(a.split, a.test_fraction, 5, 0, 0);
@@ -223,7 +213,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
             minutes: a.synth_minutes,
             finetune_lr: a.finetune_lr,
         }),
-        recipe: a.recipe.map(super::train::recipe),
+        recipe: a.recipe,
     };
     use gtpcl_learn::experiment::plan;
     let failed = || format!("experiment {} in {} failed", kind.name(), a.out.display());

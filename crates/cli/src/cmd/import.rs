@@ -8,7 +8,7 @@ pub fn run(a: ImportArgs) -> Result<()> {
     if a.out.exists() && !a.force {
         bail!("{} exists; pass --force to replace it", a.out.display());
     }
-    let opts = ImportOptions { modality: a.modality.map(super::train::modality), input_size: a.input_size };
+    let opts = ImportOptions { modality: a.modality, input_size: a.input_size };
     let r = import_checkpoint(&a.file, &a.out, &opts)
         .with_context(|| format!("cannot import {}", a.file.display()))?;
     let c = &r.card;

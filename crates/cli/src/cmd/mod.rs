@@ -12,9 +12,9 @@ mod serve;
 mod synth;
 mod train;
 
-use crate::args::{Cli, Command, DatasetArgs, DatasetCommand, FormatArg};
+use crate::args::{Cli, Command, DatasetArgs, DatasetCommand};
 use anyhow::{Context, Result};
-use gtpcl_data::{Dataset, Format, JacquardDepth, ScanOptions};
+use gtpcl_data::{Dataset, JacquardDepth, ScanOptions};
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -46,15 +46,8 @@ pub fn run(cli: Cli) -> Result<()> {
 
 /// Opens the dataset the arguments name.
 pub fn open_dataset(a: &DatasetArgs) -> Result<Dataset> {
-    let format = a.format.map(|f| match f {
-        FormatArg::Cornell => Format::Cornell,
-        FormatArg::Jacquard => Format::Jacquard,
-        FormatArg::Ivalab => Format::Ivalab,
-        FormatArg::Regrad => Format::Regrad,
-        FormatArg::Cbrgd => Format::Cbrgd,
-    });
     let opts = ScanOptions {
-        format,
+        format: a.format,
         jacquard_depth: if a.stereo { JacquardDepth::Stereo } else { JacquardDepth::Perfect },
         regrad: a.regrad.apply(Default::default()),
     };
@@ -80,11 +73,6 @@ pub fn split_kind(
         A::RegradSeen => SplitKind::RegradSeen,
         A::RegradUnseen => SplitKind::RegradUnseen,
     }
-}
-
-/// The libtorch device a `--device` flag names (an error when CUDA is asked for and absent).
-pub fn train_device(d: crate::args::DeviceArg) -> Result<tch::Device> {
-    Ok(train::device(d).resolve()?)
 }
 
 /// Writes JSON atomically.

@@ -22,7 +22,7 @@ struct Output<'a> {
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
-    let device = super::train::device(a.device).resolve()?;
+    let device = a.device.resolve()?;
     let mut p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
     p.precision = a.precision;
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;

@@ -25,7 +25,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         bail!("--workers, --queue, --timeout-s, --max-body-mib and --max-megapixels must be positive");
     }
     gtpcl_learn::run::set_threads(a.threads);
-    let device = super::train::device(a.device).resolve()?;
+    let device = a.device.resolve()?;
     let predictors = (0..a.workers)
         .map(|_| Predictor::load(&a.checkpoint, device).map(|p| Predictor { precision: a.precision, ..p }))
         .collect::<Result<Vec<_>, _>>()

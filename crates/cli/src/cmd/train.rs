@@ -1,46 +1,14 @@
 //! `gtpcl train`: flags and an optional TOML file resolve into a `TrainConfig`; the
 //! library trains; a progress bar shows loss, images/s and ETA.
 
-use crate::args::{DeviceArg, ModalityArg, NetworkArg, RecipeArg, TrainArgs};
+use crate::args::TrainArgs;
 use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::split::SplitKind;
-use gtpcl_data::{JacquardDepth, Modality};
-use gtpcl_learn::config::{DeviceKind, Preset, Recipe, Strategy, TrainConfig};
+use gtpcl_data::JacquardDepth;
+use gtpcl_learn::config::{Preset, Strategy, TrainConfig};
 use gtpcl_learn::run::EpochRow;
 use gtpcl_learn::train::{train, Start};
-
-pub fn modality(m: ModalityArg) -> Modality {
-    match m {
-        ModalityArg::Rgb => Modality::Rgb,
-        ModalityArg::Depth => Modality::Depth,
-        ModalityArg::Rgbd => Modality::Rgbd,
-    }
-}
-
-pub fn preset(n: NetworkArg) -> Preset {
-    match n {
-        NetworkArg::Gt => Preset::Gt,
-        NetworkArg::GtSmall => Preset::GtSmall,
-        NetworkArg::GtSsa => Preset::GtSsa,
-        NetworkArg::GrConvNet => Preset::GrConvNet,
-        NetworkArg::GgCnn => Preset::GgCnn,
-    }
-}
-
-pub fn recipe(r: RecipeArg) -> Recipe {
-    match r {
-        RecipeArg::Paper => Recipe::Paper,
-        RecipeArg::Tuned => Recipe::Tuned,
-    }
-}
-
-pub fn device(d: DeviceArg) -> DeviceKind {
-    match d {
-        DeviceArg::Cpu => DeviceKind::Cpu,
-        DeviceArg::Cuda => DeviceKind::Cuda,
-    }
-}
 
 /// Defaults ← TOML file ← flags.
 pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
@@ -56,13 +24,13 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
         c.data.dir = d.clone();
     }
     if let Some(m) = a.modality {
-        c.data.modality = modality(m);
+        c.data.modality = m;
         if a.network.is_none() && a.config.is_none() {
             c.network = Preset::Gt.config(c.data.modality.channels() as i64);
         }
     }
     if let Some(n) = a.network {
-        c.network = preset(n).config(c.data.modality.channels() as i64);
+        c.network = n.config(c.data.modality.channels() as i64);
     }
     if let Some(r) = a.label_ratio {
         c.data.label_ratio = r;
@@ -143,7 +111,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     }
     if let Some(r) = a.recipe {
         let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));
-        recipe(r).apply(&mut c.optim, gt);
+        r.apply(&mut c.optim, gt);
     }
     if let Some(t) = a.threads {
         c.runtime.threads = Some(t);
@@ -155,7 +123,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
         c.runtime.precision = p;
     }
     if let Some(d) = a.device {
-        c.runtime.device = device(d);
+        c.runtime.device = d;
     }
     Ok(c)
 }

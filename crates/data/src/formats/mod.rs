@@ -89,6 +89,7 @@ impl Default for LoadOptions {
 
 /// What to do with a sample that fails to load during a whole-dataset pass.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum BadSamples {
     /// Report it and go on.

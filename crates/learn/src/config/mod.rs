@@ -192,12 +192,13 @@ impl Default for EvalConfig {
 
 /// Compute device.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum DeviceKind {
     /// The CPU (default).
     #[default]
     Cpu,
-    /// The first CUDA GPU.
+    /// The first CUDA GPU (an error when libtorch sees none).
     Cuda,
 }
 

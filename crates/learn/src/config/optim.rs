@@ -85,6 +85,7 @@ pub enum Init {
 
 /// A named training recipe: the paper's, or the tuned one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Recipe {
     /// SPEC §5 as written: constant learning rate, default initialisation.

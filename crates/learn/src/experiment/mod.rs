@@ -40,6 +40,7 @@ pub use tables::mean_std;
 
 /// Which experiment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Kind {
     /// SSA vs GSA vs GSA + PCL, dense and sparse (Table 2).

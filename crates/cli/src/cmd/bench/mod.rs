@@ -104,7 +104,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| PathBuf::from("../shared/bench/torch_reference.py")),
         });
-        let device = super::train_device(a.device)?;
+        let device = a.device.resolve()?;
         if device.is_cuda() && reference.is_some() {
             anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
         }
