@@ -3,6 +3,17 @@
 //! Depth holes (sensor dropouts, Cornell pixels without a point, Jacquard stereo's −1)
 //! are NaN from the moment a file is read; [`crate::inpaint`] fills them.
 
+/// Grey levels of a depth map, near = bright, scaled to its own range.
+pub fn depth_to_gray(d: &[f32]) -> Vec<u8> {
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for &v in d.iter().filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    let span = (hi - lo).max(1e-6);
+    d.iter().map(|&v| if v.is_finite() { (255.0 * (hi - v) / span) as u8 } else { 0 }).collect()
+}
+
 /// 8-bit RGB, interleaved, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RgbImage {

@@ -1,5 +1,5 @@
 //! Grasp datasets for GT-PCL: formats, preprocessing, targets, sparse labels, splits
-//! (SPEC §2, §3, §7), and pictures of them.
+//! (SPEC §2, §3, §7); pictures of them are drawn by `gtpcl-picture`.
 //!
 //! Data flow: [`formats::Dataset::open`] scans a folder of a known layout into
 //! [`sample::SampleRef`]s; loading gives a [`sample::Sample`] (RGB, depth in metres with
@@ -12,7 +12,6 @@
 pub mod cache;
 pub mod error;
 pub mod evaluate;
-pub mod font;
 pub mod formats;
 pub mod image;
 pub mod inpaint;
@@ -25,7 +24,6 @@ pub mod split;
 pub mod synth;
 pub mod targets;
 pub mod transform;
-pub mod viz;
 
 pub use error::{DataError, Result};
 pub use formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};

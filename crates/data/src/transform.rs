@@ -354,7 +354,7 @@ impl View {
                 }
             }
         } else if let Some(d) = &self.depth {
-            let g = crate::viz::depth_to_gray(d);
+            let g = crate::image::depth_to_gray(d);
             for (px, &v) in img.data.chunks_exact_mut(3).zip(&g) {
                 px.fill(v);
             }

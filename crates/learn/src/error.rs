@@ -18,6 +18,9 @@ pub enum LearnError {
     /// A published checkpoint could not be imported.
     #[error(transparent)]
     Import(#[from] gtpcl_import::ImportError),
+    /// A chart could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] gtpcl_picture::plot::PlotError),
     /// A configuration value is impossible.
     #[error("config `{field}`: {msg}")]
     Config {

@@ -21,8 +21,6 @@ pub mod import;
 pub mod infer;
 pub mod loader;
 pub mod pcl;
-pub mod pictures;
-pub mod plot;
 pub mod probe;
 pub mod request;
 pub mod run;

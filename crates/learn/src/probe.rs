@@ -35,11 +35,11 @@ use crate::train::{open_dataset, positions, resolve_split};
 use gtpcl_data::image::RgbImage;
 use gtpcl_data::pipeline::{make_example, Example, PipelineConfig};
 use gtpcl_data::sparse::keyed_seed;
-use gtpcl_data::viz::{colour_map, draw_rect, hstack, viridis, JAW_COLOUR, OPENING_COLOUR};
 use gtpcl_grasp::angle_difference;
 use gtpcl_grasp::MetricConfig;
 use gtpcl_nets::gt::{is_encoder_var, Gt};
 use gtpcl_nets::NetworkConfig;
+use gtpcl_picture::draw::{colour_map, draw_rect, hstack, viridis, JAW_COLOUR, OPENING_COLOUR};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::{nn, Device, Kind, Tensor};
@@ -416,7 +416,7 @@ fn titled(panel: RgbImage, title: &str) -> RgbImage {
         panel.height + STRIP,
         vec![24; panel.width * (panel.height + STRIP) * 3],
     );
-    gtpcl_data::font::draw_text(&mut out, 2, 2, title, [235, 235, 235], 1);
+    gtpcl_picture::font::draw_text(&mut out, 2, 2, title, [235, 235, 235], 1);
     out.blit(&panel, 0, STRIP);
     out
 }

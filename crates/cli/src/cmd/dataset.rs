@@ -6,12 +6,13 @@ use crate::progress::bar;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::formats::{Labels, LoadOptions};
 use gtpcl_data::inspect::inspect as scan;
+use gtpcl_data::io;
 use gtpcl_data::sparse::{keyed_seed, sparse_indices, validate_ratio};
 use gtpcl_data::split::make_split;
 use gtpcl_data::targets::make_targets;
 use gtpcl_data::transform::{make_view, AugmentConfig, Augmentation};
-use gtpcl_data::{io, viz};
 use gtpcl_grasp::encoding::INPUT_SIZE;
+use gtpcl_picture::{draw, sheets};
 use rand::SeedableRng;
 use serde_json::json;
 
@@ -89,7 +90,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
         .map(|i| view.rects[i])
         .collect();
     let targets = make_targets(&kept, INPUT_SIZE);
-    let mut sheet = viz::render_view(&view, &targets, a.max_rects);
+    let mut sheet = sheets::render_view(&view, &targets, a.max_rects);
     let verdicts = match &a.grasps {
         Some(p) => judge_grasps(p, r, &sample.id, &view, &mut sheet)?,
         None => Vec::new(),
@@ -155,7 +156,7 @@ fn judge_grasps(
         let v = ts.trial(g, &scene.gripper);
         let colour = if v.success() { [40, 220, 60] } else { [255, 150, 0] };
         let rect = g.to_rect().transformed(view.affine.a, view.affine.b);
-        viz::draw_rect(sheet, &rect, colour, colour);
+        draw::draw_rect(sheet, &rect, colour, colour);
         out.push(json!({ "grasp": g, "verdict": v }));
     }
     Ok(out)

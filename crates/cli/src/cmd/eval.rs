@@ -12,7 +12,7 @@ use gtpcl_data::Dataset;
 use gtpcl_grasp::{Grasp, MetricConfig};
 use gtpcl_learn::config::EvalConfig;
 use gtpcl_learn::infer::{validate, Predictor, ValReport};
-use gtpcl_learn::pictures::{case_grid, Case};
+use gtpcl_picture::sheets::{case_grid, Case};
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;

@@ -8,8 +8,8 @@ use gtpcl_grasp::camera::Intrinsics;
 use gtpcl_grasp::frames::CameraPose;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_learn::infer::Predictor;
-use gtpcl_learn::pictures::{prediction_sheet, sample_display, source_overlay};
 use gtpcl_learn::request::{detect, DetectOptions, DetectedGrasp};
+use gtpcl_picture::sheets::{prediction_sheet, sample_display, source_overlay};
 use serde::Serialize;
 
 #[derive(Serialize)]

@@ -8,8 +8,8 @@ use crate::run::files;
 /// grasp, then the quality and angle maps of GT (no PCL) and of GT-PCL, one row each.
 pub(super) fn maps_picture(runs: &[RunResult]) -> Result<gtpcl_data::image::RgbImage> {
     use crate::infer::Predictor;
-    use gtpcl_data::viz::{colour_map, diverging, hstack, viridis, vstack};
     use gtpcl_grasp::postprocess::{decode_maps, PostprocessConfig};
+    use gtpcl_picture::draw::{colour_map, diverging, hstack, viridis, vstack};
     let pick = |row: &str| runs.iter().find(|r| r.row == row && r.seed == 0).map(|r| r.dir.clone());
     let (Some(plain), Some(pcl)) = (pick("GT"), pick("GT-PCL")) else {
         return Err(LearnError::config("experiment", "maps needs the GT and GT-PCL runs of seed 0"));
@@ -36,11 +36,11 @@ pub(super) fn maps_picture(runs: &[RunResult]) -> Result<gtpcl_data::image::RgbI
             let angle: Vec<f32> = d.angle.iter().map(|a| a / std::f32::consts::FRAC_PI_2).collect();
             let mut q = colour_map(&d.quality, pcfg.size, viridis);
             if let Some(best) = gtpcl_grasp::postprocess::detect_grasps(&maps, &post, 1).first() {
-                let c = crate::plot::PALETTE[k];
-                gtpcl_data::viz::draw_rect(&mut panels[0], &best.to_rect(), c, c);
+                let c = gtpcl_picture::plot::PALETTE[k];
+                gtpcl_picture::draw::draw_rect(&mut panels[0], &best.to_rect(), c, c);
             }
             let label = if k == 0 { "GT (blue)" } else { "GT-PCL (orange)" };
-            gtpcl_data::font::draw_text(&mut q, 3, 3, label, [255, 255, 255], 1);
+            gtpcl_picture::font::draw_text(&mut q, 3, 3, label, [255, 255, 255], 1);
             panels.push(q);
             panels.push(colour_map(&angle, pcfg.size, diverging));
         }

@@ -27,11 +27,11 @@ mod tables;
 use crate::config::{Recipe, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::pcl::PclConfig;
-use crate::plot;
 use crate::run::{files, Progress};
 use crate::train::{train, Start, TrainReport};
 use arms::{arms, gt_of, Arm};
 use gtpcl_data::split::SplitKind;
+use gtpcl_picture::plot;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tables::{axes, chart, table_markdown};
@@ -360,7 +360,7 @@ fn write_tables(e: &ExperimentConfig, out: &Path, runs: Vec<RunResult>) -> Resul
     let chart = chart(e, &report.runs, &rows, &cols);
     gtpcl_data::io::save_rgb_png(
         &out.join(format!("{}.png", e.kind.name())),
-        &plot::render(&chart, 720, 420),
+        &plot::render(&chart, 720, 420)?,
     )?;
     Ok(report)
 }

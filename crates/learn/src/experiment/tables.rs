@@ -3,8 +3,8 @@
 
 use super::arms::Arm;
 use super::{ExperimentConfig, Kind, RunResult};
-use crate::plot::{Chart, Series};
 use gtpcl_nets::NetworkConfig;
+use gtpcl_picture::plot::{Chart, Series};
 
 pub(super) fn axes(arms: &[Arm]) -> (Vec<String>, Vec<String>) {
     let mut rows: Vec<String> = Vec::new();
@@ -156,7 +156,7 @@ pub(super) fn chart(e: &ExperimentConfig, runs: &[RunResult], rows: &[String], c
         cols.iter().enumerate().map(|(i, c)| format!("{}={}", i + 1, c)).collect::<Vec<_>>().join("  ")
     };
     Chart {
-        title: format!("{}: TOP-1 % (MEAN ± STD)", e.kind.name().to_uppercase()),
+        title: format!("Experiment {}: top-1 % (mean ± std)", e.kind.name()),
         x_label,
         y_label: "top-1 %".into(),
         series,

@@ -123,13 +123,13 @@ pub fn pair_picture(v1: &View, v2: &View, eta: f64) -> RgbImage {
     let n = g * g;
     let (mut a, mut b) = (v1.display_rgb(), v2.display_rgb());
     for (k, i) in [n / 2 + g / 2, g + 1, n - g - 2].into_iter().enumerate() {
-        let c = crate::plot::PALETTE[k];
+        let c = gtpcl_picture::plot::PALETTE[k];
         let box_at = |img: &mut RgbImage, cell: usize| {
             let (x0, y0) = ((cell % g * CELL) as f64, (cell / g * CELL) as f64);
             let e = CELL as f64 - 1.0;
             let r =
                 gtpcl_grasp::GraspRect { corners: [[x0, y0], [x0 + e, y0], [x0 + e, y0 + e], [x0, y0 + e]] };
-            gtpcl_data::viz::draw_rect(img, &r, c, c);
+            gtpcl_picture::draw::draw_rect(img, &r, c, c);
         };
         box_at(&mut a, i);
         for j in 0..n {
@@ -138,5 +138,5 @@ pub fn pair_picture(v1: &View, v2: &View, eta: f64) -> RgbImage {
             }
         }
     }
-    gtpcl_data::viz::hstack(&[a, b], 4)
+    gtpcl_picture::draw::hstack(&[a, b], 4)
 }

@@ -489,7 +489,7 @@ pub fn train(
         run.save(&model, files::LAST, &state, val_top1)?;
         gtpcl_data::io::save_rgb_png(
             &dir.join(files::CURVES),
-            &curves(&rows, cfg.strategy.label(&cfg.network)),
+            &curves(&rows, cfg.strategy.label(&cfg.network))?,
         )?;
     }
     let last = rows.iter().rev().find_map(|r| match r {

@@ -2,11 +2,11 @@
 
 use super::{Run, TrainReport};
 use crate::config::TrainConfig;
-use crate::plot::{self, Chart, Series};
 use crate::run::MetricRow;
+use gtpcl_picture::plot::{self, Chart, Series};
 
 /// Draws the loss and accuracy curves of a metrics log.
-pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
+pub fn curves(rows: &[MetricRow], title: &str) -> crate::Result<gtpcl_data::image::RgbImage> {
     let mut loss = Vec::new();
     let mut epoch_loss = Vec::new();
     let mut acc = Vec::new();
@@ -34,7 +34,7 @@ pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
         },
         640,
         360,
-    );
+    )?;
     let a = plot::render(
         &Chart {
             title: "Validation accuracy".into(),
@@ -45,8 +45,8 @@ pub fn curves(rows: &[MetricRow], title: &str) -> gtpcl_data::image::RgbImage {
         },
         640,
         360,
-    );
-    gtpcl_data::viz::vstack(&[l, a], 4)
+    )?;
+    Ok(gtpcl_picture::draw::vstack(&[l, a], 4))
 }
 
 pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> String {

@@ -1,12 +1,15 @@
-//! Pictures of predictions: the overlay `predict` writes (the source image at its own
-//! resolution with the ranked grasps, then the decoded quality, angle and width maps at
-//! ≥ 512 px), the compact view sheet, and the grid of worst and best cases that `eval`
-//! writes. No tensor engine.
+//! Sheets of samples and predictions: the sample sheet `dataset render` writes, the
+//! overlay `predict` writes (the source image at its own resolution with the ranked
+//! grasps, then the decoded quality, angle and width maps at ≥ 512 px), the compact view
+//! sheet, and the grid of worst and best cases that `eval` writes.
 
-use gtpcl_data::font::draw_text;
-use gtpcl_data::image::RgbImage;
+use crate::draw::{
+    colour_map, diverging, draw_line, draw_rect, hstack, viridis, vstack, JAW_COLOUR, OPENING_COLOUR,
+};
+use crate::font::draw_text;
+use gtpcl_data::image::{depth_to_gray, RgbImage};
+use gtpcl_data::targets::Targets;
 use gtpcl_data::transform::View;
-use gtpcl_data::viz::{colour_map, diverging, draw_line, draw_rect, hstack, viridis, vstack};
 use gtpcl_grasp::encoding::WIDTH_SCALE;
 use gtpcl_grasp::postprocess::{decode_maps, GraspMaps, PostprocessConfig};
 use gtpcl_grasp::Grasp;
@@ -54,6 +57,34 @@ pub fn prediction_sheet(
     hstack(&panels, 4)
 }
 
+/// The sample sheet: the view with its rectangles (jaws red, opening edges blue), the
+/// depth (if any), then the four target maps quality, cos 2θ, sin 2θ (blue −1 … red +1)
+/// and width/150 (viridis 0 … 1).
+/// At most `max_rects` rectangles are drawn (evenly spaced through the list), so dense
+/// label sets stay readable; the targets use all of them.
+pub fn render_view(view: &View, targets: &Targets, max_rects: usize) -> RgbImage {
+    let s = view.size;
+    let mut img = view.display_rgb();
+    let stride = view.rects.len().div_ceil(max_rects.max(1)).max(1);
+    for r in view.rects.iter().step_by(stride) {
+        draw_rect(&mut img, r, OPENING_COLOUR, JAW_COLOUR);
+    }
+    let mut panels = vec![img];
+    if let (Some(d), true) = (&view.depth, view.rgb.is_some()) {
+        let g = depth_to_gray(d);
+        let mut p = RgbImage::new(s, s);
+        for (i, v) in g.iter().enumerate() {
+            p.data[3 * i..3 * i + 3].fill(*v);
+        }
+        panels.push(p);
+    }
+    panels.push(colour_map(&targets.quality, s, viridis));
+    panels.push(colour_map(&targets.cos, s, diverging));
+    panels.push(colour_map(&targets.sin, s, diverging));
+    panels.push(colour_map(&targets.width, s, viridis));
+    hstack(&panels, 4)
+}
+
 /// Smallest side of each panel of [`source_overlay`], pixels.
 pub const MIN_PANEL: usize = 512;
 
@@ -79,7 +110,7 @@ pub fn sample_display(sample: &gtpcl_data::Sample) -> Option<RgbImage> {
         return Some(rgb.clone());
     }
     let d = sample.depth.as_ref()?;
-    let g = gtpcl_data::viz::depth_to_gray(&d.data);
+    let g = depth_to_gray(&d.data);
     Some(RgbImage::from_raw(d.width, d.height, g.iter().flat_map(|&v| [v, v, v]).collect()))
 }
 

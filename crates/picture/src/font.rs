@@ -4,12 +4,12 @@
 //! anti-aliased edges blended onto the picture. So "η = 0.2" and "σ" draw as written;
 //! a character outside the subset draws as the font's empty box.
 
-use crate::image::RgbImage;
 use ab_glyph::{point, Font, FontRef, PxScale, ScaleFont};
+use gtpcl_data::image::RgbImage;
 use std::sync::OnceLock;
 
 /// The embedded font file.
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
+pub(crate) const FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
 
 /// Pixel size of the font at scale 1 (the em height).
 pub const PX: f32 = 12.0;

@@ -1,26 +1,12 @@
-//! Pictures for people: colour maps, rectangle drawing and the side-by-side sample
-//! sheet that `gtpcl dataset render` writes.
+//! Drawing primitives: colour maps, lines, grasp rectangles, panels side by side.
 
-use crate::image::RgbImage;
-use crate::targets::Targets;
-use crate::transform::View;
+use gtpcl_data::image::RgbImage;
 use gtpcl_grasp::GraspRect;
 
 /// Colours of drawn rectangles: the jaw (finger) edges and the opening-axis edges.
 pub const JAW_COLOUR: [u8; 3] = [230, 40, 40];
 /// Colour of the opening-axis edges.
 pub const OPENING_COLOUR: [u8; 3] = [40, 120, 255];
-
-/// Grey levels of a depth map, near = bright, scaled to its own range.
-pub fn depth_to_gray(d: &[f32]) -> Vec<u8> {
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    for &v in d.iter().filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    let span = (hi - lo).max(1e-6);
-    d.iter().map(|&v| if v.is_finite() { (255.0 * (hi - v) / span) as u8 } else { 0 }).collect()
-}
 
 /// Viridis-like colour of `t` in `[0, 1]`.
 pub fn viridis(t: f32) -> [u8; 3] {
@@ -123,34 +109,6 @@ pub fn vstack(rows: &[RgbImage], gap: usize) -> RgbImage {
         y += p.height + gap;
     }
     out
-}
-
-/// The sample sheet: the view with its rectangles (jaws red, opening edges blue), the
-/// depth (if any), then the four target maps quality, cos 2θ, sin 2θ (blue −1 … red +1)
-/// and width/150 (viridis 0 … 1).
-/// At most `max_rects` rectangles are drawn (evenly spaced through the list), so dense
-/// label sets stay readable; the targets use all of them.
-pub fn render_view(view: &View, targets: &Targets, max_rects: usize) -> RgbImage {
-    let s = view.size;
-    let mut img = view.display_rgb();
-    let stride = view.rects.len().div_ceil(max_rects.max(1)).max(1);
-    for r in view.rects.iter().step_by(stride) {
-        draw_rect(&mut img, r, OPENING_COLOUR, JAW_COLOUR);
-    }
-    let mut panels = vec![img];
-    if let (Some(d), true) = (&view.depth, view.rgb.is_some()) {
-        let g = depth_to_gray(d);
-        let mut p = RgbImage::new(s, s);
-        for (i, v) in g.iter().enumerate() {
-            p.data[3 * i..3 * i + 3].fill(*v);
-        }
-        panels.push(p);
-    }
-    panels.push(colour_map(&targets.quality, s, viridis));
-    panels.push(colour_map(&targets.cos, s, diverging));
-    panels.push(colour_map(&targets.sin, s, diverging));
-    panels.push(colour_map(&targets.width, s, viridis));
-    hstack(&panels, 4)
 }
 
 #[cfg(test)]
