@@ -9,7 +9,6 @@
 //! subset. No tensor engine here.
 #![deny(missing_docs)]
 
-pub mod cache;
 pub mod error;
 pub mod evaluate;
 pub mod formats;

@@ -2,7 +2,15 @@
 //! little-endian bytes into a contiguous tensor (floating types to f32, integers and
 //! bools to i64), with every index checked against the storage before anything is read.
 
-use crate::torchfile::TensorData;
+/// A tensor's values: floating types widened or narrowed to f32, integer and bool
+/// types to i64.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TensorData {
+    /// Floating point.
+    F32(Vec<f32>),
+    /// Integer or bool.
+    I64(Vec<i64>),
+}
 
 /// Element types of storages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -107,7 +107,8 @@ pub fn zip_state_dict(tensors: &[(&str, &[usize], &[f32])]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::torchfile::{read, SourceFormat, TensorData};
+    use crate::torchfile::{read, SourceFormat};
+    use crate::TensorData;
 
     #[test]
     fn both_formats_read_back() {

@@ -16,8 +16,9 @@ use sha2::{Digest, Sha256};
 use std::path::Path;
 use thiserror::Error;
 
+pub use dtype::TensorData;
 pub use published::{Architecture, GgCnnLayout, Mapped};
-pub use torchfile::{RawTensor, SourceFormat, TensorData, TorchFile};
+pub use torchfile::{RawTensor, SourceFormat, TorchFile};
 
 /// Why a checkpoint could not be imported.
 #[derive(Debug, Error)]

@@ -251,7 +251,8 @@ pub fn map(file: &str, f: &TorchFile) -> Result<Mapped, ImportError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::torchfile::{SourceFormat, TensorData};
+    use crate::torchfile::SourceFormat;
+    use crate::TensorData;
 
     fn t(shape: &[usize]) -> RawTensor {
         RawTensor { shape: shape.to_vec(), data: TensorData::F32(vec![0.0; shape.iter().product()]) }

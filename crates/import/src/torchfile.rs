@@ -9,7 +9,7 @@
 //! the architecture checks. Only tensor and parameter rebuilds and `OrderedDict` are
 //! interpreted; nothing named in the file is imported or called.
 
-use crate::dtype::{contiguous_strides, DType};
+use crate::dtype::{contiguous_strides, DType, TensorData};
 use crate::pickle::{self, Id, Pickle, Value};
 use crate::ImportError;
 use serde::Serialize;
@@ -26,16 +26,6 @@ pub enum SourceFormat {
     TorchZip,
     /// A safetensors file.
     Safetensors,
-}
-
-/// A tensor's values: floating types widened or narrowed to f32, integer and bool
-/// types to i64.
-#[derive(Debug, Clone, PartialEq)]
-pub enum TensorData {
-    /// Floating point.
-    F32(Vec<f32>),
-    /// Integer or bool.
-    I64(Vec<i64>),
 }
 
 /// One tensor, contiguous, row-major.

@@ -140,7 +140,7 @@ pub fn validate(
             let s = pcfg.size as i64;
             let shape = [b.len as i64, 1, s, s];
             let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
-            let l = crate::train::grasp_loss(&out, &targets, delta, &weights);
+            let l = gtpcl_nets::loss::grasp_loss(&out, &targets, delta, &weights);
             loss_sum += l.double_value(&[]) * b.len as f64;
         }
         for (((maps, view), id), &i) in output_maps(&out).iter().zip(&b.views).zip(&b.ids).zip(items) {

@@ -7,7 +7,8 @@
 //! `shared/bench/torch_reference.py`. Needs the project's .venv (scripts/setup.sh).
 
 use gtpcl_learn::config::{Preset, TrainConfig};
-use gtpcl_learn::train::{grasp_loss, Model};
+use gtpcl_learn::train::Model;
+use gtpcl_nets::loss::grasp_loss;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 

@@ -9,6 +9,7 @@ pub mod baselines;
 pub mod flops;
 pub mod gt;
 pub mod init;
+pub mod loss;
 pub mod precision;
 pub mod preset;
 pub mod weights;

@@ -1,6 +1,7 @@
 //! Dataset layouts: scanning a folder into [`SampleRef`]s and loading them into
 //! [`Sample`]s (SPEC §2). One submodule per format holds its label parser.
 
+pub mod cache;
 pub mod cbrgd;
 pub mod cornell;
 pub mod ivalab;
@@ -32,7 +33,7 @@ pub struct Dataset {
     /// Samples sorted by id.
     pub samples: Vec<SampleRef>,
     /// Decoded samples kept in memory (none unless [`Dataset::with_cache`]).
-    pub cache: Option<crate::cache::SampleCache>,
+    pub cache: Option<cache::SampleCache>,
     /// The REGRAD reader's settings (used when loading labels).
     pub regrad: regrad::RegradOptions,
 }
@@ -137,7 +138,7 @@ impl Dataset {
 
     /// The same dataset with a cache of decoded samples of at most `budget` bytes.
     pub fn with_cache(mut self, budget: usize) -> Self {
-        self.cache = (budget > 0).then(|| crate::cache::SampleCache::new(budget));
+        self.cache = (budget > 0).then(|| cache::SampleCache::new(budget));
         self
     }
 

@@ -26,6 +26,7 @@ use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
+use gtpcl_nets::loss::grasp_loss;
 use gtpcl_nets::precision::with_precision;
 use gtpcl_nets::{GraspOutput, Network};
 use heldout::{score, score_test};
@@ -37,7 +38,7 @@ use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
-use tch::{nn, Device, Kind, Reduction, Tensor};
+use tch::{nn, Device, Kind, Tensor};
 
 /// What a finished run reports.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -115,25 +116,6 @@ pub fn positions(ds: &Dataset, ids: &[String]) -> Result<Vec<usize>> {
             ds.index_of(id).ok_or_else(|| LearnError::config("data.split_file", format!("unknown id `{id}`")))
         })
         .collect()
-}
-
-/// The training loss: Σ over the four maps (quality, cos, sin, width) of the mean
-/// Huber loss, each times its weight (SPEC: all 1).
-pub fn grasp_loss(out: &GraspOutput, targets: &[Tensor; 4], delta: f64, weights: &[f64; 4]) -> Tensor {
-    out.maps()
-        .iter()
-        .zip(targets)
-        .zip(weights)
-        .map(|((p, t), &w)| {
-            let l = p.huber_loss(t, Reduction::Mean, delta);
-            if w == 1.0 {
-                l
-            } else {
-                l * w
-            }
-        })
-        .reduce(|a, b| a + b)
-        .expect("four maps")
 }
 
 /// A network and its optimiser, set up by a strategy.

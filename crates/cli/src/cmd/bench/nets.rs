@@ -8,7 +8,7 @@ use super::{stats, Figure};
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::adam::Adam;
 use gtpcl_learn::config::{OptimConfig, Preset};
-use gtpcl_learn::train::grasp_loss;
+use gtpcl_nets::loss::grasp_loss;
 use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::Network;
 use std::path::{Path, PathBuf};

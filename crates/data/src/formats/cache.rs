@@ -6,7 +6,7 @@
 //! a shuffled epoch every sample is as likely next, and a cache that evicts would
 //! thrash); the rest is decoded each time. A clone of the dataset shares the cache.
 
-use crate::formats::LoadOptions;
+use super::LoadOptions;
 use crate::sample::Sample;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
