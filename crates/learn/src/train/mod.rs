@@ -11,28 +11,23 @@
 //! re-seeded per step from (seed, step). So on the CPU with a fixed thread count, a run
 //! killed and resumed from `last` logs the same numbers as one that was never stopped.
 
+mod epoch;
 mod heldout;
 mod report;
+mod session;
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
 use crate::config::{Init, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
-use crate::infer::{input_tensor, ValReport};
-use crate::loader::{batches, epoch_order, Loader};
-use crate::run::{files, EpochRow, MetricRow, PhaseMs, Progress, StepRow};
-use crate::run::{ms, prepare_dir, read_metrics, set_threads, write_file, write_metrics};
+use crate::run::{EpochRow, Progress};
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
-use gtpcl_nets::loss::grasp_loss;
-use gtpcl_nets::precision::with_precision;
 use gtpcl_nets::{GraspOutput, Network};
-use heldout::{score, score_test};
 pub use heldout::{score_checkpoint, TestReport, TestScore};
 pub use report::curves;
-use report::report_markdown;
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -257,6 +252,11 @@ impl Run {
 
 /// Trains a model as `cfg` says in `dir`, fresh or resumed. On resume the run's own
 /// config is used, but for `cfg.runtime` (threads, workers, device may differ).
+///
+/// Three parts: [`session::setup`] (config, folder, data, split, model, restored state),
+/// then [`epoch::run_epoch`] until the schedule or the budget ends (each batch one
+/// [`epoch::step`], then validation and checkpoints), then [`session::finish`] (the
+/// held-out part scored once, `report.json`, `report.md`).
 pub fn train(
     cfg: &TrainConfig,
     dir: &Path,
@@ -264,243 +264,19 @@ pub fn train(
     progress: &mut dyn Progress,
 ) -> Result<TrainReport> {
     let t0 = Instant::now();
-    let resumed = match start {
-        Start::Fresh { force } => {
-            cfg.validate()?; // before the folder is touched
-            prepare_dir(dir, force)?;
-            None
-        }
-        Start::Resume => {
-            let path = dir.join(files::LAST);
-            if !path.exists() {
-                return Err(LearnError::checkpoint(
-                    &path,
-                    "not found: nothing to resume (start the run without --resume)",
-                ));
-            }
-            Some(checkpoint::load(&path)?)
-        }
-    };
-    let cfg = match &resumed {
-        Some(ck) => TrainConfig { runtime: cfg.runtime, ..ck.config.clone() },
-        None => cfg.clone(),
-    };
-    cfg.validate()?;
-    set_threads(cfg.runtime.threads);
-    let device = cfg.runtime.device.resolve()?;
-    let ds = open_dataset(&cfg)?.with_cache(cfg.runtime.cache_mib << 20);
-    let split = resolve_split(&ds, &cfg)?;
-    let mut train_idx = positions(&ds, &split.train)?;
-    if let Some(m) = cfg.data.max_train_images {
-        train_idx.truncate(m);
+    let mut se = session::setup(cfg, dir, start)?;
+    let clock = epoch::Clock::start(&se.run.cfg, se.run.train_idx.len(), &se.state);
+    progress.training_start(
+        clock.total_steps,
+        se.state.step,
+        se.run.cfg.optim.batch_size,
+        clock.budget_left(),
+    );
+    let mut stop = clock.should_stop(&se.state);
+    while se.state.epoch < se.run.cfg.schedule.epochs && !stop {
+        stop = epoch::run_epoch(&mut se, &clock, progress)?;
     }
-    // Model selection on the validation part when there is one; the held-out part is
-    // then scored once, after training.
-    let val_idx = positions(&ds, if split.val.is_empty() { &split.test } else { &split.val })?;
-    let test_idx = if split.val.is_empty() { Vec::new() } else { positions(&ds, &split.test)? };
-    write_file(&dir.join(files::CONFIG), cfg.to_json().as_bytes())?;
-    write_file(
-        &dir.join(files::SPLIT),
-        serde_json::to_string_pretty(&split).expect("serialises").as_bytes(),
-    )?;
-    let run = Run {
-        cfg: cfg.clone(),
-        dir: dir.to_path_buf(),
-        ds: Arc::new(ds),
-        split,
-        train_idx,
-        val_idx,
-        test_idx,
-        device,
-    };
-
-    let mut model = Model::new(&cfg, device)?;
-    let mut state = TrainState::default();
-    let metrics_path = dir.join(files::METRICS);
-    let mut rows = Vec::new();
-    if let Some(ck) = &resumed {
-        model.restore(ck)?;
-        state = ck.state;
-        rows = read_metrics(&metrics_path)?
-            .into_iter()
-            .filter(|r| match r {
-                MetricRow::Step(s) => s.step <= state.step,
-                MetricRow::Epoch(e) => e.epoch < state.epoch,
-            })
-            .collect();
-        write_metrics(&metrics_path, &rows)?;
-    }
-
-    let s = &cfg.schedule;
-    let bs = cfg.optim.batch_size;
-    let pipeline = cfg.data.pipeline(cfg.seed, true);
-    let channels = cfg.data.modality.channels();
-    let budget_s = s.max_minutes.map(|m| m * 60.0);
-    let steps_per_epoch = run.train_idx.len().div_ceil(bs) as u64;
-    let total_steps = s.max_steps.unwrap_or(u64::MAX).min(s.epochs.saturating_mul(steps_per_epoch)).max(1);
-    let seconds_before = state.seconds;
-    let t_train = Instant::now();
-    let elapsed = || seconds_before + t_train.elapsed().as_secs_f64();
-    let out_of_time = |e: f64| budget_s.is_some_and(|b| e >= b);
-    let mut stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
-    progress.training_start(total_steps, state.step, bs, budget_s.map(|b| b - elapsed()));
-    while state.epoch < s.epochs && !stop {
-        let epoch = state.epoch;
-        let order: Vec<usize> =
-            epoch_order(run.train_idx.len(), cfg.seed, epoch).into_iter().map(|i| run.train_idx[i]).collect();
-        let all = batches(&order, bs, false);
-        let n_batches = all.len() as u64;
-        let remaining: Vec<Vec<usize>> = all.into_iter().skip(state.batch as usize).collect();
-        progress.epoch_start(epoch, s.epochs, n_batches, state.batch, bs);
-        let loader = Loader::spawn(
-            run.ds.clone(),
-            remaining,
-            pipeline,
-            epoch,
-            true,
-            cfg.runtime.workers,
-            cfg.runtime.prefetch,
-        );
-        let te = Instant::now();
-        let mut images = 0usize;
-        let mut phases = PhaseMs::default();
-        let mut steps_here = 0u64;
-        let mut loader = loader;
-        loop {
-            let tw = Instant::now();
-            let Some(b) = loader.next() else { break };
-            let b = b?;
-            let mut ph = PhaseMs { data: ms(tw), ..Default::default() };
-            images += b.len;
-            let tf = Instant::now();
-            tch::manual_seed(keyed_seed(cfg.seed, &format!("step#{}", state.step)) as i64);
-            let x = input_tensor(&b, channels, cfg.data.size, device);
-            let shape = [b.len as i64, 1, cfg.data.size as i64, cfg.data.size as i64];
-            let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
-            let progress_share = (state.step as f64 / total_steps as f64)
-                .max(budget_s.map_or(0.0, |b| elapsed() / b))
-                .min(1.0);
-            model.adam.set_lr(cfg.optim.lr_at(state.step, progress_share));
-            // bf16 autocast (when asked) covers the forward; the loss is taken on fp32 maps.
-            let out = with_precision(cfg.runtime.precision, device, || model.forward_train(&x).float());
-            let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta, &cfg.optim.map_weights);
-            let value = loss.double_value(&[]);
-            if !value.is_finite() {
-                return Err(LearnError::NonFinite { value, step: state.step + 1, epoch });
-            }
-            ph.forward = ms(tf);
-            let tb = Instant::now();
-            model.adam.zero_grad();
-            loss.backward();
-            ph.backward = ms(tb);
-            let to = Instant::now();
-            model.adam.step();
-            ph.optimizer = ms(to);
-            phases.add(&ph);
-            steps_here += 1;
-            state.step += 1;
-            state.batch += 1;
-            state.epoch_loss.0 += value;
-            state.epoch_loss.1 += 1;
-            progress.step(value);
-            if state.step.is_multiple_of(s.log_every) {
-                rows.push(MetricRow::Step(StepRow {
-                    epoch,
-                    step: state.step,
-                    loss: value,
-                    lr: Some(model.adam.lr()),
-                    momentum: None,
-                }));
-            }
-            stop = s.max_steps.is_some_and(|m| state.step >= m) || out_of_time(elapsed());
-            if stop {
-                break;
-            }
-            if s.checkpoint_every.is_some_and(|k| state.step.is_multiple_of(k)) && state.batch < n_batches {
-                write_metrics(&metrics_path, &rows)?;
-                state.seconds = elapsed();
-                run.save(&model, files::LAST, &state, None)?;
-            }
-        }
-        let images_per_s = images as f64 / te.elapsed().as_secs_f64().max(1e-9);
-        let last_epoch = stop || epoch + 1 == s.epochs;
-        let val: Option<ValReport> = if (epoch + 1).is_multiple_of(cfg.eval.every) || last_epoch {
-            Some(run_validation(&run, &model, progress)?)
-        } else {
-            None
-        };
-        let val_top1 = val.as_ref().map(|v| v.summary().top1());
-        let val_loss = val.as_ref().and_then(|v| v.loss);
-        let row = EpochRow {
-            epoch,
-            step: state.step,
-            train_loss: state.epoch_loss.0 / state.epoch_loss.1.max(1) as f64,
-            val_top1,
-            val_strongest_peak: val.as_ref().map(|v| v.strongest_peak_top1()),
-            val_loss,
-            val_topk: val
-                .as_ref()
-                .map(|v| (1..=cfg.eval.metric.top_k.max(1)).map(|k| v.summary().topk(k)).collect()),
-            images_per_s,
-            phase_ms: phases.mean(steps_here),
-        };
-        state.epoch += 1;
-        state.batch = 0;
-        state.epoch_loss = (0.0, 0);
-        // Higher validation top-1 wins; equal accuracy (common on a few images) goes
-        // to the lower validation loss.
-        let improved = match (val_top1, state.best) {
-            (Some(a), None) => Some(a),
-            (Some(a), Some((b, _))) if a > b => Some(a),
-            (Some(a), Some((b, _))) if a == b && lower(val_loss, state.best_loss) => Some(a),
-            _ => None,
-        };
-        state.seconds = elapsed();
-        if let Some(a) = improved {
-            state.best = Some((a, epoch));
-            state.best_loss = val_loss;
-            let card = run.save(&model, files::BEST, &state, Some(a))?;
-            write_file(
-                &dir.join(files::CARD),
-                serde_json::to_string_pretty(&card).expect("serialises").as_bytes(),
-            )?;
-        }
-        progress.epoch_end(&row);
-        rows.push(MetricRow::Epoch(row));
-        write_metrics(&metrics_path, &rows)?;
-        run.save(&model, files::LAST, &state, val_top1)?;
-        gtpcl_data::io::save_rgb_png(
-            &dir.join(files::CURVES),
-            &curves(&rows, cfg.strategy.label(&cfg.network))?,
-        )?;
-    }
-    let last = rows.iter().rev().find_map(|r| match r {
-        MetricRow::Epoch(e) => Some(e.clone()),
-        _ => None,
-    });
-    let test = if run.test_idx.is_empty() { None } else { Some(score_test(&run, &model, &state, progress)?) };
-    let report = TrainReport {
-        dir: dir.to_path_buf(),
-        strategy: cfg.strategy.label(&cfg.network).to_string(),
-        epochs: state.epoch,
-        steps: state.step,
-        best: state.best,
-        last,
-        images: (run.train_idx.len(), run.val_idx.len()),
-        seconds: t0.elapsed().as_secs_f64(),
-        train_seconds: state.seconds,
-        test,
-    };
-    write_file(
-        &dir.join(files::REPORT),
-        serde_json::to_string_pretty(&report).expect("serialises").as_bytes(),
-    )?;
-    write_file(&dir.join(files::REPORT_MD), report_markdown(&cfg, &report, &run).as_bytes())?;
-    Ok(report)
-}
-
-fn run_validation(run: &Run, model: &Model, progress: &mut dyn Progress) -> Result<ValReport> {
-    score(run, &model.net, &run.val_idx, progress)
+    session::finish(se, t0, progress)
 }
 
 /// Checks that two tensor maps hold bit-identical values for the names `keep` selects.
@@ -518,7 +294,7 @@ pub fn identical(
 mod tests {
     use super::*;
     use crate::config::Preset;
-    use crate::run::Quiet;
+    use crate::run::{files, Quiet};
     use gtpcl_data::synth::{write_scene, SynthConfig};
 
     fn scenes(dir: &Path, n: usize) -> PathBuf {
