@@ -17,7 +17,7 @@ pub mod weights;
 pub use preset::Preset;
 
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, Module};
+use tch::nn;
 use tch::Tensor;
 use thiserror::Error;
 
@@ -82,14 +82,20 @@ pub struct GraspOutput {
 }
 
 impl GraspOutput {
-    /// Applies four heads (quality, cos, sin, width) to a feature map.
+    /// Applies four heads (quality, cos, sin, width; each a `C → 1` convolution of
+    /// stride 1 without padding, as both baselines' 2×2 heads) to a feature map, as one
+    /// convolution with four output channels: one pass over `y` forward and one backward
+    /// instead of four (a single-output convolution's backward is oneDNN's slowest case:
+    /// the four took a fifth of GR-ConvNet's training step). Each channel is its head's.
+    ///
+    /// # Shapes
+    /// `y`: `(B, C, H, W)` → four `(B, 1, H − k + 1, W − k + 1)`.
     pub fn from_heads(heads: &[nn::Conv2D], y: &Tensor) -> Self {
-        GraspOutput {
-            quality: heads[0].forward(y),
-            cos: heads[1].forward(y),
-            sin: heads[2].forward(y),
-            width: heads[3].forward(y),
-        }
+        let w = Tensor::cat(&heads.iter().map(|h| &h.ws).collect::<Vec<_>>(), 0); // (4, C, k, k)
+        let b = heads.iter().map(|h| h.bs.as_ref()).collect::<Option<Vec<_>>>().map(|v| Tensor::cat(&v, 0));
+        let maps = y.conv2d(&w, b.as_ref(), [1, 1], [0, 0], [1, 1], 1); // (B, 4, H', W')
+        let map = |i: i64| maps.narrow(1, i, 1);
+        GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }
     }
 
     /// The maps resized (bilinear) to the spatial size of `x` when they differ: the

@@ -142,9 +142,42 @@ impl TokenAttention {
     }
 }
 
-/// `softmax(q kᵀ / √d) v` over the last two dimensions, by libtorch's fused kernel
-/// (no N × M score matrix is kept for backward).
+/// Score matrices of at most this many entries per head (N queries × M keys) are
+/// attended by the explicit product on the CPU; larger ones by the fused kernel.
+/// Measured on 2 cores, bf16, batch 16, forward + backward: N × M = 3136 × 49: fused
+/// 41 ms, explicit 26; 784 × 196: 48 / 39; 784 × 49: 32 / 12; but 3136 × 196: 86 / 103.
+pub const EXPLICIT_ATTENTION_MAX_SCORES: i64 = 200_000;
+
+/// `softmax(q kᵀ / √d) v` over the last two dimensions. By libtorch's fused kernel (no
+/// N × M score matrix is kept for backward), except for small score matrices on the CPU
+/// ([`EXPLICIT_ATTENTION_MAX_SCORES`]), where the explicit product is faster: the fused
+/// CPU kernel's blocks are sized for longer key sequences and wider heads than GT's.
 fn attend(q: &Tensor, k: &Tensor, v: &Tensor, hd: i64) -> Tensor {
     let scale = 1.0 / (hd as f64).sqrt();
+    let (n, m) = (q.size()[2], k.size()[2]);
+    if q.device() == tch::Device::Cpu && n * m <= EXPLICIT_ATTENTION_MAX_SCORES {
+        return (q * scale).matmul(&k.transpose(-2, -1)).softmax(-1, None).matmul(v);
+    }
     Tensor::scaled_dot_product_attention::<Tensor>(q, k, v, None, 0.0, false, scale, false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn the_explicit_and_the_fused_attention_agree() {
+        tch::manual_seed(3);
+        let opts = (Kind::Float, Device::Cpu);
+        let (q, k, v) = (
+            Tensor::randn([2, 2, 50, 16], opts),
+            Tensor::randn([2, 2, 7, 16], opts),
+            Tensor::randn([2, 2, 7, 16], opts),
+        );
+        let explicit = attend(&q, &k, &v, 16); // 50 × 7 scores: the explicit path
+        let fused = Tensor::scaled_dot_product_attention::<Tensor>(&q, &k, &v, None, 0.0, false, 0.25, false);
+        let d = (&explicit - &fused).abs().max().double_value(&[]);
+        assert!(d < 1e-5, "{d}");
+    }
 }

@@ -239,21 +239,42 @@ impl GtDecoder {
     /// # Shapes
     /// `f`: `(B, 128, h, w)` → four maps `(B, 1, 8h, 8w)`.
     pub fn forward_t(&self, f: &Tensor, train: bool) -> GraspOutput {
-        // Both transposed convolutions have kernel = stride: one product each, in
-        // channels-last layout; batch norm and ReLU act on NCHW views of it.
-        let x = f.permute([0, 2, 3, 1]).contiguous(); // (B, h, w, 128)
-        let y = patch::conv_transpose_nhwc(&x, &self.up3, 4); // (B, 4h, 4w, 128)
-        let y = y.permute([0, 3, 1, 2]).apply_t(&self.up3_bn, train).relu(); // (B, 128, 4h, 4w) view
-        let y = patch::conv_transpose_nhwc(&y.permute([0, 2, 3, 1]).contiguous(), &self.up4, 2); // (B, 8h, 8w, 64)
-        let y = y.permute([0, 3, 1, 2]).apply_t(&self.up4_bn, train).relu(); // (B, 64, 8h, 8w) view
+        // Both transposed convolutions have kernel = stride: one product each, on pixels
+        // as rows that are never rearranged (batch norm, ReLU and the 1×1 heads act per
+        // pixel, so their order does not matter); only the four maps are put in place.
+        let (b, c, h, w) = f.size4().expect("(B, C, h, w)");
+        let x = f.permute([0, 2, 3, 1]).reshape([b * h * w, c]); // rows (B, h, w)
+        let y = bn_rows(&self.up3_bn, &patch::conv_transpose_rows(&x, &self.up3, 4), train).relu(); // rows (B, h, w, a, b), 128
+        let y = bn_rows(&self.up4_bn, &patch::conv_transpose_rows(&y, &self.up4, 2), train).relu(); // rows (…, a', b'), 64
         let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
         // The four 1×1 heads as one (64 → 4) product.
         let wh = Tensor::cat(&self.heads.iter().map(|h| h.ws.flatten(1, -1)).collect::<Vec<_>>(), 0); // (4, 64)
         let bh = Tensor::cat(&self.heads.iter().filter_map(|h| h.bs.as_ref()).collect::<Vec<_>>(), 0); // (4)
-        let maps = y.permute([0, 2, 3, 1]).linear(&wh, Some(&bh)); // (B, H, W, 4)
-        let map = |i: i64| maps.select(3, i).unsqueeze(1); // (B, 1, H, W)
+                                                                                                       // Row (n, y, x, a, b, a', b') is pixel (8y + 2a + a', 8x + 2b + b').
+        let maps =
+            y.linear(&wh, Some(&bh)).view(&[b, h, w, 4, 4, 2, 2, 4][..]).permute([0, 7, 1, 3, 5, 2, 4, 6]);
+        let maps = maps.reshape([b, 4, 8 * h, 8 * w]); // (B, 4, H, W)
+        let map = |i: i64| maps.narrow(1, i, 1); // (B, 1, H, W)
         GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }
     }
+}
+
+/// A decoder batch norm (built with the default config, as [`GtDecoder::new`] builds
+/// them) on pixels as rows `(P, C)`: per channel over every pixel of the batch, exactly
+/// what it computes on `(B, C, H, W)`.
+fn bn_rows(bn: &nn::BatchNorm, x: &Tensor, train: bool) -> Tensor {
+    let c = nn::BatchNormConfig::default();
+    Tensor::batch_norm(
+        x,
+        bn.ws.as_ref(),
+        bn.bs.as_ref(),
+        Some(&bn.running_mean),
+        Some(&bn.running_var),
+        train,
+        c.momentum,
+        c.eps,
+        c.cudnn_enabled,
+    )
 }
 
 /// Name prefixes of the decoder's variables; every other variable of GT is the

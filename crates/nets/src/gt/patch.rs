@@ -39,19 +39,21 @@ pub fn conv_tokens(x: &Tensor, h: i64, w: i64, conv: &nn::Conv2D, r: i64) -> Ten
     patches.linear(&wt, conv.bs.as_ref())
 }
 
-/// `convt` (transposed, kernel = stride = k, no padding) on channels-last features.
+/// `convt` (transposed, kernel = stride = k, no padding) on pixels as rows, without
+/// moving a pixel: each input row becomes its k·k output pixels, in order (a, b) — `a`
+/// rows down, `b` columns right of the input pixel's block. Layers that act per pixel
+/// (batch norm, ReLU, 1×1 convolutions, further kernel = stride transposed
+/// convolutions) can go on in this order; one permute of the last, narrow output puts
+/// the pixels in place. So the decoder never rearranges its widest tensors.
 ///
 /// # Shapes
-/// `x`: `(B, h, w, C)` → `(B, k·h, k·w, C_out)` channels-last.
-pub fn conv_transpose_nhwc(x: &Tensor, convt: &nn::ConvTranspose2D, k: i64) -> Tensor {
-    let (b, h, w, c) = x.size4().expect("(B, h, w, C)");
+/// `x`: `(P, C)` → `(P·k·k, C_out)`, row `p·k·k + a·k + b`.
+pub fn conv_transpose_rows(x: &Tensor, convt: &nn::ConvTranspose2D, k: i64) -> Tensor {
     let co = convt.ws.size()[1];
-    let wt = convt.ws.permute([2, 3, 1, 0]).reshape([k * k * co, c]); // (k·k·C_out, C), rows (a, b', co)
+    let c = x.size()[1];
+    let wt = convt.ws.permute([2, 3, 1, 0]).reshape([k * k * co, c]); // (k·k·C_out, C), rows (a, b, co)
     let bias = convt.bs.as_ref().map(|bs| bs.repeat([k * k])); // (k·k·C_out)
-    x.linear(&wt, bias.as_ref()) // (B, h, w, k·k·C_out)
-        .view([b, h, w, k, k, co])
-        .permute([0, 1, 3, 2, 4, 5]) // (B, h, k, w, k, C_out)
-        .reshape([b, h * k, w * k, co])
+    x.linear(&wt, bias.as_ref()).view([-1, co]) // (P·k·k, C_out)
 }
 
 #[cfg(test)]
@@ -90,9 +92,11 @@ mod tests {
             let cfg = nn::ConvTransposeConfig { stride: k, ..Default::default() };
             let t = nn::conv_transpose2d(&p / format!("t{k}"), 6, 5, k, cfg);
             let x = Tensor::randn([2, 6, 3, 4], opts);
-            let want = t.forward(&x).permute([0, 2, 3, 1]);
-            let got = conv_transpose_nhwc(&x.permute([0, 2, 3, 1]).contiguous(), &t, k);
-            assert_eq!(got.size(), [2, 3 * k, 4 * k, 5]);
+            let want = t.forward(&x); // (2, 5, 3k, 4k)
+            let rows = conv_transpose_rows(&x.permute([0, 2, 3, 1]).reshape([2 * 3 * 4, 6]), &t, k);
+            assert_eq!(rows.size(), [2 * 3 * 4 * k * k, 5]);
+            // Row (n, y, x, a, b) is output pixel (k·y + a, k·x + b).
+            let got = rows.view([2, 3, 4, k, k, 5]).permute([0, 5, 1, 3, 2, 4]).reshape([2, 5, 3 * k, 4 * k]);
             assert!(close(&got, &want) < 1e-5, "transposed k={k}");
         }
     }
