@@ -4,11 +4,13 @@
 
 mod args;
 mod cmd;
+mod memory;
 mod progress;
 
 use clap::Parser;
 
 fn main() {
+    memory::keep_freed_memory();
     let cli = args::Cli::parse();
     if let Err(e) = cmd::run(cli) {
         eprintln!("error: {e}");
