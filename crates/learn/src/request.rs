@@ -208,33 +208,54 @@ pub fn decode_inputs(
     if !(opts.approach_m.is_finite() && opts.approach_m >= 0.0) {
         return Err(bad("approach_distance", format!("{} m must be a number ≥ 0", opts.approach_m)));
     }
-    let rgb_img = match rgb {
-        Some(b) => {
-            let (kind, _, _) = check_size("rgb", b, opts.max_pixels)?;
-            if !matches!(kind, ImageKind::Png | ImageKind::Jpeg) {
-                return Err(bad("rgb", "must be a PNG or a JPEG"));
-            }
-            Some(rgb_from_bytes(Path::new("rgb"), b).map_err(|e| bad("rgb", strip(e.to_string(), "rgb")))?)
-        }
-        None => None,
-    };
-    let depth_img = match depth {
-        Some(b) => {
-            let (kind, _, _) = check_size("depth", b, opts.max_pixels)?;
-            let d = match kind {
-                ImageKind::Png => depth_png_from_bytes(Path::new("depth"), b, opts.depth_scale),
-                ImageKind::Tiff => depth_tiff_from_bytes(Path::new("depth"), b),
-                ImageKind::Jpeg => {
-                    return Err(bad("depth", "a JPEG cannot hold depth: give a 16-bit PNG or a float32 TIFF"))
+    // The two images decode at once (PNG and TIFF decoding are single-threaded): the
+    // file → grasps path waits for the slower of the two, not their sum.
+    let decode_rgb = || -> Result<Option<RgbImage>, RequestError> {
+        Ok(match rgb {
+            Some(b) => {
+                let (kind, _, _) = check_size("rgb", b, opts.max_pixels)?;
+                if !matches!(kind, ImageKind::Png | ImageKind::Jpeg) {
+                    return Err(bad("rgb", "must be a PNG or a JPEG"));
                 }
-            };
-            let d = d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
-            gtpcl_data::io::check_some_depth(Path::new("depth"), &d)
-                .map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
-            Some(d)
-        }
-        None => None,
+                Some(
+                    rgb_from_bytes(Path::new("rgb"), b)
+                        .map_err(|e| bad("rgb", strip(e.to_string(), "rgb")))?,
+                )
+            }
+            None => None,
+        })
     };
+    let decode_depth = || -> Result<Option<DepthImage>, RequestError> {
+        Ok(match depth {
+            Some(b) => {
+                let (kind, _, _) = check_size("depth", b, opts.max_pixels)?;
+                let d = match kind {
+                    ImageKind::Png => depth_png_from_bytes(Path::new("depth"), b, opts.depth_scale),
+                    ImageKind::Tiff => depth_tiff_from_bytes(Path::new("depth"), b),
+                    ImageKind::Jpeg => {
+                        return Err(bad(
+                            "depth",
+                            "a JPEG cannot hold depth: give a 16-bit PNG or a float32 TIFF",
+                        ))
+                    }
+                };
+                let d = d.map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
+                gtpcl_data::io::check_some_depth(Path::new("depth"), &d)
+                    .map_err(|e| bad("depth", strip(e.to_string(), "depth")))?;
+                Some(d)
+            }
+            None => None,
+        })
+    };
+    let (rgb_img, depth_img) = match (rgb, depth) {
+        (Some(_), Some(_)) => std::thread::scope(|s| {
+            let r = s.spawn(decode_rgb);
+            let d = decode_depth();
+            (r.join().unwrap_or_else(|p| std::panic::resume_unwind(p)), d)
+        }),
+        _ => (decode_rgb(), decode_depth()),
+    };
+    let (rgb_img, depth_img) = (rgb_img?, depth_img?); // an RGB error is reported first
     let full = match (&rgb_img, &depth_img) {
         (Some(r), Some(d)) if (r.width, r.height) != (d.width, d.height) => {
             return Err(bad(

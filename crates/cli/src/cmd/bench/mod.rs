@@ -92,7 +92,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
         let ds = Dataset::open(&dir, ScanOptions::default())
             .with_context(|| format!("predict benchmark needs a Jacquard folder: {}", dir.display()))?;
-        figs.extend(nets::predict_path(&ds, threads(a.threads), reps)?);
+        figs.extend(nets::predict_path(&ds, threads(a.threads), reps, a.precision)?);
         meter.inc(1);
     }
     if want("nets") {

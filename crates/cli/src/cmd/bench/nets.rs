@@ -304,12 +304,19 @@ pub fn peak_gflops(threads: usize, precision: Precision) -> Option<(f64, String)
 }
 
 /// The `predict` path on a real Jacquard sample (PNG + TIFF on disk → grasps), split
-/// into load (read + decode), preprocess (frame, inpaint, normalise), network (GT at
-/// 224² RGB-D, batch 1) and post-process (smoothing, peaks); medians in ms.
-pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Result<Vec<Figure>> {
-    use gtpcl_data::io::{depth_tiff_from_bytes, read_bytes, rgb_from_bytes};
+/// into load (read, then `decode_inputs` as `predict` and the service call it: checks,
+/// both images decoded at once), preprocess (frame, inpaint, normalise), network (GT at
+/// 224² RGB-D, batch 1, in `precision`) and post-process (smoothing, peaks); medians in ms.
+pub fn predict_path(
+    ds: &gtpcl_data::Dataset,
+    threads: usize,
+    runs: usize,
+    precision: Precision,
+) -> Result<Vec<Figure>> {
+    use gtpcl_data::io::read_bytes;
     use gtpcl_data::transform::{make_view, Augmentation};
     use gtpcl_grasp::postprocess::{detect_grasps, PostprocessConfig};
+    use gtpcl_learn::request::{decode_inputs, DetectOptions};
     tch::set_num_threads(threads as i32);
     let r = ds.samples.first().context("the dataset is empty")?;
     let (rgb_path, depth_path) = (r.rgb.clone().context("no RGB")?, r.depth.clone().context("no depth")?);
@@ -317,26 +324,20 @@ pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Re
     let vs = nn::VarStore::new(Device::Cpu);
     let net = Network::new(&vs.root(), &Preset::Gt.config(4))?;
     let post = PostprocessConfig::default();
+    let opts = DetectOptions::default();
     let mut phases: [Vec<f64>; 5] = Default::default();
     for i in 0..runs + 1 {
         let t = Instant::now();
-        let rgb = rgb_from_bytes(&rgb_path, &read_bytes(&rgb_path)?)?;
-        let depth = depth_tiff_from_bytes(&depth_path, &read_bytes(&depth_path)?)?;
+        let (rgb, depth) = (read_bytes(&rgb_path)?, read_bytes(&depth_path)?);
+        let sample = decode_inputs(gtpcl_data::Modality::Rgbd, Some(&rgb), Some(&depth), &opts)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", rgb_path.display()))?
+            .sample;
         let t_load = t.elapsed();
-        let sample = gtpcl_data::Sample {
-            id: r.id.clone(),
-            object_id: None,
-            format: ds.format,
-            rgb: Some(rgb),
-            depth: Some(depth),
-            mask: None,
-            rects: Vec::new(),
-            dropped: Vec::new(),
-        };
         let view = make_view(&sample, ds.format.framing(), &Augmentation::NONE, 224)?;
         let x = Tensor::from_slice(&view.input(gtpcl_data::Modality::Rgbd)?).view([1, 4, 224, 224]);
         let t_pre = t.elapsed();
-        let maps = gtpcl_learn::infer::output_maps(&tch::no_grad(|| net.forward_t(&x, false))).remove(0);
+        let out = tch::no_grad(|| with_precision(precision, Device::Cpu, || net.forward_t(&x, false).float()));
+        let maps = gtpcl_learn::infer::output_maps(&out).remove(0);
         let t_net = t.elapsed();
         let g = detect_grasps(&maps, &post, 5);
         std::hint::black_box(g);
@@ -351,7 +352,8 @@ pub fn predict_path(ds: &gtpcl_data::Dataset, threads: usize, runs: usize) -> Re
         phases[3].push(ms(t_all - t_net));
         phases[4].push(ms(t_all));
     }
-    let names = ["load (read + decode PNG, TIFF)", "preprocess", "network (GT)", "post-process", "total"];
+    let net = format!("network (GT, {})", precision.name());
+    let names = ["load (read; decode PNG ∥ TIFF)", "preprocess", &net, "post-process", "total"];
     Ok(names
         .iter()
         .zip(phases)
