@@ -69,8 +69,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
         let ds = Dataset::open(&dir, ScanOptions::default())
             .with_context(|| format!("pipeline benchmark needs a Jacquard folder: {}", dir.display()))?;
-        figs.push(bench_pipeline(&ds, threads(a.threads), reps)?);
-        figs.push(bench_pipeline(&ds, 1, reps.min(3))?);
+        figs.push(bench_pipeline(&ds, threads(a.threads), reps, false)?);
+        figs.push(bench_pipeline(&ds, 1, reps.min(3), false)?);
+        figs.push(bench_pipeline(&ds, threads(a.threads), reps, true)?);
         meter.inc(1);
     }
     if want("iou") {
@@ -202,11 +203,14 @@ fn extra_benches(a: &BenchArgs, want: &dyn Fn(&str) -> bool, reps: usize) -> Res
 }
 
 /// Training samples per second: load + augment + targets, RGB-D, `threads` workers.
-fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize) -> Result<Figure> {
+/// `cached`: through the decoded-sample cache training uses (`runtime.cache_mib`, 2 GiB),
+/// after one uncounted pass that fills it — what the epochs after the first see.
+fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize, cached: bool) -> Result<Figure> {
     let cfg = PipelineConfig { label_ratio: 0.3, ..Default::default() };
+    let ds = &if cached { ds.clone().with_cache(2048 << 20) } else { ds.clone() };
     let n = ds.samples.len().max(2 * threads);
     let mut rates = Vec::new();
-    for rep in 0..reps {
+    for rep in 0..reps + cached as usize {
         let t = Instant::now();
         let errors = std::thread::scope(|s| {
             let handles: Vec<_> = (0..threads)
@@ -224,13 +228,16 @@ fn bench_pipeline(ds: &Dataset, threads: usize, reps: usize) -> Result<Figure> {
             handles.into_iter().map(|h| h.join().unwrap_or(1)).sum::<usize>()
         });
         anyhow::ensure!(errors == 0, "{errors} samples failed to load");
-        rates.push(n as f64 / t.elapsed().as_secs_f64());
+        if !(cached && rep == 0) {
+            rates.push(n as f64 / t.elapsed().as_secs_f64());
+        }
     }
+    let what = if cached { ", decoded-sample cache" } else { "" };
     Ok(figure(
-        &format!("pipeline: Jacquard 1024² → 224² RGB-D ({threads} thr)"),
+        &format!("pipeline: Jacquard 1024² → 224² RGB-D ({threads} thr{what})"),
         rates,
         "samples/s",
-        (threads > 1).then_some("≥ 100"),
+        (threads > 1).then_some(if cached { "≥ 200" } else { "≥ 100" }),
     ))
 }
 

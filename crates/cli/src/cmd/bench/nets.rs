@@ -336,7 +336,8 @@ pub fn predict_path(
         let view = make_view(&sample, ds.format.framing(), &Augmentation::NONE, 224)?;
         let x = Tensor::from_slice(&view.input(gtpcl_data::Modality::Rgbd)?).view([1, 4, 224, 224]);
         let t_pre = t.elapsed();
-        let out = tch::no_grad(|| with_precision(precision, Device::Cpu, || net.forward_t(&x, false).float()));
+        let out =
+            tch::no_grad(|| with_precision(precision, Device::Cpu, || net.forward_t(&x, false).float()));
         let maps = gtpcl_learn::infer::output_maps(&out).remove(0);
         let t_net = t.elapsed();
         let g = detect_grasps(&maps, &post, 5);
