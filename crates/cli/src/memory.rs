@@ -8,7 +8,9 @@
 //! some fragmentation: peak resident memory of `bench`'s forward + b16 training step,
 //! GT 1843 → 2146 MiB, GR-ConvNet 1676 → 1644, GG-CNN 655 → 640. `GTPCL_KEEP_MEMORY=0`
 //! leaves glibc's defaults (memory goes back to the system after each step). Other C
-//! libraries: nothing is changed.
+//! libraries: nothing is changed. Tried and dropped: the policy for the training
+//! commands only — GT's bf16 forward at batch 1 was then slower (38–40 ms against
+//! 25–28 ms with it, 2 threads), and GR-ConvNet's moved inside this machine's noise.
 
 /// Applies the policy above unless `GTPCL_KEEP_MEMORY=0`; returns whether it did.
 pub fn keep_freed_memory() -> bool {
