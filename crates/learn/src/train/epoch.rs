@@ -51,6 +51,14 @@ impl Clock {
         self.budget_s.map(|b| b - self.elapsed())
     }
 
+    /// Whether the budgets were used up before this invocation started (by the steps
+    /// and seconds of the run so far): then it makes no step. Otherwise it makes at
+    /// least one, however short the minutes budget and however loaded the machine.
+    pub fn spent_before_start(&self, state: &TrainState) -> bool {
+        self.max_steps.is_some_and(|m| state.step >= m)
+            || self.budget_s.is_some_and(|b| self.seconds_before >= b)
+    }
+
     /// Whether the step budget is used up or the time is out.
     pub fn should_stop(&self, state: &TrainState) -> bool {
         self.max_steps.is_some_and(|m| state.step >= m) || self.budget_s.is_some_and(|b| self.elapsed() >= b)

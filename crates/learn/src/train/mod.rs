@@ -266,13 +266,13 @@ pub fn train(
     let t0 = Instant::now();
     let mut se = session::setup(cfg, dir, start)?;
     let clock = epoch::Clock::start(&se.run.cfg, se.run.train_idx.len(), &se.state);
+    let mut stop = clock.spent_before_start(&se.state);
     progress.training_start(
         clock.total_steps,
         se.state.step,
         se.run.cfg.optim.batch_size,
         clock.budget_left(),
     );
-    let mut stop = clock.should_stop(&se.state);
     while se.state.epoch < se.run.cfg.schedule.epochs && !stop {
         stop = epoch::run_epoch(&mut se, &clock, progress)?;
     }
