@@ -68,6 +68,14 @@ pub fn channels_last(x: &Tensor) -> Tensor {
     x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
 }
 
+/// The four heads' weights stacked along the output channel, `(4, C, k, k)`, and their
+/// biases `(4)` when every head has one: four `C → 1` convolutions as one `C → 4`.
+pub fn stacked_heads(heads: &[nn::Conv2D]) -> (Tensor, Option<Tensor>) {
+    let w = Tensor::cat(&heads.iter().map(|h| &h.ws).collect::<Vec<_>>(), 0);
+    let b = heads.iter().map(|h| h.bs.as_ref()).collect::<Option<Vec<_>>>().map(|v| Tensor::cat(&v, 0));
+    (w, b)
+}
+
 /// The four output maps, each `(B, 1, H, W)`.
 #[derive(Debug)]
 pub struct GraspOutput {
@@ -91,8 +99,7 @@ impl GraspOutput {
     /// # Shapes
     /// `y`: `(B, C, H, W)` → four `(B, 1, H − k + 1, W − k + 1)`.
     pub fn from_heads(heads: &[nn::Conv2D], y: &Tensor) -> Self {
-        let w = Tensor::cat(&heads.iter().map(|h| &h.ws).collect::<Vec<_>>(), 0); // (4, C, k, k)
-        let b = heads.iter().map(|h| h.bs.as_ref()).collect::<Option<Vec<_>>>().map(|v| Tensor::cat(&v, 0));
+        let (w, b) = stacked_heads(heads);
         let maps = y.conv2d(&w, b.as_ref(), [1, 1], [0, 0], [1, 1], 1); // (B, 4, H', W')
         let map = |i: i64| maps.narrow(1, i, 1);
         GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }

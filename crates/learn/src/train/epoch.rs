@@ -55,13 +55,16 @@ impl Clock {
     /// and seconds of the run so far): then it makes no step. Otherwise it makes at
     /// least one, however short the minutes budget and however loaded the machine.
     pub fn spent_before_start(&self, state: &TrainState) -> bool {
-        self.max_steps.is_some_and(|m| state.step >= m)
-            || self.budget_s.is_some_and(|b| self.seconds_before >= b)
+        self.spent_at(state, self.seconds_before)
     }
 
     /// Whether the step budget is used up or the time is out.
     pub fn should_stop(&self, state: &TrainState) -> bool {
-        self.max_steps.is_some_and(|m| state.step >= m) || self.budget_s.is_some_and(|b| self.elapsed() >= b)
+        self.spent_at(state, self.elapsed())
+    }
+
+    fn spent_at(&self, state: &TrainState, seconds: f64) -> bool {
+        self.max_steps.is_some_and(|m| state.step >= m) || self.budget_s.is_some_and(|b| seconds >= b)
     }
 
     /// How far through the run `step` is, by steps or by time, whichever is further

@@ -248,11 +248,11 @@ impl GtDecoder {
         let y = bn_rows(&self.up4_bn, &patch::conv_transpose_rows(&y, &self.up4, 2), train).relu(); // rows (…, a', b'), 64
         let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
         // The four 1×1 heads as one (64 → 4) product.
-        let wh = Tensor::cat(&self.heads.iter().map(|h| h.ws.flatten(1, -1)).collect::<Vec<_>>(), 0); // (4, 64)
-        let bh = Tensor::cat(&self.heads.iter().filter_map(|h| h.bs.as_ref()).collect::<Vec<_>>(), 0); // (4)
-                                                                                                       // Row (n, y, x, a, b, a', b') is pixel (8y + 2a + a', 8x + 2b + b').
+        let (wh, bh) = crate::stacked_heads(&self.heads);
+        let wh = wh.flatten(1, -1); // (4, 64): 1×1 kernels
+                                    // Row (n, y, x, a, b, a', b') is pixel (8y + 2a + a', 8x + 2b + b').
         let maps =
-            y.linear(&wh, Some(&bh)).view(&[b, h, w, 4, 4, 2, 2, 4][..]).permute([0, 7, 1, 3, 5, 2, 4, 6]);
+            y.linear(&wh, bh.as_ref()).view(&[b, h, w, 4, 4, 2, 2, 4][..]).permute([0, 7, 1, 3, 5, 2, 4, 6]);
         let maps = maps.reshape([b, 4, 8 * h, 8 * w]); // (B, 4, H, W)
         let map = |i: i64| maps.narrow(1, i, 1); // (B, 1, H, W)
         GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }
