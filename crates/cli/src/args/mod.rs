@@ -4,7 +4,7 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gtpcl_data::{BadSamples, Format, Modality};
 use gtpcl_grasp::iou::IouMode;
-use gtpcl_learn::config::DeviceKind;
+use gtpcl_learn::config::{DeviceKind, Preset};
 use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
@@ -511,6 +511,9 @@ pub struct BenchArgs {
     /// Timed runs per network figure.
     #[arg(long, default_value_t = 10)]
     pub net_runs: usize,
+    /// Only these networks in the network figures (gt, gr-conv-net, gg-cnn; default all three).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub network: Vec<Preset>,
     /// Write the network table as markdown here.
     #[arg(long)]
     pub markdown: Option<PathBuf>,

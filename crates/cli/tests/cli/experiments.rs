@@ -338,3 +338,57 @@ fn walk_files(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+#[test]
+fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() {
+    // scripts/bridge.sh (the README's #13 tables) in miniature: PCL, the synthetic stage,
+    // zero-shot scoring and fine-tuning on two image-wise folds; then scripts/bridge_table.py.
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 4);
+    let out = t.path().join("bridge");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let bridge = |arm: &str| {
+        let _turn = gtpcl_turn();
+        let o = Command::new("bash")
+            .arg(root.join("scripts/bridge.sh"))
+            .args(["0", arm])
+            .env("B", env!("CARGO_BIN_EXE_gtpcl"))
+            .env("DATA", &data)
+            .env("SYNTH", &data)
+            .env("OUT", &out)
+            .env("MODALITY", "rgb")
+            .env("FOLDS", "2")
+            .env("SIZE", "64")
+            .env("SYNTH_STEPS", "2")
+            .env("REAL_STEPS", "2")
+            .env("PCL_STEPS", "2")
+            .output()
+            .unwrap();
+        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(o.status.success(), "bridge.sh 0 {arm} failed:\n{text}");
+        text
+    };
+    bridge("j");
+    for k in 0..2 {
+        assert!(out.join(format!("s0/zero-j{k}.json")).is_file());
+        let report = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/report.json"))).unwrap();
+        assert!(report.contains("\"test\""), "{report}");
+        let cfg = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/config.json"))).unwrap();
+        assert!(cfg.contains("synth-j/last.safetensors"), "{cfg}");
+    }
+    assert!(out.join("s0/pcl/encoder.safetensors").is_file());
+    // A second run finds every stage finished and trains nothing.
+    let again = bridge("j");
+    assert!(!again.contains("step"), "{again}");
+    let bad =
+        Command::new("bash").arg(root.join("scripts/bridge.sh")).args(["0", "resnet"]).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown arm resnet"));
+    let table = Command::new("python3")
+        .arg(root.join("scripts/bridge_table.py"))
+        .args([s(&out), "2"])
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
+    assert!(table.contains("fine: mean over 1 seeds"), "{table}");
+}

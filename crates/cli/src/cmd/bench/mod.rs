@@ -109,8 +109,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if device.is_cuda() && reference.is_some() {
             anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
         }
+        if let Some(p) = a.network.iter().find(|p| !nets::NETWORKS.iter().any(|(n, _)| n == *p)) {
+            anyhow::bail!(
+                "--network {}: the network figures compare gt, gr-conv-net and gg-cnn with the reference",
+                p.config(4).name()
+            );
+        }
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
-        table = Some(nets::run(&mut figs, t, runs, reference.as_ref(), device, a.precision)?);
+        table = Some(nets::run(&mut figs, t, runs, &a.network, reference.as_ref(), device, a.precision)?);
     }
     meter.finish();
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");

@@ -167,6 +167,7 @@ pub fn run(
     figs: &mut Vec<Figure>,
     threads: usize,
     runs: usize,
+    only: &[Preset],
     reference_of: Option<&Reference>,
     device: Device,
     precision: Precision,
@@ -180,7 +181,7 @@ pub fn run(
     );
     let exe = std::env::current_exe()?;
     let mib = |b: u64| b as f64 / 1048576.0;
-    for (preset, model) in NETWORKS {
+    for (preset, model) in NETWORKS.into_iter().filter(|(p, _)| only.is_empty() || only.contains(p)) {
         let name = preset.config(4).name();
         let [fwd, fwd8, step] = ours(preset, 224, runs, 16, device, precision)?;
         let f = stats(fwd);

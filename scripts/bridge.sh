@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# #13's synthetic bridge at equal step budgets, for one dataset, seed and arm:
+#   scripts/bridge.sh SEED ARM
+# ARM: j (GT-PCL[J]: PCL on the synthetic scenes, then every weight trained), gt (GT, no PCL),
+# gr (GR-ConvNet), gg (GG-CNN). Each arm: a supervised stage on every label of the synthetic
+# scenes (SYNTH_STEPS), scored zero-shot on each fold's held-out part, then fine-tuned on the
+# fold's sparse real labels (REAL_STEPS at lr 1e-4, `best` chosen on a validation part carved
+# from the fold's training images) and scored once on the held-out part.
+# Settings from the environment (defaults: the Jacquard table of the README):
+#   DATA=../shared/data/jacquard-samples  OUT=runs/seeds  MODALITY=rgbd
+#   FOLDS=loo (leave-one-object-out over LOO_FOLDS=6 objects: the samples' six) or a number of image-wise folds
+#   SYNTH=runs/synth  SIZE=128  SYNTH_STEPS=485  REAL_STEPS=194  PCL_STEPS=300  B=./target/release/gtpcl
+# Finished steps are skipped (a report.json or the zero-shot JSON exists), so a rerun resumes.
+# scripts/bridge_table.py prints the table from $OUT.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seed=${1:?seed}
+arm=${2:?arm: j, gt, gr or gg}
+B=${B:-./target/release/gtpcl}
+DATA=${DATA:-../shared/data/jacquard-samples}
+OUT=${OUT:-runs/seeds}
+MODALITY=${MODALITY:-rgbd}
+FOLDS=${FOLDS:-loo}
+SYNTH=${SYNTH:-runs/synth}
+SIZE=${SIZE:-128}
+SYNTH_STEPS=${SYNTH_STEPS:-485}
+REAL_STEPS=${REAL_STEPS:-194}
+PCL_STEPS=${PCL_STEPS:-300}
+case $arm in
+  j | gt) net=gt ;;
+  gr) net=gr-conv-net ;;
+  gg) net=gg-cnn ;;
+  *) echo "unknown arm $arm (j, gt, gr, gg)" >&2; exit 2 ;;
+esac
+if [ "$FOLDS" = loo ]; then nfolds=${LOO_FOLDS:-6}; split=(--kind leave-one-object-out); else nfolds=$FOLDS; split=(--kind k-fold --folds "$FOLDS"); fi
+R=$OUT/s$seed
+mkdir -p "$R" "$OUT/folds"
+common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000)
+init=()
+if [ "$arm" = j ]; then
+  [ -f "$R/pcl/encoder.safetensors" ] || $B pretrain "$SYNTH" --out "$R/pcl" --modality "$MODALITY" --size "$SIZE" \
+    --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --force
+  init=(--init-encoder "$R/pcl/encoder.safetensors")
+fi
+[ -f "$R/synth-$arm/report.json" ] || $B train "$SYNTH" --out "$R/synth-$arm" "${common[@]}" --lr 1e-3 \
+  --max-steps "$SYNTH_STEPS" "${init[@]}" --force
+for ((k = 0; k < nfolds; k++)); do
+  f=$OUT/folds/fold$k.json
+  [ -f "$f" ] || $B dataset split "$DATA" "${split[@]}" --fold "$k" --seed 0 -o "$f"
+  [ -f "$R/zero-$arm$k.json" ] || $B eval "$DATA" --checkpoint "$R/synth-$arm/last.safetensors" --split "$f" \
+    --json "$R/zero-$arm$k.json"
+  [ -f "$R/bridge-$arm/fold$k/report.json" ] || $B train "$DATA" --out "$R/bridge-$arm/fold$k" "${common[@]}" \
+    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr 1e-4 --max-steps "$REAL_STEPS" \
+    --init-from "$R/synth-$arm/last.safetensors" --force
+done
