@@ -10,7 +10,8 @@
 #   DATA=../shared/data/jacquard-samples  OUT=runs/seeds  MODALITY=rgbd
 #   FOLDS=loo (leave-one-object-out over LOO_FOLDS=6 objects: the samples' six) or a number of image-wise folds
 #   SYNTH=runs/synth  SIZE=128  SYNTH_STEPS=485  REAL_STEPS=194  PCL_STEPS=300  B=./target/release/gtpcl
-# Finished steps are skipped (a report.json or the zero-shot JSON exists), so a rerun resumes.
+# Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
+# from the first unfinished stage; a stage that was killed half-way starts over (--force).
 # scripts/bridge_table.py prints the table from $OUT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,7 +39,7 @@ mkdir -p "$R" "$OUT/folds"
 common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000)
 init=()
 if [ "$arm" = j ]; then
-  [ -f "$R/pcl/encoder.safetensors" ] || $B pretrain "$SYNTH" --out "$R/pcl" --modality "$MODALITY" --size "$SIZE" \
+  [ -f "$R/pcl/report.json" ] || $B pretrain "$SYNTH" --out "$R/pcl" --modality "$MODALITY" --size "$SIZE" \
     --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --force
   init=(--init-encoder "$R/pcl/encoder.safetensors")
 fi

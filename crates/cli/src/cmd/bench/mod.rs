@@ -5,6 +5,7 @@ pub mod nets;
 
 use crate::args::BenchArgs;
 use anyhow::{Context, Result};
+use clap::ValueEnum;
 use gtpcl_data::formats::{Dataset, ScanOptions};
 use gtpcl_data::pipeline::{make_example, PipelineConfig};
 use gtpcl_data::targets::make_targets;
@@ -53,6 +54,13 @@ fn threads(a: Option<usize>) -> usize {
 
 pub fn run(a: BenchArgs) -> Result<()> {
     let want = |n: &str| a.only.is_empty() || a.only.iter().any(|o| o == n);
+    // Refused before any benchmark runs, not after minutes of the others.
+    if let Some(p) = a.network.iter().find(|p| !nets::NETWORKS.iter().any(|(n, _)| n == *p)) {
+        anyhow::bail!(
+            "--network {}: the network figures compare gt, gr-conv-net and gg-cnn with the reference",
+            p.to_possible_value().map_or_else(String::new, |v| v.get_name().to_string())
+        );
+    }
     let reps = a.reps.max(1);
     let mut figs = Vec::new();
     let groups = ["data", "iou", "postprocess", "extra", "predict", "nets"];
@@ -108,12 +116,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let device = a.device.resolve()?;
         if device.is_cuda() && reference.is_some() {
             anyhow::bail!("--compare-torch runs the CPU-only reference: compare on the CPU");
-        }
-        if let Some(p) = a.network.iter().find(|p| !nets::NETWORKS.iter().any(|(n, _)| n == *p)) {
-            anyhow::bail!(
-                "--network {}: the network figures compare gt, gr-conv-net and gg-cnn with the reference",
-                p.config(4).name()
-            );
         }
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
         table = Some(nets::run(&mut figs, t, runs, &a.network, reference.as_ref(), device, a.precision)?);
