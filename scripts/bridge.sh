@@ -5,11 +5,15 @@
 # gr (GR-ConvNet), gg (GG-CNN). Each arm: a supervised stage on every label of the synthetic
 # scenes (SYNTH_STEPS), scored zero-shot on each fold's held-out part, then fine-tuned on the
 # fold's sparse real labels (REAL_STEPS at lr 1e-4, `best` chosen on a validation part carved
-# from the fold's training images) and scored once on the held-out part.
+# from the fold's training images among the starting weights and each epoch's) and scored once on
+# the held-out part.
 # Settings from the environment (defaults: the Jacquard table of the README):
 #   DATA=../shared/data/jacquard-samples  OUT=runs/seeds  MODALITY=rgbd
 #   FOLDS=loo (leave-one-object-out over LOO_FOLDS=6 objects: the samples' six) or a number of image-wise folds
 #   SYNTH=runs/synth  SIZE=128  SYNTH_STEPS=485  REAL_STEPS=194  PCL_STEPS=300  B=./target/release/gtpcl
+#   FINE_LOSS=all (the fine-tuning's --loss-pixels: all, or balanced for the sparse labels)
+#   FINE=bridge (the fine-tuning folders' name: OUT/s<seed>/<FINE>-<arm>; name each variant of the
+#   fine-tuning its own, and the PCL and synthetic stages are shared)
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
 # from the first unfinished stage; a stage that was killed half-way starts over (--force).
 # scripts/bridge_table.py prints the table from $OUT.
@@ -27,6 +31,8 @@ SIZE=${SIZE:-128}
 SYNTH_STEPS=${SYNTH_STEPS:-485}
 REAL_STEPS=${REAL_STEPS:-194}
 PCL_STEPS=${PCL_STEPS:-300}
+FINE_LOSS=${FINE_LOSS:-all}
+FINE=${FINE:-bridge}
 case $arm in
   j | gt) net=gt ;;
   gr) net=gr-conv-net ;;
@@ -50,7 +56,7 @@ for ((k = 0; k < nfolds; k++)); do
   [ -f "$f" ] || $B dataset split "$DATA" "${split[@]}" --fold "$k" --seed 0 -o "$f"
   [ -f "$R/zero-$arm$k.json" ] || $B eval "$DATA" --checkpoint "$R/synth-$arm/last.safetensors" --split "$f" \
     --json "$R/zero-$arm$k.json"
-  [ -f "$R/bridge-$arm/fold$k/report.json" ] || $B train "$DATA" --out "$R/bridge-$arm/fold$k" "${common[@]}" \
-    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr 1e-4 --max-steps "$REAL_STEPS" \
+  [ -f "$R/$FINE-$arm/fold$k/report.json" ] || $B train "$DATA" --out "$R/$FINE-$arm/fold$k" "${common[@]}" \
+    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr 1e-4 --max-steps "$REAL_STEPS" --loss-pixels "$FINE_LOSS" \
     --init-from "$R/synth-$arm/last.safetensors" --force
 done

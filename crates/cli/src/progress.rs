@@ -7,7 +7,7 @@
 //! not inflate it), in the unit the command names (images/s, scenes/s), and the ETA
 //! covers the whole run, capped by a wall-clock budget when there is one.
 
-use gtpcl_learn::run::{EpochRow, Progress};
+use gtpcl_learn::run::{EpochRow, Progress, StartRow};
 use gtpcl_learn::tensorboard::EventWriter;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -385,6 +385,17 @@ impl Progress for TrainMeter {
         }
         if self.meter.as_ref().is_some_and(|m| m.position().0 >= self.total) {
             self.finish();
+        }
+    }
+
+    fn start_validated(&mut self, row: &StartRow) {
+        self.log(0, &[("val/top1", row.val_top1), ("val/loss", row.val_loss.unwrap_or(f64::NAN))]);
+        if self.line.is_some() {
+            println!(
+                "start (the weights trained from): val top-1 {:.1}% (strongest peak {:.1}%), the best to beat",
+                100.0 * row.val_top1,
+                100.0 * row.val_strongest_peak
+            );
         }
     }
 }

@@ -234,6 +234,7 @@ pub fn checkpoint_bytes(preset: Preset, modality: Modality) -> Result<Vec<u8>> {
         epoch_loss: (1.5, 3),
         best_loss: Some(0.25),
         seconds: 61.5,
+        best_is_start: false,
     };
     let mut meta = HashMap::new();
     meta.insert(checkpoint::CONFIG_KEY.to_string(), serde_json::to_string(&config)?);

@@ -134,6 +134,10 @@ pub struct TrainState {
     /// Training wall-clock seconds so far, over every invocation (the minutes budget).
     #[serde(default)]
     pub seconds: f64,
+    /// `best` holds the starting weights (validated before the first step, and no epoch
+    /// has beaten them since).
+    #[serde(default)]
+    pub best_is_start: bool,
 }
 
 /// A checkpoint read from disk.

@@ -110,7 +110,7 @@ impl ValReport {
 /// Runs `forward` over dataset positions `indices` (un-augmented views, every
 /// rectangle), detects grasps, maps them to source pixels and scores them there with
 /// the one scorer (with `trials`, synthetic scenes also get the simulated trial of their
-/// top-1 grasp); with `loss` (δ and map weights of the training loss) also the mean loss
+/// top-1 grasp); with `loss` (the training loss's settings) also the mean loss
 /// against the full targets, the tie-breaker of model selection. Each image is loaded
 /// once. `on_batch(images_done)` reports progress.
 #[allow(clippy::too_many_arguments)]
@@ -120,7 +120,7 @@ pub fn validate(
     indices: &[usize],
     pipeline: &PipelineConfig,
     eval: &EvalConfig,
-    loss: Option<(f64, [f64; 4])>,
+    loss: Option<gtpcl_nets::loss::LossConfig>,
     trials: bool,
     device: Device,
     workers: usize,
@@ -136,11 +136,11 @@ pub fn validate(
     for (b, items) in loader.zip(&batches) {
         let b = b?;
         let out = tch::no_grad(|| forward(&input_tensor(&b, channels, pcfg.size, device)));
-        if let Some((delta, weights)) = loss {
+        if let Some(lc) = &loss {
             let s = pcfg.size as i64;
             let shape = [b.len as i64, 1, s, s];
             let targets = b.targets.each_ref().map(|t| Tensor::from_slice(t).view(shape).to_device(device));
-            let l = gtpcl_nets::loss::grasp_loss(&out, &targets, delta, &weights);
+            let l = gtpcl_nets::loss::grasp_loss(&out, &targets, lc);
             loss_sum += l.double_value(&[]) * b.len as f64;
         }
         for (((maps, view), id), &i) in output_maps(&out).iter().zip(&b.views).zip(&b.ids).zip(items) {

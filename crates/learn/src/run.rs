@@ -43,6 +43,8 @@ pub trait Progress {
     fn validating(&mut self, _done: usize, _total: usize) {}
     /// An epoch finished.
     fn epoch_end(&mut self, _row: &EpochRow) {}
+    /// The starting weights were validated before the first step.
+    fn start_validated(&mut self, _row: &StartRow) {}
 }
 
 /// A progress sink that shows nothing.
@@ -57,6 +59,23 @@ pub enum MetricRow {
     Step(StepRow),
     /// An epoch.
     Epoch(EpochRow),
+    /// The starting weights' validation, before the first step (a run that starts from a
+    /// trained checkpoint).
+    Start(StartRow),
+}
+
+/// The validation of a run's starting weights, before its first step: the `best` to
+/// beat, so that fine-tuning that only makes things worse on the validation part keeps
+/// the weights it started from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StartRow {
+    /// Validation top-1 accuracy.
+    pub val_top1: f64,
+    /// Validation top-1 of the strongest peak whatever its quality (a diagnostic).
+    pub val_strongest_peak: f64,
+    /// Validation loss.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_loss: Option<f64>,
 }
 
 /// A logged training step.

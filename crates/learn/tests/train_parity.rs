@@ -71,7 +71,7 @@ fn parity(preset: Preset, model: &str, size: i64, batch: i64) {
     for s in 0..STEPS {
         let (x, y) = &data[s % BATCHES];
         let out = m.forward_train(x);
-        let loss = grasp_loss(&out, y, o.huber_delta, &o.map_weights);
+        let loss = grasp_loss(&out, y, &o.loss());
         ours.push(loss.double_value(&[]));
         m.adam.zero_grad();
         loss.backward();

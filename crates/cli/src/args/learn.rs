@@ -66,6 +66,18 @@ pub struct TrainArgs {
     /// those fields over --config's.
     #[arg(long, value_enum)]
     pub recipe: Option<Recipe>,
+    /// Which pixels the loss reads: `all` (SPEC §5, the paper's), or `balanced` for sparse
+    /// labels (quality over the labelled pixels and a background weighted down to
+    /// --background-per-positive times them; angle and width over the labelled pixels only).
+    #[arg(long, value_enum)]
+    pub loss_pixels: Option<LossPixelsArg>,
+    /// The balanced loss's background weight, as a multiple of the labelled pixels' (3).
+    #[arg(long, requires = "loss_pixels")]
+    pub background_per_positive: Option<f64>,
+    /// Do not validate the starting weights of --init-from before the first step (by
+    /// default they are validated and stay `best` unless an epoch beats them).
+    #[arg(long)]
+    pub no_validate_start: bool,
     /// Strategy: start every network weight from this checkpoint (e.g. supervised
     /// pre-training on synthetic scenes) and fine-tune all of them; with
     /// --frozen-encoder, only the decoder (the GT-PCL bridge: a frozen arm's synthetic run).
@@ -124,6 +136,25 @@ pub struct TrainArgs {
     /// REGRAD flags.
     #[command(flatten)]
     pub regrad: super::RegradArgs,
+}
+
+/// `--loss-pixels`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LossPixelsArg {
+    /// Every pixel (SPEC §5).
+    All,
+    /// Balanced for sparse labels.
+    Balanced,
+}
+
+impl LossPixelsArg {
+    /// The loss pixels, the balanced loss with its default background share.
+    pub fn pixels(self) -> gtpcl_nets::loss::LossPixels {
+        match self {
+            LossPixelsArg::All => gtpcl_nets::loss::LossPixels::All,
+            LossPixelsArg::Balanced => gtpcl_nets::loss::LossPixels::BALANCED,
+        }
+    }
 }
 
 /// `gtpcl pretrain`
@@ -262,6 +293,9 @@ pub struct ExperimentArgs {
     /// Learning rate of the fine-tuning after synthetic pre-training (default: --lr).
     #[arg(long)]
     pub finetune_lr: Option<f64>,
+    /// The fine-tuning's loss pixels (see `train --loss-pixels`; default: all).
+    #[arg(long, value_enum)]
+    pub finetune_loss_pixels: Option<LossPixelsArg>,
     /// Training recipe of every run.
     #[arg(long, value_enum)]
     pub recipe: Option<Recipe>,

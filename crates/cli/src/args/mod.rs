@@ -9,7 +9,7 @@ use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
 mod learn;
-pub use learn::{ExperimentArgs, PretrainArgs, ProbeArgs, TrainArgs};
+pub use learn::{ExperimentArgs, LossPixelsArg, PretrainArgs, ProbeArgs, TrainArgs};
 
 /// Grasp detection with GT-PCL: datasets, synthetic scenes, training, evaluation,
 /// prediction, benchmarks.

@@ -1,6 +1,6 @@
 //! `gtpcl pretrain` (PCL) and `gtpcl experiment` (the paper's sweeps).
 
-use crate::args::{ExperimentArgs, PretrainArgs, ProbeArgs};
+use crate::args::{ExperimentArgs, LossPixelsArg, PretrainArgs, ProbeArgs};
 use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_learn::config::TrainConfig;
@@ -212,6 +212,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
             steps: a.synth_steps,
             minutes: a.synth_minutes,
             finetune_lr: a.finetune_lr,
+            finetune_loss_pixels: a.finetune_loss_pixels.map(LossPixelsArg::pixels),
         }),
         recipe: a.recipe,
     };

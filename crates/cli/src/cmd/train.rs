@@ -1,7 +1,7 @@
 //! `gtpcl train`: flags and an optional TOML file resolve into a `TrainConfig`; the
 //! library trains; a progress bar shows loss, images/s and ETA.
 
-use crate::args::TrainArgs;
+use crate::args::{LossPixelsArg, TrainArgs};
 use crate::progress::TrainMeter;
 use anyhow::{bail, Context, Result};
 use gtpcl_data::split::SplitKind;
@@ -9,6 +9,7 @@ use gtpcl_data::JacquardDepth;
 use gtpcl_learn::config::{Preset, Strategy, TrainConfig};
 use gtpcl_learn::run::EpochRow;
 use gtpcl_learn::train::{train, Start};
+use gtpcl_nets::loss::LossPixels;
 
 /// Defaults ← TOML file ← flags.
 pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
@@ -113,6 +114,19 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
         let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));
         r.apply(&mut c.optim, gt);
     }
+    match (a.loss_pixels, a.background_per_positive) {
+        (Some(LossPixelsArg::All), Some(_)) => {
+            bail!("--background-per-positive needs --loss-pixels balanced")
+        }
+        (Some(p), None) if p.pixels().name() != c.optim.loss_pixels.name() => {
+            c.optim.loss_pixels = p.pixels()
+        }
+        (Some(_), Some(r)) => c.optim.loss_pixels = LossPixels::Balanced { background_per_positive: r },
+        _ => {} // as the config file says (a balanced loss keeps its background share)
+    }
+    if a.no_validate_start {
+        c.eval.validate_start = false;
+    }
     if let Some(t) = a.threads {
         c.runtime.threads = Some(t);
     }
@@ -173,13 +187,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
         eprintln!("warning: TensorBoard events stopped: {e}");
     }
     match r.best {
-        Some((acc, epoch)) => println!(
-            "done: {} epochs, {} steps, {:.0} s; best val top-1 {:.1}% at epoch {} ({} train / {} val images)",
+        Some((acc, _)) => println!(
+            "done: {} epochs, {} steps, {:.0} s; best val top-1 {:.1}%: {} ({} train / {} val images)",
             r.epochs,
             r.steps,
             r.seconds,
             100.0 * acc,
-            epoch + 1,
+            gtpcl_learn::train::best_epoch(&r),
             r.images.0,
             r.images.1
         ),
@@ -187,10 +201,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     if let Some(t) = &r.test {
         let line = |name: &str, s: &gtpcl_learn::train::TestScore| {
+            let at =
+                if s.start { "the starting weights".to_string() } else { format!("epoch {}", s.epoch + 1) };
             println!(
-                "held-out test ({} images, never used for selection), {name} (epoch {}): top-1 {:.1}%, no grasp on {:.0}%",
+                "held-out test ({} images, never used for selection), {name} ({at}): top-1 {:.1}%, no grasp on {:.0}%",
                 t.images,
-                s.epoch + 1,
                 100.0 * s.top1(),
                 100.0 * s.no_grasp
             )

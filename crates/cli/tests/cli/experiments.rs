@@ -347,7 +347,7 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let data = tiny_scenes(t.path(), 4);
     let out = t.path().join("bridge");
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let bridge = |arm: &str| {
+    let bridge_with = |arm: &str, env: &[(&str, &str)]| {
         let _turn = gtpcl_turn();
         let o = Command::new("bash")
             .arg(root.join("scripts/bridge.sh"))
@@ -362,12 +362,14 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
             .env("SYNTH_STEPS", "2")
             .env("REAL_STEPS", "2")
             .env("PCL_STEPS", "2")
+            .envs(env.iter().copied())
             .output()
             .unwrap();
         let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
         assert!(o.status.success(), "bridge.sh 0 {arm} failed:\n{text}");
         text
     };
+    let bridge = |arm: &str| bridge_with(arm, &[]);
     bridge("j");
     for k in 0..2 {
         assert!(out.join(format!("s0/zero-j{k}.json")).is_file());
@@ -375,6 +377,10 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
         assert!(report.contains("\"test\""), "{report}");
         let cfg = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/config.json"))).unwrap();
         assert!(cfg.contains("synth-j/last.safetensors"), "{cfg}");
+        // The fine-tuning validated its starting weights before its first step.
+        let metrics =
+            std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/metrics.jsonl"))).unwrap();
+        assert!(metrics.starts_with("{\"kind\":\"start\""), "{metrics}");
     }
     assert!(out.join("s0/pcl/encoder.safetensors").is_file());
     // A second run finds every stage finished and trains nothing.
@@ -391,4 +397,24 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let table = String::from_utf8_lossy(&table.stdout);
     assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
     assert!(table.contains("fine: mean over 1 seeds"), "{table}");
+
+    // A variant of the fine-tuning (the balanced loss) in folders of its own, on the same
+    // PCL and synthetic stages.
+    let synth_report = out.join("s0/synth-j/report.json");
+    let before = std::fs::metadata(&synth_report).unwrap().modified().unwrap();
+    bridge_with("j", &[("FINE_LOSS", "balanced"), ("FINE", "bal")]);
+    assert_eq!(
+        std::fs::metadata(&synth_report).unwrap().modified().unwrap(),
+        before,
+        "the synthetic stage reran"
+    );
+    let cfg = std::fs::read_to_string(out.join("s0/bal-j/fold1/config.json")).unwrap();
+    assert!(cfg.contains("\"balanced\""), "{cfg}");
+    let table = Command::new("python3")
+        .arg(root.join("scripts/bridge_table.py"))
+        .args([s(&out), "2", "bal"])
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    assert!(table.contains("seed 0: zero-shot"), "{table}");
 }

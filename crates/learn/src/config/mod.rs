@@ -177,6 +177,10 @@ pub struct EvalConfig {
     pub every: u64,
     /// Batch size of inference.
     pub batch_size: usize,
+    /// A run that starts from a whole trained checkpoint (fine-tuning) validates it before
+    /// its first step, so `best` can be the start when no epoch beats it on validation
+    /// (true).
+    pub validate_start: bool,
 }
 
 impl Default for EvalConfig {
@@ -186,6 +190,7 @@ impl Default for EvalConfig {
             postprocess: PostprocessConfig::default(),
             every: 1,
             batch_size: 8,
+            validate_start: true,
         }
     }
 }
@@ -438,6 +443,13 @@ mod tests {
             (Box::new(|c| c.data.val_fraction = Some(1.0)), "data.val_fraction"),
             (Box::new(|c| c.optim.map_weights = [0.0; 4]), "optim.map_weights"),
             (Box::new(|c| c.optim.min_lr_ratio = 2.0), "optim.min_lr_ratio"),
+            (
+                Box::new(|c| {
+                    c.optim.loss_pixels =
+                        gtpcl_nets::loss::LossPixels::Balanced { background_per_positive: 0.0 }
+                }),
+                "optim.loss_pixels.background_per_positive",
+            ),
             (Box::new(|c| c.data.size = 4096), "data.size"),
             (
                 Box::new(|c| c.data.split = SplitKind::ObjectWise { test_fraction: 5.17, seed: 0 }),

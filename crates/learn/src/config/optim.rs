@@ -1,6 +1,7 @@
 //! The loss and optimiser settings and the named training recipes: Adam, the Huber loss
 //! and its per-map weights, warm-up and decay of the learning rate, initialisation.
 
+use gtpcl_nets::loss::{LossConfig, LossPixels};
 use serde::{Deserialize, Serialize};
 
 /// Loss and Adam (SPEC §5).
@@ -23,6 +24,10 @@ pub struct OptimConfig {
     pub huber_delta: f64,
     /// Weights of the quality, cos 2θ, sin 2θ and width losses in the sum (1, 1, 1, 1).
     pub map_weights: [f64; 4],
+    /// Which pixels the loss reads: every pixel (SPEC §5), or balanced for sparse labels
+    /// (quality over the labelled pixels and a down-weighted background, angle and width
+    /// over the labelled pixels only; `gtpcl_nets::loss`).
+    pub loss_pixels: LossPixels,
     /// Steps of linear learning-rate warm-up from lr/warmup to lr (0: none).
     pub warmup_steps: u64,
     /// Or a warm-up over this share of the run's progress (its steps or its minutes,
@@ -48,6 +53,7 @@ impl Default for OptimConfig {
             weight_decay: 0.0,
             huber_delta: 1.0,
             map_weights: [1.0; 4],
+            loss_pixels: LossPixels::All,
             warmup_steps: 0,
             warmup_share: 0.0,
             decay: LrDecay::Constant,
@@ -144,6 +150,11 @@ impl OptimConfig {
         {
             return bad("optim.map_weights", format!("{:?} must be ≥ 0, finite, not all 0", o.map_weights));
         }
+        if let LossPixels::Balanced { background_per_positive: r } = o.loss_pixels {
+            if !(r.is_finite() && r > 0.0) {
+                return bad("optim.loss_pixels.background_per_positive", format!("{r} must be positive"));
+            }
+        }
         if !(o.warmup_share.is_finite() && (0.0..1.0).contains(&o.warmup_share)) {
             return bad("optim.warmup_share", format!("{} is not in [0, 1)", o.warmup_share));
         }
@@ -151,6 +162,11 @@ impl OptimConfig {
             return bad("optim.min_lr_ratio", format!("{} is not in [0, 1]", o.min_lr_ratio));
         }
         Ok(())
+    }
+
+    /// The loss these settings describe (training and validation read the same).
+    pub fn loss(&self) -> LossConfig {
+        LossConfig { delta: self.huber_delta, weights: self.map_weights, pixels: self.loss_pixels }
     }
 
     /// The learning rate of step `step` (0-based) at `progress` ∈ [0, 1] of the run.

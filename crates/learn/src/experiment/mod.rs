@@ -144,6 +144,10 @@ pub struct SynthPretrain {
     /// Learning rate of the fine-tuning on real labels (`None`: the base config's).
     #[serde(default)]
     pub finetune_lr: Option<f64>,
+    /// The fine-tuning's loss pixels (`None`: the base config's; `balanced` for the sparse
+    /// real labels, see `gtpcl_nets::loss`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finetune_loss_pixels: Option<gtpcl_nets::loss::LossPixels>,
 }
 
 /// One finished run.
@@ -378,6 +382,7 @@ fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
         epochs: 0,
         steps: 0,
         best: None,
+        best_is_start: false,
         last: None,
         images: (0, 0),
         seconds: 0.0,
@@ -447,7 +452,13 @@ mod tests {
         assert_eq!(count(Kind::Arms), 5);
         let with_synth = ExperimentConfig {
             kind: Kind::Arms,
-            synth: Some(SynthPretrain { dir: "s".into(), steps: 1, minutes: None, finetune_lr: None }),
+            synth: Some(SynthPretrain {
+                dir: "s".into(),
+                steps: 1,
+                minutes: None,
+                finetune_lr: None,
+                finetune_loss_pixels: None,
+            }),
             ..base()
         };
         let all = arms(&with_synth);

@@ -176,6 +176,9 @@ fn resolve(
         if let Some(lr) = s.finetune_lr {
             cfg.optim.lr = lr;
         }
+        if let Some(p) = s.finetune_loss_pixels {
+            cfg.optim.loss_pixels = p;
+        }
     }
     (cfg, pre)
 }

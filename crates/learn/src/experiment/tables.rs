@@ -105,11 +105,12 @@ pub(super) fn table_markdown(
         e.recipe.map_or(String::new(), |r| format!(", recipe {r:?}")),
         e.pcl_steps,
         e.synth.as_ref().map_or(String::new(), |s| format!(
-            ", supervised pre-training on `{}` for at most {} steps{} per network (every label), fine-tuned at lr {}",
+            ", supervised pre-training on `{}` for at most {} steps{} per network (every label), fine-tuned at lr {} with the loss over {} pixels",
             s.dir.display(),
             s.steps,
             s.minutes.map_or(String::new(), |m| format!(" or {m} minutes")),
             s.finetune_lr.unwrap_or(b.optim.lr),
+            s.finetune_loss_pixels.unwrap_or(b.optim.loss_pixels).name(),
         )),
         b.data.dir.display(),
         b.data.size,

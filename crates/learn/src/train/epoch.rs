@@ -9,7 +9,9 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::infer::{input_tensor, ValReport};
 use crate::loader::{batches, epoch_order, BatchData, Loader};
-use crate::run::{files, ms, write_file, write_metrics, EpochRow, MetricRow, PhaseMs, Progress, StepRow};
+use crate::run::{
+    files, ms, write_file, write_metrics, EpochRow, MetricRow, PhaseMs, Progress, StartRow, StepRow,
+};
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_nets::loss::grasp_loss;
 use gtpcl_nets::precision::with_precision;
@@ -95,7 +97,7 @@ pub(super) fn step(
     model.adam.set_lr(cfg.optim.lr_at(state.step, share));
     // bf16 autocast (when asked) covers the forward; the loss is taken on fp32 maps.
     let out = with_precision(cfg.runtime.precision, run.device, || model.forward_train(&x).float());
-    let loss = grasp_loss(&out, &targets, cfg.optim.huber_delta, &cfg.optim.map_weights);
+    let loss = grasp_loss(&out, &targets, &cfg.optim.loss());
     let value = loss.double_value(&[]);
     if !value.is_finite() {
         return Err(LearnError::NonFinite { value, step: state.step + 1, epoch: state.epoch });
@@ -227,11 +229,8 @@ fn end_epoch(se: &mut Session, stats: EpochStats, clock: &Clock, progress: &mut 
     if let Some(a) = improved {
         state.best = Some((a, epoch));
         state.best_loss = val_loss;
-        let card = run.save(model, files::BEST, state, Some(a))?;
-        write_file(
-            &run.dir.join(files::CARD),
-            serde_json::to_string_pretty(&card).expect("serialises").as_bytes(),
-        )?;
+        state.best_is_start = false;
+        save_best(run, model, state, a)?;
     }
     progress.epoch_end(&row);
     rows.push(MetricRow::Epoch(row));
@@ -241,5 +240,37 @@ fn end_epoch(se: &mut Session, stats: EpochStats, clock: &Clock, progress: &mut 
         &run.dir.join(files::CURVES),
         &curves(rows, cfg.strategy.label(&cfg.network))?,
     )?;
+    Ok(())
+}
+
+/// Saves `best` and its model card.
+fn save_best(run: &Run, model: &Model, state: &TrainState, top1: f64) -> Result<()> {
+    let card = run.save(model, files::BEST, state, Some(top1))?;
+    write_file(
+        &run.dir.join(files::CARD),
+        serde_json::to_string_pretty(&card).expect("serialises").as_bytes(),
+    )
+}
+
+/// Validates the starting weights of a fresh run before its first step: they become
+/// `best` (and `last`, a resume point), so an epoch must beat them on validation to
+/// replace them. The row goes to `metrics.jsonl`.
+pub(super) fn validate_start(se: &mut Session, clock: &Clock, progress: &mut dyn Progress) -> Result<()> {
+    let Session { run, model, state, rows, metrics_path } = se;
+    let v = super::heldout::score(run, &model.net, &run.val_idx, progress)?;
+    let row = StartRow {
+        val_top1: v.summary().top1(),
+        val_strongest_peak: v.strongest_peak_top1(),
+        val_loss: v.loss,
+    };
+    state.best = Some((row.val_top1, 0));
+    state.best_loss = row.val_loss;
+    state.best_is_start = true;
+    state.seconds = clock.elapsed();
+    save_best(run, model, state, row.val_top1)?;
+    progress.start_validated(&row);
+    rows.push(MetricRow::Start(row));
+    write_metrics(metrics_path, rows)?;
+    run.save(model, files::LAST, state, state.best.map(|b| b.0))?;
     Ok(())
 }

@@ -32,6 +32,9 @@ pub struct TestReport {
 pub struct TestScore {
     /// Epoch of the weights (0-based).
     pub epoch: u64,
+    /// The weights are the run's starting weights (`best` when no epoch beat them).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub start: bool,
     /// Top-1 … top-k accuracy.
     pub topk: Vec<f64>,
     /// Share of images without any predicted grasp.
@@ -53,6 +56,7 @@ impl TestScore {
     pub(super) fn of(v: &ValReport, epoch: u64, top_k: usize) -> Self {
         TestScore {
             epoch,
+            start: false,
             topk: (1..=top_k.max(1)).map(|k| v.summary().topk(k)).collect(),
             no_grasp: v.summary().no_grasp_share(),
             strongest_peak_top1: v.strongest_peak_top1(),
@@ -78,7 +82,7 @@ pub(super) fn score(
         idx,
         &run.cfg.data.pipeline(run.cfg.seed, false),
         &run.cfg.eval,
-        Some((o.huber_delta, o.map_weights)),
+        Some(o.loss()),
         false,
         run.device,
         run.cfg.runtime.workers,
@@ -137,7 +141,8 @@ pub(super) fn score_test(
     let best = match state.best {
         Some((_, epoch)) => {
             let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
-            Some(TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k))
+            let s = TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k);
+            Some(TestScore { start: state.best_is_start, ..s })
         }
         None => None,
     };

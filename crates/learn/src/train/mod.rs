@@ -27,7 +27,7 @@ use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
 use gtpcl_nets::{GraspOutput, Network};
 pub use heldout::{score_checkpoint, TestReport, TestScore};
-pub use report::curves;
+pub use report::{best_epoch, curves};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -48,6 +48,10 @@ pub struct TrainReport {
     pub steps: u64,
     /// Best validation top-1 and its epoch.
     pub best: Option<(f64, u64)>,
+    /// `best` is the starting weights: no epoch beat them on validation (its epoch is
+    /// then 0 and means none).
+    #[serde(default)]
+    pub best_is_start: bool,
     /// The last epoch's row.
     pub last: Option<EpochRow>,
     /// Training images and validation images.
@@ -267,6 +271,10 @@ pub fn train(
     let mut se = session::setup(cfg, dir, start)?;
     let clock = epoch::Clock::start(&se.run.cfg, se.run.train_idx.len(), &se.state);
     let mut stop = clock.spent_before_start(&se.state);
+    let c = &se.run.cfg;
+    if se.state == TrainState::default() && c.eval.validate_start && c.strategy.start().is_some() {
+        epoch::validate_start(&mut se, &clock, progress)?;
+    }
     progress.training_start(
         clock.total_steps,
         se.state.step,
@@ -294,7 +302,7 @@ pub fn identical(
 mod tests {
     use super::*;
     use crate::config::Preset;
-    use crate::run::{files, Quiet};
+    use crate::run::{files, MetricRow, Quiet};
     use gtpcl_data::synth::{write_scene, SynthConfig};
 
     fn scenes(dir: &Path, n: usize) -> PathBuf {
@@ -354,5 +362,43 @@ mod tests {
         train(&j, &third, Start::Fresh { force: false }, &mut Quiet).unwrap();
         let joint = checkpoint::load(&third.join(files::LAST)).unwrap();
         assert!(!identical(&w0, &joint.weights(), &is_encoder_var));
+    }
+
+    #[test]
+    fn fine_tuning_keeps_its_starting_weights_as_best_until_an_epoch_beats_them() {
+        let t = tempfile::tempdir().unwrap();
+        let data = scenes(t.path(), 6);
+        let first = t.path().join("start");
+        train(&tiny(&data), &first, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let start = checkpoint::load(&first.join(files::LAST)).unwrap();
+
+        // lr 1 wrecks the weights in a step: validation keeps the start.
+        let mut c = tiny(&data);
+        c.strategy = Strategy::FineTune { weights: first.join(files::LAST) };
+        c.optim.lr = 1.0;
+        c.schedule.epochs = 1;
+        let dir = t.path().join("fine");
+        let r = train(&c, &dir, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        assert!(r.best_is_start, "{:?}", r.best);
+        let best = checkpoint::load(&dir.join(files::BEST)).unwrap();
+        assert!(identical(&start.weights(), &best.weights(), &|_| true), "best is not the start");
+        assert!(!identical(
+            &start.weights(),
+            &checkpoint::load(&dir.join(files::LAST)).unwrap().weights(),
+            &|_| true
+        ));
+        let rows = crate::run::read_metrics(&dir.join(files::METRICS)).unwrap();
+        let MetricRow::Start(s) = &rows[0] else { panic!("no start row first: {rows:?}") };
+        assert_eq!(r.best.unwrap().0, s.val_top1);
+        assert!(std::fs::read_to_string(dir.join(files::REPORT_MD))
+            .unwrap()
+            .contains("the starting weights"));
+
+        // Without the start's validation, `best` is the only epoch.
+        c.eval.validate_start = false;
+        let r = train(&c, &dir, Start::Fresh { force: true }, &mut Quiet).unwrap();
+        assert!(!r.best_is_start && r.best.unwrap().1 == 0);
+        let rows = crate::run::read_metrics(&dir.join(files::METRICS)).unwrap();
+        assert!(!rows.iter().any(|r| matches!(r, MetricRow::Start(_))));
     }
 }

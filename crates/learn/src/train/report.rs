@@ -19,6 +19,8 @@ pub fn curves(rows: &[MetricRow], title: &str) -> crate::Result<gtpcl_data::imag
                     acc.push(((e.epoch + 1) as f64, 100.0 * a));
                 }
             }
+            // The starting weights are epoch 0 of the accuracy curve.
+            MetricRow::Start(s) => acc.push((0.0, 100.0 * s.val_top1)),
         }
     }
     let l = plot::render(
@@ -95,19 +97,15 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
         (
             "optimiser",
             format!(
-                "Adam lr {}, batch {}, Huber δ {}",
-                cfg.optim.lr, cfg.optim.batch_size, cfg.optim.huber_delta
+                "Adam lr {}, batch {}, Huber δ {}, loss over {} pixels",
+                cfg.optim.lr,
+                cfg.optim.batch_size,
+                cfg.optim.huber_delta,
+                cfg.optim.loss_pixels.name()
             ),
         ),
         ("schedule", format!("{} epochs, {} steps, seed {}", r.epochs, r.steps, cfg.seed)),
-        (
-            "best validation top-1",
-            format!(
-                "{} (epoch {})",
-                pct(r.best.map(|b| b.0)),
-                r.best.map_or("–".into(), |b| (b.1 + 1).to_string())
-            ),
-        ),
+        ("best validation top-1", format!("{} ({})", pct(r.best.map(|b| b.0)), best_epoch(r))),
         ("last validation top-1", pct(r.last.as_ref().and_then(|l| l.val_top1))),
         (
             "held-out test top-1 (best / last)",
@@ -135,4 +133,13 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
         m.iou_threshold, m.angle_threshold_deg, m.iou_mode
     ));
     s
+}
+
+/// Where `best` came from: "epoch N" (1-based), "the starting weights", or "–".
+pub fn best_epoch(r: &TrainReport) -> String {
+    match r.best {
+        Some(_) if r.best_is_start => "the starting weights".into(),
+        Some((_, e)) => format!("epoch {}", e + 1),
+        None => "–".into(),
+    }
 }

@@ -79,6 +79,7 @@ pub(super) fn setup(cfg: &TrainConfig, dir: &Path, start: Start) -> Result<Sessi
             .filter(|r| match r {
                 MetricRow::Step(s) => s.step <= state.step,
                 MetricRow::Epoch(e) => e.epoch < state.epoch,
+                MetricRow::Start(_) => true,
             })
             .collect();
         write_metrics(&metrics_path, &rows)?;
@@ -106,6 +107,7 @@ pub(super) fn finish(se: Session, t0: Instant, progress: &mut dyn Progress) -> R
         epochs: state.epoch,
         steps: state.step,
         best: state.best,
+        best_is_start: state.best_is_start,
         last,
         images: (run.train_idx.len(), run.val_idx.len()),
         seconds: t0.elapsed().as_secs_f64(),

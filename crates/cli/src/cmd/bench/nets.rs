@@ -71,7 +71,7 @@ pub fn ours(
     let step = time_ms(device, (runs / 2).max(3), 1, || {
         adam.zero_grad();
         let loss = with_precision(precision, device, || {
-            grasp_loss(&net.forward_t(&xb, true).float(), &ys, 1.0, &[1.0; 4])
+            grasp_loss(&net.forward_t(&xb, true).float(), &ys, &Default::default())
         });
         loss.backward();
         adam.step();
