@@ -11,7 +11,8 @@
 #   DATA=../shared/data/jacquard-samples  OUT=runs/seeds  MODALITY=rgbd
 #   FOLDS=loo (leave-one-object-out over LOO_FOLDS=6 objects: the samples' six) or a number of image-wise folds
 #   SYNTH=runs/synth  SIZE=128  SYNTH_STEPS=485  REAL_STEPS=194  PCL_STEPS=300  B=./target/release/gtpcl
-#   FINE_LOSS=all (the fine-tuning's --loss-pixels: all, or balanced for the sparse labels)
+#   SYNTH_LOSS=all, FINE_LOSS=all (the --loss-pixels of the synthetic stage and of the fine-tuning:
+#   all, or balanced; a synthetic stage of another loss needs an OUT of its own)
 #   FINE=bridge (the fine-tuning folders' name: OUT/s<seed>/<FINE>-<arm>; name each variant of the
 #   fine-tuning its own, and the PCL and synthetic stages are shared)
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
@@ -31,6 +32,7 @@ SIZE=${SIZE:-128}
 SYNTH_STEPS=${SYNTH_STEPS:-485}
 REAL_STEPS=${REAL_STEPS:-194}
 PCL_STEPS=${PCL_STEPS:-300}
+SYNTH_LOSS=${SYNTH_LOSS:-all}
 FINE_LOSS=${FINE_LOSS:-all}
 FINE=${FINE:-bridge}
 case $arm in
@@ -50,7 +52,7 @@ if [ "$arm" = j ]; then
   init=(--init-encoder "$R/pcl/encoder.safetensors")
 fi
 [ -f "$R/synth-$arm/report.json" ] || $B train "$SYNTH" --out "$R/synth-$arm" "${common[@]}" --lr 1e-3 \
-  --max-steps "$SYNTH_STEPS" "${init[@]}" --force
+  --max-steps "$SYNTH_STEPS" --loss-pixels "$SYNTH_LOSS" "${init[@]}" --force
 for ((k = 0; k < nfolds; k++)); do
   f=$OUT/folds/fold$k.json
   [ -f "$f" ] || $B dataset split "$DATA" "${split[@]}" --fold "$k" --seed 0 -o "$f"
