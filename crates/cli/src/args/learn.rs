@@ -293,7 +293,11 @@ pub struct ExperimentArgs {
     /// Learning rate of the fine-tuning after synthetic pre-training (default: --lr).
     #[arg(long)]
     pub finetune_lr: Option<f64>,
-    /// The fine-tuning's loss pixels (see `train --loss-pixels`; default: all).
+    /// Which pixels every run's loss reads, the synthetic pre-training's too (see `train
+    /// --loss-pixels`; default: all).
+    #[arg(long, value_enum)]
+    pub loss_pixels: Option<LossPixelsArg>,
+    /// The fine-tuning's loss pixels, when they differ from --loss-pixels.
     #[arg(long, value_enum)]
     pub finetune_loss_pixels: Option<LossPixelsArg>,
     /// Training recipe of every run.

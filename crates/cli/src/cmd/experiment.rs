@@ -191,6 +191,9 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     base.optim.lr = a.lr;
     base.runtime.threads = a.threads;
     base.data.regrad = a.regrad.apply(base.data.regrad.clone());
+    if let Some(p) = a.loss_pixels {
+        base.optim.loss_pixels = p.pixels();
+    }
     if let Some(p) = a.precision {
         base.runtime.precision = p;
     }

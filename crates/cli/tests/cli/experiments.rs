@@ -247,9 +247,18 @@ fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
         "4",
         "--threads",
         "2",
+        "--loss-pixels",
+        "balanced",
     ]);
     let md = std::fs::read_to_string(kf.join("results.md")).unwrap();
     assert!(md.contains("2 folds (2-fold image-wise)") && !md.contains("zero-shot"), "{md}");
+    // Every run of the table trained with the balanced loss.
+    let configs: Vec<String> = walk_files(&kf.join("runs"))
+        .into_iter()
+        .filter(|p| p.ends_with("config.json"))
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect();
+    assert!(!configs.is_empty() && configs.iter().all(|c| c.contains("\"balanced\"")), "{configs:?}");
     let e = fails(&["experiment", "arms", &data, "--out", s(&kf), "--folds", "one"]);
     assert!(e.contains("--folds one"), "{e}");
 }
