@@ -77,10 +77,12 @@ pub fn grasp_loss(out: &GraspOutput, targets: &[Tensor; 4], cfg: &LossConfig) ->
         LossPixels::Balanced { background_per_positive } => {
             let labelled = targets[0].gt(0.0).to_kind(Kind::Float);
             let dims: &[i64] = &[1, 2, 3];
+            let size = labelled.size();
+            let pixels = (size[2] * size[3]) as f64;
             let pos = labelled.sum_dim_intlist(dims, true, Kind::Float);
-            let neg = labelled.ones_like().sum_dim_intlist(dims, true, Kind::Float) - &pos;
+            let neg = -&pos + pixels;
             let w_bg = (pos.clamp_min(1.0) * background_per_positive / neg.clamp_min(1.0)).clamp_max(1.0);
-            let weight = &labelled + (labelled.ones_like() - &labelled) * w_bg;
+            let weight = &labelled + (-&labelled + 1.0) * w_bg;
             let hq = maps[0].huber_loss(&targets[0], Reduction::None, cfg.delta);
             let quality = ((hq * &weight).sum_dim_intlist(dims, false, Kind::Float)
                 / weight.sum_dim_intlist(dims, false, Kind::Float))

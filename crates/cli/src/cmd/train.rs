@@ -118,11 +118,15 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
         (Some(LossPixelsArg::All), Some(_)) => {
             bail!("--background-per-positive needs --loss-pixels balanced")
         }
-        (Some(p), None) if p.pixels().name() != c.optim.loss_pixels.name() => {
-            c.optim.loss_pixels = p.pixels()
+        (Some(LossPixelsArg::All), None) => c.optim.loss_pixels = LossPixels::All,
+        (Some(LossPixelsArg::Balanced), Some(r)) => {
+            c.optim.loss_pixels = LossPixels::Balanced { background_per_positive: r }
         }
-        (Some(_), Some(r)) => c.optim.loss_pixels = LossPixels::Balanced { background_per_positive: r },
-        _ => {} // as the config file says (a balanced loss keeps its background share)
+        // A config file's balanced loss keeps its background share.
+        (Some(LossPixelsArg::Balanced), None) if c.optim.loss_pixels == LossPixels::All => {
+            c.optim.loss_pixels = LossPixels::BALANCED
+        }
+        _ => {}
     }
     if a.no_validate_start {
         c.eval.validate_start = false;
