@@ -20,6 +20,9 @@
 # scripts/bridge_table.py prints the table from $OUT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# libtorch's OpenMP threads sleep between parallel regions instead of spinning: the same numbers,
+# 4-20% less wall clock on 2 cores (README, `OMP_WAIT_POLICY`).
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 seed=${1:?seed}
 arm=${2:?arm: j, gt, gr or gg}
 B=${B:-./target/release/gtpcl}

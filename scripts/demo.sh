@@ -7,6 +7,9 @@
 # so that it trains on a CPU in minutes; `--network gt --size 224` is the paper's.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# libtorch's OpenMP threads sleep between parallel regions instead of spinning: the same numbers,
+# 4-20% less wall clock on 2 cores (README, `OMP_WAIT_POLICY`).
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 BIN=./target/release/gtpcl
 OUT=runs/demo
 mkdir -p "$OUT"
