@@ -2,7 +2,7 @@
 # The main job: synthesise a small RGB-D grasp dataset, train GT on 30% of its labels
 # (best checkpoint chosen on a validation part of the training scenes), evaluate it on
 # held-out test scenes that never took part in the choice, and write runs/demo/REPORT.md
-# with the accuracy and the pictures. About 3–4 minutes on 2 cores after the build.
+# with the accuracy and the pictures. About 1.5 minutes on 2 cores after the build.
 # GT here is the `gt-small` preset (channels 32/64, one block per stage) at 128² input,
 # so that it trains on a CPU in minutes; `--network gt --size 224` is the paper's.
 set -euo pipefail
