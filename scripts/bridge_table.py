@@ -12,6 +12,7 @@ NFOLDS = int(sys.argv[2]) if len(sys.argv) > 2 else 6
 FINE = sys.argv[3] if len(sys.argv) > 3 else "bridge"
 ARMS = [("j", "GT-PCL[J]"), ("gt", "GT"), ("gr", "GR-ConvNet"), ("gg", "GG-CNN")]
 seeds = sorted(int(d[1:]) for d in os.listdir(OUT) if d.startswith("s") and d[1:].isdigit())
+fine_by_seed = {}
 for arm, name in ARMS:
     per_seed = {"zero": [], "fine": []}
     detail, missing = [], []
@@ -41,6 +42,7 @@ for arm, name in ARMS:
             pcl = json.load(open(f"{R}/pcl/report.json")).get("seconds", 0.0)
         per_seed["zero"].append(st.mean(zs))
         per_seed["fine"].append(st.mean(fs))
+        fine_by_seed.setdefault(arm, {})[s] = st.mean(fs)
         detail.append((s, zs, fs, st.mean(ng_z), st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue
@@ -62,3 +64,13 @@ for arm, name in ARMS:
         if v:
             sd = st.stdev(v) if len(v) > 1 else 0.0
             print(f"  {key}: mean over {len(v)} seeds {st.mean(v):.1f} (std of the seed means {sd:.1f})")
+
+lead = fine_by_seed.get("j", {})
+for arm, name in ARMS[1:]:
+    common = sorted(set(lead) & set(fine_by_seed.get(arm, {})))
+    if not common:
+        continue
+    d = [lead[s] - fine_by_seed[arm][s] for s in common]
+    sd = f", std {st.stdev(d):.1f}" if len(d) > 1 else ""
+    per = ", ".join(f"seed {s} {x:+.1f}" for s, x in zip(common, d))
+    print(f"GT-PCL[J] - {name}, fine-tuned: {per}; mean {st.mean(d):+.1f}{sd} over {len(d)} seeds")

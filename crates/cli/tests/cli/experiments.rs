@@ -406,6 +406,17 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let table = String::from_utf8_lossy(&table.stdout);
     assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
     assert!(table.contains("fine: mean over 1 seeds"), "{table}");
+    assert!(!table.contains("GT-PCL[J] - "), "a lead printed with one arm:\n{table}");
+    // A second arm on the same seed: the table gives GT-PCL[J]'s paired lead over it.
+    bridge("gg");
+    let table = Command::new("python3")
+        .arg(root.join("scripts/bridge_table.py"))
+        .args([s(&out), "2"])
+        .output()
+        .unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    let lead = table.lines().find(|l| l.starts_with("GT-PCL[J] - GG-CNN, fine-tuned: seed 0 "));
+    assert!(table.contains("## GG-CNN") && lead.is_some_and(|l| l.ends_with(" over 1 seeds")), "{table}");
 
     // A variant of the fine-tuning (the balanced loss) in folders of its own, on the same
     // PCL and synthetic stages.
