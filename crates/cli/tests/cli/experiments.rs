@@ -398,23 +398,24 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let bad =
         Command::new("bash").arg(root.join("scripts/bridge.sh")).args(["0", "resnet"]).output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown arm resnet"));
-    let table = Command::new("python3")
-        .arg(root.join("scripts/bridge_table.py"))
-        .args([s(&out), "2"])
-        .output()
-        .unwrap();
-    let table = String::from_utf8_lossy(&table.stdout);
+    // scripts/bridge_table.py on the run folders, with its optional fine-tuning name.
+    let table_of = |fine: &[&str]| {
+        let o = Command::new("python3")
+            .arg(root.join("scripts/bridge_table.py"))
+            .arg(&out)
+            .arg("2")
+            .args(fine)
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let table = table_of(&[]);
     assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
     assert!(table.contains("fine: mean over 1 seeds"), "{table}");
     assert!(!table.contains("GT-PCL[J] - "), "a lead printed with one arm:\n{table}");
     // A second arm on the same seed: the table gives GT-PCL[J]'s paired lead over it.
     bridge("gg");
-    let table = Command::new("python3")
-        .arg(root.join("scripts/bridge_table.py"))
-        .args([s(&out), "2"])
-        .output()
-        .unwrap();
-    let table = String::from_utf8_lossy(&table.stdout);
+    let table = table_of(&[]);
     let lead = table.lines().find(|l| l.starts_with("GT-PCL[J] - GG-CNN, fine-tuned: seed 0 "));
     assert!(table.contains("## GG-CNN") && lead.is_some_and(|l| l.ends_with(" over 1 seeds")), "{table}");
 
@@ -430,11 +431,6 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     );
     let cfg = std::fs::read_to_string(out.join("s0/bal-j/fold1/config.json")).unwrap();
     assert!(cfg.contains("\"balanced\""), "{cfg}");
-    let table = Command::new("python3")
-        .arg(root.join("scripts/bridge_table.py"))
-        .args([s(&out), "2", "bal"])
-        .output()
-        .unwrap();
-    let table = String::from_utf8_lossy(&table.stdout);
+    let table = table_of(&["bal"]);
     assert!(table.contains("seed 0: zero-shot"), "{table}");
 }
