@@ -12,9 +12,10 @@ NFOLDS = int(sys.argv[2]) if len(sys.argv) > 2 else 6
 FINE = sys.argv[3] if len(sys.argv) > 3 else "bridge"
 ARMS = [("j", "GT-PCL[J]"), ("gt", "GT"), ("gr", "GR-ConvNet"), ("gg", "GG-CNN")]
 seeds = sorted(int(d[1:]) for d in os.listdir(OUT) if d.startswith("s") and d[1:].isdigit())
-fine_by_seed = {}
+# Per arm, the mean over the folds of each finished seed, zero-shot and fine-tuned.
+means = {arm: {"zero": {}, "fine": {}} for arm, _ in ARMS}
 for arm, name in ARMS:
-    per_seed = {"zero": [], "fine": []}
+    per_seed = means[arm]
     detail, missing = [], []
     for s in seeds:
         R = f"{OUT}/s{s}"
@@ -40,9 +41,8 @@ for arm, name in ARMS:
         pcl = 0.0
         if arm == "j" and os.path.exists(f"{R}/pcl/report.json"):
             pcl = json.load(open(f"{R}/pcl/report.json")).get("seconds", 0.0)
-        per_seed["zero"].append(st.mean(zs))
-        per_seed["fine"].append(st.mean(fs))
-        fine_by_seed.setdefault(arm, {})[s] = st.mean(fs)
+        per_seed["zero"][s] = st.mean(zs)
+        per_seed["fine"][s] = st.mean(fs)
         detail.append((s, zs, fs, st.mean(ng_z), st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue
@@ -60,17 +60,18 @@ for arm, name in ARMS:
             + (f", PCL {pcl / 60:.1f} min" if pcl else "")
         )
     for key in ("zero", "fine"):
-        v = per_seed[key]
+        v = list(per_seed[key].values())
         if v:
             sd = st.stdev(v) if len(v) > 1 else 0.0
             print(f"  {key}: mean over {len(v)} seeds {st.mean(v):.1f} (std of the seed means {sd:.1f})")
 
-lead = fine_by_seed.get("j", {})
+lead = means["j"]["fine"]
 for arm, name in ARMS[1:]:
-    common = sorted(set(lead) & set(fine_by_seed.get(arm, {})))
+    other = means[arm]["fine"]
+    common = sorted(set(lead) & set(other))
     if not common:
         continue
-    d = [lead[s] - fine_by_seed[arm][s] for s in common]
+    d = [lead[s] - other[s] for s in common]
     sd = f", std {st.stdev(d):.1f}" if len(d) > 1 else ""
     per = ", ".join(f"seed {s} {x:+.1f}" for s, x in zip(common, d))
     print(f"GT-PCL[J] - {name}, fine-tuned: {per}; mean {st.mean(d):+.1f}{sd} over {len(d)} seeds")
