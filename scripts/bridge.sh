@@ -15,6 +15,10 @@
 #   all, or balanced; a synthetic stage of another loss needs an OUT of its own)
 #   FINE=bridge (the fine-tuning folders' name: OUT/s<seed>/<FINE>-<arm>; name each variant of the
 #   fine-tuning its own, and the PCL and synthetic stages are shared)
+#   PCL_ON=synth (arm j's PCL: once per seed on the synthetic scenes) or fold (once per fold on that
+#   fold's own training images of DATA, labels unused, its held-out images never: OUT/s<seed>/pcl-fold<k>)
+#   SYNTH_STEPS=0: no synthetic stage and no zero-shot score; each fold trains from the PCL encoder (j)
+#   or from scratch at REAL_LR (default 1e-3 without a synthetic stage, 1e-4 after one)
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
 # from the first unfinished stage; a stage that was killed half-way starts over (--force).
 # scripts/bridge_table.py prints the table from $OUT.
@@ -38,6 +42,13 @@ PCL_STEPS=${PCL_STEPS:-300}
 SYNTH_LOSS=${SYNTH_LOSS:-all}
 FINE_LOSS=${FINE_LOSS:-all}
 FINE=${FINE:-bridge}
+PCL_ON=${PCL_ON:-synth}
+if [ "$SYNTH_STEPS" = 0 ]; then REAL_LR=${REAL_LR:-1e-3}; else REAL_LR=${REAL_LR:-1e-4}; fi
+case $PCL_ON in
+  synth) ;;
+  fold) [ "$SYNTH_STEPS" = 0 ] || { echo "PCL_ON=fold needs SYNTH_STEPS=0 (a synthetic stage per fold is not supported)" >&2; exit 2; } ;;
+  *) echo "unknown PCL_ON $PCL_ON (synth, fold)" >&2; exit 2 ;;
+esac
 case $arm in
   j | gt) net=gt ;;
   gr) net=gr-conv-net ;;
@@ -48,20 +59,32 @@ if [ "$FOLDS" = loo ]; then nfolds=${LOO_FOLDS:-6}; split=(--kind leave-one-obje
 R=$OUT/s$seed
 mkdir -p "$R" "$OUT/folds"
 common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000)
-init=()
-if [ "$arm" = j ]; then
-  [ -f "$R/pcl/report.json" ] || $B pretrain "$SYNTH" --out "$R/pcl" --modality "$MODALITY" --size "$SIZE" \
+pcl() { # pcl DIR OUT [ARGS...]: arm j's PCL run, skipped when finished
+  [ -f "$2/report.json" ] || $B pretrain "$1" --out "$2" "${@:3}" --modality "$MODALITY" --size "$SIZE" \
     --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --force
-  init=(--init-encoder "$R/pcl/encoder.safetensors")
+}
+start=()
+if [ "$arm" = j ] && [ "$PCL_ON" = synth ]; then
+  pcl "$SYNTH" "$R/pcl"
+  start=(--init-encoder "$R/pcl/encoder.safetensors")
 fi
-[ -f "$R/synth-$arm/report.json" ] || $B train "$SYNTH" --out "$R/synth-$arm" "${common[@]}" --lr 1e-3 \
-  --max-steps "$SYNTH_STEPS" --loss-pixels "$SYNTH_LOSS" "${init[@]}" --force
+if [ "$SYNTH_STEPS" != 0 ]; then
+  [ -f "$R/synth-$arm/report.json" ] || $B train "$SYNTH" --out "$R/synth-$arm" "${common[@]}" --lr 1e-3 \
+    --max-steps "$SYNTH_STEPS" --loss-pixels "$SYNTH_LOSS" "${start[@]}" --force
+  start=(--init-from "$R/synth-$arm/last.safetensors")
+fi
 for ((k = 0; k < nfolds; k++)); do
   f=$OUT/folds/fold$k.json
   [ -f "$f" ] || $B dataset split "$DATA" "${split[@]}" --fold "$k" --seed 0 -o "$f"
-  [ -f "$R/zero-$arm$k.json" ] || $B eval "$DATA" --checkpoint "$R/synth-$arm/last.safetensors" --split "$f" \
-    --json "$R/zero-$arm$k.json"
+  if [ "$SYNTH_STEPS" != 0 ]; then
+    [ -f "$R/zero-$arm$k.json" ] || $B eval "$DATA" --checkpoint "$R/synth-$arm/last.safetensors" --split "$f" \
+      --json "$R/zero-$arm$k.json"
+  fi
+  if [ "$arm" = j ] && [ "$PCL_ON" = fold ]; then
+    pcl "$DATA" "$R/pcl-fold$k" --split-file "$f"
+    start=(--init-encoder "$R/pcl-fold$k/encoder.safetensors")
+  fi
   [ -f "$R/$FINE-$arm/fold$k/report.json" ] || $B train "$DATA" --out "$R/$FINE-$arm/fold$k" "${common[@]}" \
-    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr 1e-4 --max-steps "$REAL_STEPS" --loss-pixels "$FINE_LOSS" \
-    --init-from "$R/synth-$arm/last.safetensors" --force
+    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr "$REAL_LR" --max-steps "$REAL_STEPS" --loss-pixels "$FINE_LOSS" \
+    "${start[@]}" --force
 done

@@ -1,5 +1,7 @@
 """#13: the synthetic-bridge table over seeds, from the run folders that scripts/bridge.sh writes
-(OUT/s<seed>/synth-<arm>, zero-<arm><fold>.json, <FINE>-<arm>/fold<k>/report.json).
+(OUT/s<seed>/synth-<arm>, zero-<arm><fold>.json, <FINE>-<arm>/fold<k>/report.json; without a
+synthetic stage, SYNTH_STEPS=0, only the last, and the zero-shot column reads "-"; PCL's minutes from
+pcl/ or, with PCL_ON=fold, the sum over pcl-fold<k>/).
 Usage: .venv/bin/python scripts/bridge_table.py [OUT] [FOLDS] [FINE]   (defaults: runs/seeds 6 bridge)
 Per arm and seed: held-out top-1 (%) per fold zero-shot and fine-tuned, their mean ± std over the
 folds, the share of held-out images without a grasp, on how many folds validation kept the starting
@@ -20,30 +22,34 @@ for arm, name in ARMS:
     for s in seeds:
         R = f"{OUT}/s{s}"
         zs, fs, ng_z, ng_f, secs, kept = [], [], [], [], [], 0
+        staged = os.path.exists(f"{R}/synth-{arm}")  # a synthetic stage, so zero-shot scores
         for k in range(NFOLDS):
             zf, rf = f"{R}/zero-{arm}{k}.json", f"{R}/{FINE}-{arm}/fold{k}/report.json"
-            if not (os.path.exists(zf) and os.path.exists(rf)):
+            if not (os.path.exists(rf) and (os.path.exists(zf) or not staged)):
                 break
-            z = json.load(open(zf))
             r = json.load(open(rf))
-            zs.append(100 * z["top1_accuracy"])
-            ng_z.append(z["summary"]["no_grasp"] / z["summary"]["images"])
+            if staged:
+                z = json.load(open(zf))
+                zs.append(100 * z["top1_accuracy"])
+                ng_z.append(z["summary"]["no_grasp"] / z["summary"]["images"])
             b = r["test"]["best"]
             fs.append(100 * b["topk"][0])
             ng_f.append(b["no_grasp"])
             kept += bool(b.get("start"))
             secs.append(r["train_seconds"])
-        if len(zs) < NFOLDS:
-            if os.path.exists(f"{R}/synth-{arm}"):
-                missing.append(f"seed {s}: {len(zs)} of {NFOLDS} folds")
+        if len(fs) < NFOLDS:
+            if staged or os.path.exists(f"{R}/{FINE}-{arm}"):
+                missing.append(f"seed {s}: {len(fs)} of {NFOLDS} folds")
             continue
-        synth_s = json.load(open(f"{R}/synth-{arm}/report.json"))["train_seconds"]
+        synth_s = json.load(open(f"{R}/synth-{arm}/report.json"))["train_seconds"] if staged else 0.0
         pcl = 0.0
-        if arm == "j" and os.path.exists(f"{R}/pcl/report.json"):
-            pcl = json.load(open(f"{R}/pcl/report.json")).get("seconds", 0.0)
-        per_seed["zero"][s] = st.mean(zs)
+        if arm == "j":
+            runs = [f"{R}/pcl"] + [f"{R}/pcl-fold{k}" for k in range(NFOLDS)]
+            pcl = sum(json.load(open(f"{d}/report.json")).get("seconds", 0.0) for d in runs if os.path.exists(f"{d}/report.json"))
+        if zs:
+            per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
-        detail.append((s, zs, fs, st.mean(ng_z), st.mean(ng_f), synth_s, sum(secs), pcl, kept))
+        detail.append((s, zs, fs, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue
     print(f"## {name}")
@@ -51,12 +57,14 @@ for arm, name in ARMS:
         print(f"(not finished: {m})")
     for s, zs, fs, nz, nf, ss, fsec, pcl, kept in detail:
         fold = lambda v: " / ".join(f"{x:.0f}" for x in v)
+        zero = f"{fold(zs)} = {st.mean(zs):.1f} ± {st.stdev(zs):.1f} (no grasp {100 * nz:.0f}%)" if zs else "-"
         print(
-            f"seed {s}: zero-shot {fold(zs)} = {st.mean(zs):.1f} ± {st.stdev(zs):.1f} (no grasp {100 * nz:.0f}%) | "
+            f"seed {s}: zero-shot {zero} | "
             f"fine-tuned {fold(fs)} = {st.mean(fs):.1f} ± {st.stdev(fs):.1f} (no grasp {100 * nf:.0f}%"
             + (f"; best = the start on {kept} of {NFOLDS} folds" if kept else "")
             + ") | "
-            f"synthetic stage {ss / 60:.1f} min, fine-tuning {fsec / 60:.1f} min over the folds"
+            + (f"synthetic stage {ss / 60:.1f} min, " if ss else "no synthetic stage, ")
+            + f"fine-tuning {fsec / 60:.1f} min over the folds"
             + (f", PCL {pcl / 60:.1f} min" if pcl else "")
         )
     for key in ("zero", "fine"):

@@ -165,6 +165,10 @@ pub struct PretrainArgs {
     /// Run folder.
     #[arg(long, short)]
     pub out: PathBuf,
+    /// Pre-train on the training and validation images of this split file (`gtpcl dataset
+    /// split`) only, never its held-out ones: PCL on a fold's own images.
+    #[arg(long)]
+    pub split_file: Option<PathBuf>,
     /// Input channels.
     #[arg(long, value_enum, default_value = "rgbd")]
     pub modality: Modality,

@@ -24,6 +24,7 @@ fn pcl_line(row: &EpochRow) -> String {
 pub fn pretrain(a: PretrainArgs) -> Result<()> {
     let m = a.modality;
     let mut c = PclConfig::new(a.dir.clone(), m);
+    c.split_file = a.split_file.clone();
     c.encoder = match a.network.config(m.channels() as i64) {
         NetworkConfig::Gt(g) => g,
         _ => bail!("PCL pre-trains the GT encoder: use --network gt, gt-small or gt-ssa"),

@@ -348,6 +348,47 @@ fn walk_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// scripts/bridge.sh SEED 0 ARM in miniature (64², 2 image-wise folds, 2 steps a stage) on
+/// `data` (also its synthetic scenes), with more settings in `env`; its output, or the
+/// failure's.
+fn bridge_sh(data: &str, out: &Path, arm: &str, env: &[(&str, &str)]) -> (bool, String) {
+    let _turn = gtpcl_turn();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let o = Command::new("bash")
+        .arg(root.join("scripts/bridge.sh"))
+        .args(["0", arm])
+        .env("B", env!("CARGO_BIN_EXE_gtpcl"))
+        .env("DATA", data)
+        .env("SYNTH", data)
+        .env("OUT", out)
+        .env("MODALITY", "rgb")
+        .env("FOLDS", "2")
+        .env("SIZE", "64")
+        .env("SYNTH_STEPS", "2")
+        .env("REAL_STEPS", "2")
+        .env("PCL_STEPS", "2")
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)),
+    )
+}
+
+/// scripts/bridge_table.py OUT 2 [FINE]: its stdout.
+fn bridge_table(out: &Path, fine: &[&str]) -> String {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let o = Command::new("python3")
+        .arg(root.join("scripts/bridge_table.py"))
+        .arg(out)
+        .arg("2")
+        .args(fine)
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
 #[test]
 fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() {
     // scripts/bridge.sh (the README's #13 tables) in miniature: PCL, the synthetic stage,
@@ -357,25 +398,8 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let out = t.path().join("bridge");
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let bridge_with = |arm: &str, env: &[(&str, &str)]| {
-        let _turn = gtpcl_turn();
-        let o = Command::new("bash")
-            .arg(root.join("scripts/bridge.sh"))
-            .args(["0", arm])
-            .env("B", env!("CARGO_BIN_EXE_gtpcl"))
-            .env("DATA", &data)
-            .env("SYNTH", &data)
-            .env("OUT", &out)
-            .env("MODALITY", "rgb")
-            .env("FOLDS", "2")
-            .env("SIZE", "64")
-            .env("SYNTH_STEPS", "2")
-            .env("REAL_STEPS", "2")
-            .env("PCL_STEPS", "2")
-            .envs(env.iter().copied())
-            .output()
-            .unwrap();
-        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-        assert!(o.status.success(), "bridge.sh 0 {arm} failed:\n{text}");
+        let (ok, text) = bridge_sh(&data, &out, arm, env);
+        assert!(ok, "bridge.sh 0 {arm} failed:\n{text}");
         text
     };
     let bridge = |arm: &str| bridge_with(arm, &[]);
@@ -399,16 +423,7 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
         Command::new("bash").arg(root.join("scripts/bridge.sh")).args(["0", "resnet"]).output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown arm resnet"));
     // scripts/bridge_table.py on the run folders, with its optional fine-tuning name.
-    let table_of = |fine: &[&str]| {
-        let o = Command::new("python3")
-            .arg(root.join("scripts/bridge_table.py"))
-            .arg(&out)
-            .arg("2")
-            .args(fine)
-            .output()
-            .unwrap();
-        String::from_utf8_lossy(&o.stdout).into_owned()
-    };
+    let table_of = |fine: &[&str]| bridge_table(&out, fine);
     let table = table_of(&[]);
     assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
     assert!(table.contains("fine: mean over 1 seeds"), "{table}");
@@ -433,4 +448,36 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     assert!(cfg.contains("\"balanced\""), "{cfg}");
     let table = table_of(&["bal"]);
     assert!(table.contains("seed 0: zero-shot"), "{table}");
+}
+
+#[test]
+fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_images() {
+    // PCL_ON=fold, SYNTH_STEPS=0: per fold, PCL on that fold's training images only, then
+    // training on its sparse labels from that encoder (GT-PCL[J]) or from scratch (GT).
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 4);
+    let out = t.path().join("domain");
+    let env = [("PCL_ON", "fold"), ("SYNTH_STEPS", "0")];
+    for arm in ["j", "gt"] {
+        let (ok, text) = bridge_sh(&data, &out, arm, &env);
+        assert!(ok, "bridge.sh 0 {arm} failed:\n{text}");
+    }
+    for k in 0..2 {
+        let pcl = std::fs::read_to_string(out.join(format!("s0/pcl-fold{k}/config.json"))).unwrap();
+        assert!(pcl.contains(&format!("fold{k}.json")), "PCL on the fold's split: {pcl}");
+        let r = read_json(&out.join(format!("s0/pcl-fold{k}/report.json")));
+        let split = read_json(&out.join(format!("folds/fold{k}.json")));
+        assert_eq!(r["images"], split["train"].as_array().unwrap().len(), "the held-out images left out");
+        let cfg = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/config.json"))).unwrap();
+        assert!(cfg.contains(&format!("pcl-fold{k}/encoder.safetensors")), "{cfg}");
+        assert!(!out.join(format!("s0/zero-j{k}.json")).exists(), "no zero-shot without a synthetic stage");
+    }
+    assert!(!out.join("s0/synth-j").exists() && !out.join("s0/pcl").exists());
+    let table = bridge_table(&out, &[]);
+    assert!(table.contains("seed 0: zero-shot - | fine-tuned"), "{table}");
+    assert!(table.contains("no synthetic stage") && table.contains(", PCL "), "{table}");
+    assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GT, fine-tuned: seed 0 ")), "{table}");
+    // A synthetic stage per fold is refused, not run.
+    let (ok, text) = bridge_sh(&data, &out, "j", &[("PCL_ON", "fold")]);
+    assert!(!ok && text.contains("PCL_ON=fold needs SYNTH_STEPS=0"), "{text}");
 }

@@ -102,6 +102,11 @@ fn quick_train<'a>(data: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a st
     v
 }
 
+/// A JSON file, parsed.
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
 /// The reproducible fields of a metrics log (wall-clock rates removed).
 fn metrics_without_timing(run: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(run.join("metrics.jsonl"))

@@ -26,12 +26,13 @@ use crate::error::{LearnError, Result};
 use crate::loader::{batches, epoch_order, Loader};
 use crate::run::{files, set_threads, EpochRow, MetricRow, PhaseMs, Progress, StepRow};
 use gtpcl_data::sparse::keyed_seed;
+use gtpcl_data::split::Split;
 use gtpcl_data::transform::AugmentConfig;
 use gtpcl_data::{Dataset, Format, JacquardDepth, Modality, ScanOptions};
 use gtpcl_nets::gt::{GtConfig, GtEncoder};
 use gtpcl_nets::precision::with_precision;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -56,6 +57,11 @@ pub struct PclConfig {
     /// Jacquard depth file.
     #[serde(default)]
     pub jacquard_depth: JacquardDepth,
+    /// A split file (`gtpcl dataset split`): pre-train on its training and validation
+    /// images only, so that its held-out images stay unseen (PCL on a fold's own
+    /// images). Absent: every image of `dir`.
+    #[serde(default)]
+    pub split_file: Option<PathBuf>,
     /// Input channels.
     #[serde(default)]
     pub modality: Modality,
@@ -95,6 +101,7 @@ impl PclConfig {
             dir,
             format: None,
             jacquard_depth: JacquardDepth::default(),
+            split_file: None,
             modality,
             size: gtpcl_grasp::encoding::INPUT_SIZE,
             augment: AugmentConfig::default(),
@@ -259,12 +266,17 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
         )?
         .with_cache(cfg.runtime.cache_mib << 20),
     );
-    if ds.samples.is_empty() {
-        return Err(LearnError::config("dir", format!("{} has no images", cfg.dir.display())));
+    let images = pcl_images(&ds, cfg)?;
+    if images.is_empty() {
+        let what = match &cfg.split_file {
+            Some(p) => format!("{} has no training images in {}", cfg.dir.display(), p.display()),
+            None => format!("{} has no images", cfg.dir.display()),
+        };
+        return Err(LearnError::config("dir", what));
     }
     // The first image's two views with the positives of three cells: the geometry of
     // the pairs, for people.
-    let (v1, v2) = make_view_pair(&ds, 0, cfg, 0)?;
+    let (v1, v2) = make_view_pair(&ds, images[0], cfg, 0)?;
     gtpcl_data::io::save_rgb_png(&dir.join(PAIRS_PNG), &pair_picture(&v1, &v2, cfg.eta))?;
     tch::manual_seed(keyed_seed(cfg.seed, "pcl-init") as i64);
     let online = Branch::new(cfg, device);
@@ -276,7 +288,7 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
         let _ = t.set_requires_grad(false);
     }
     let mut adam = Adam::new(params, cfg.optim);
-    let n = ds.samples.len();
+    let n = images.len();
     let per_epoch = n.div_ceil(cfg.optim.batch_size) as u64;
     let total = cfg.schedule.max_steps.unwrap_or(u64::MAX).min(per_epoch.saturating_mul(cfg.schedule.epochs));
     let (s, ch, g) = (cfg.size as i64, cfg.modality.channels() as i64, (cfg.size / CELL) as i64);
@@ -285,7 +297,7 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     let (mut first, mut last, mut pos_sum, mut pos_n) = (None, 0.0, 0.0, 0.0);
     progress.training_start(total, 0, cfg.optim.batch_size, None);
     'epochs: for epoch in 0..cfg.schedule.epochs {
-        let order = epoch_order(n, cfg.seed, epoch);
+        let order: Vec<usize> = epoch_order(n, cfg.seed, epoch).into_iter().map(|i| images[i]).collect();
         let all = batches(&order, cfg.optim.batch_size, false);
         progress.epoch_start(epoch, cfg.schedule.epochs, all.len() as u64, 0, cfg.optim.batch_size);
         let (dsc, cfgc) = (ds.clone(), cfg.clone());
@@ -379,6 +391,16 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
     let json = serde_json::to_string_pretty(&report).expect("serialises");
     gtpcl_data::io::write_atomic(&dir.join(files::REPORT), json.as_bytes())?;
     Ok(report)
+}
+
+/// The dataset positions PCL trains on: every image, or with `split_file` the split's
+/// training and validation images (its held-out ones never), in the split's order.
+fn pcl_images(ds: &Dataset, cfg: &PclConfig) -> Result<Vec<usize>> {
+    let Some(p) = &cfg.split_file else { return Ok((0..ds.samples.len()).collect()) };
+    let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+    let split = Split::load(p, &known)?;
+    let ids: Vec<String> = split.train.iter().chain(&split.val).cloned().collect();
+    crate::train::positions(ds, &ids)
 }
 
 /// `target ← m·target + (1 − m)·online` for every variable (parameters and batch-norm
@@ -491,9 +513,8 @@ mod tests {
         assert!(bad.validate().unwrap_err().to_string().contains("optim.beta2"));
     }
 
-    #[test]
-    fn the_loss_falls_on_a_small_run() {
-        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+    /// A tiny depth-only PCL run (64², a two-stage encoder of one block each).
+    fn tiny(dir: PathBuf) -> PclConfig {
         let mut cfg = PclConfig::new(dir, Modality::Depth);
         cfg.size = 64;
         cfg.encoder =
@@ -501,8 +522,65 @@ mod tests {
         cfg.projector_hidden = 64;
         cfg.optim.lr = 1e-3;
         cfg.optim.batch_size = 5;
-        cfg.schedule.epochs = 12;
         cfg.runtime.threads = Some(1);
+        cfg
+    }
+
+    #[test]
+    fn a_split_file_keeps_the_held_out_images_out_of_pcl() {
+        // A copy of the unlabelled Jacquard scenes whose held-out object's files are
+        // not images at all: PCL with the split must never open them, PCL without it must
+        // fail on them.
+        let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+        let t = tempfile::tempdir().unwrap();
+        let data = t.path().join("data");
+        let mut objects: Vec<_> = std::fs::read_dir(&src).unwrap().map(|e| e.unwrap().path()).collect();
+        objects.sort();
+        for (k, o) in objects.iter().enumerate() {
+            let to = data.join(o.file_name().unwrap());
+            std::fs::create_dir_all(&to).unwrap();
+            for f in std::fs::read_dir(o).unwrap() {
+                let f = f.unwrap().path();
+                let dst = to.join(f.file_name().unwrap());
+                if k == 0 {
+                    std::fs::write(&dst, b"not an image").unwrap();
+                } else {
+                    std::fs::copy(&f, &dst).unwrap();
+                }
+            }
+        }
+        let ds = Dataset::open(&data, ScanOptions::default()).unwrap();
+        let split = gtpcl_data::split::make_split(
+            &ds.split_items(),
+            gtpcl_data::split::SplitKind::LeaveOneObjectOut { fold: 0 },
+        )
+        .unwrap();
+        assert!(!split.test.is_empty() && !split.train.is_empty());
+        let file = t.path().join("fold0.json");
+        split.save(&file).unwrap();
+        let mut cfg = tiny(data.clone());
+        cfg.schedule.epochs = 1;
+        cfg.split_file = Some(file.clone());
+        let r = pretrain(&cfg, &t.path().join("with"), false, &mut crate::run::Quiet).unwrap();
+        assert_eq!(r.images, split.train.len() + split.val.len());
+        cfg.split_file = None;
+        let all = pretrain(&cfg, &t.path().join("without"), false, &mut crate::run::Quiet);
+        assert!(all.is_err(), "the held-out files are not images");
+        // An id the dataset does not have: an error naming the split file.
+        let bad = t.path().join("bad.json");
+        let mut s = split.clone();
+        s.train.push("no-such-scene".into());
+        s.save(&bad).unwrap();
+        cfg.split_file = Some(bad.clone());
+        let e = pretrain(&cfg, &t.path().join("bad"), false, &mut crate::run::Quiet).unwrap_err().to_string();
+        assert!(e.contains("bad.json") && e.contains("no-such-scene"), "{e}");
+    }
+
+    #[test]
+    fn the_loss_falls_on_a_small_run() {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+        let mut cfg = tiny(dir);
+        cfg.schedule.epochs = 12;
         let t = tempfile::tempdir().unwrap();
         let r = pretrain(&cfg, t.path(), false, &mut crate::run::Quiet).unwrap();
         assert!(r.loss.1 < r.loss.0, "loss {:?}", r.loss);
