@@ -2,23 +2,34 @@
 (OUT/s<seed>/synth-<arm>, zero-<arm><fold>.json, <FINE>-<arm>/fold<k>/report.json; without a
 synthetic stage, SYNTH_STEPS=0, only the last, and the zero-shot column reads "-"; PCL's minutes from
 pcl/ or, with PCL_ON=fold, the sum over pcl-fold<k>/).
-Usage: .venv/bin/python scripts/bridge_table.py [OUT] [FOLDS] [FINE]   (defaults: runs/seeds 6 bridge)
+Usage: .venv/bin/python scripts/bridge_table.py [OUT] [FOLDS] [FINE] [--curves]   (defaults: runs/seeds 6 bridge)
 Per arm and seed: held-out top-1 (%) per fold zero-shot and fine-tuned, their mean ± std over the
 folds, the share of held-out images without a grasp, on how many folds validation kept the starting
 weights as `best`, and the wall clock; then the mean of the
-seeds' means. Seeds or arms whose folds are not all finished are left out (and said so)."""
+seeds' means. Seeds or arms whose folds are not all finished are left out (and said so).
+--curves: also, per arm, the validation top-1 (on the validation part of the training images, not
+the scored ones) after each epoch of the fine-tuning, mean over its finished folds and seeds."""
 import json, os, statistics as st, sys
 
-OUT = sys.argv[1] if len(sys.argv) > 1 else "runs/seeds"
-NFOLDS = int(sys.argv[2]) if len(sys.argv) > 2 else 6
-FINE = sys.argv[3] if len(sys.argv) > 3 else "bridge"
+CURVES = "--curves" in sys.argv
+args = [a for a in sys.argv[1:] if a != "--curves"]
+OUT = args[0] if len(args) > 0 else "runs/seeds"
+NFOLDS = int(args[1]) if len(args) > 1 else 6
+FINE = args[2] if len(args) > 2 else "bridge"
+
+
+def val_curve(run):
+    """Validation top-1 (%) after each epoch of a run, from its metrics.jsonl."""
+    rows = [json.loads(l) for l in open(f"{run}/metrics.jsonl")]
+    return [100 * r["val_top1"] for r in rows if r.get("kind") == "epoch" and r.get("val_top1") is not None]
+
 ARMS = [("j", "GT-PCL[J]"), ("gt", "GT"), ("gr", "GR-ConvNet"), ("gg", "GG-CNN")]
 seeds = sorted(int(d[1:]) for d in os.listdir(OUT) if d.startswith("s") and d[1:].isdigit())
 # Per arm, the mean over the folds of each finished seed, zero-shot and fine-tuned.
 means = {arm: {"zero": {}, "fine": {}} for arm, _ in ARMS}
 for arm, name in ARMS:
     per_seed = means[arm]
-    detail, missing = [], []
+    detail, missing, curves = [], [], []
     for s in seeds:
         R = f"{OUT}/s{s}"
         zs, fs, ng_z, ng_f, secs, kept = [], [], [], [], [], 0
@@ -49,6 +60,7 @@ for arm, name in ARMS:
         if zs:
             per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
+        curves += [val_curve(f"{R}/{FINE}-{arm}/fold{k}") for k in range(NFOLDS)]
         detail.append((s, zs, fs, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue
@@ -72,6 +84,10 @@ for arm, name in ARMS:
         if v:
             sd = st.stdev(v) if len(v) > 1 else 0.0
             print(f"  {key}: mean over {len(v)} seeds {st.mean(v):.1f} (std of the seed means {sd:.1f})")
+    if CURVES and curves:
+        n = min(len(c) for c in curves)
+        mean = " ".join(f"{st.mean(c[e] for c in curves):.0f}" for e in range(n))
+        print(f"  validation top-1 by epoch, mean over {len(curves)} fold runs: {mean}")
 
 lead = means["j"]["fine"]
 for arm, name in ARMS[1:]:

@@ -477,6 +477,10 @@ fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_image
     assert!(table.contains("seed 0: zero-shot - | fine-tuned"), "{table}");
     assert!(table.contains("no synthetic stage") && table.contains(", PCL "), "{table}");
     assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GT, fine-tuned: seed 0 ")), "{table}");
+    let curves = bridge_table(&out, &["bridge", "--curves"]);
+    let by_epoch =
+        curves.lines().filter(|l| l.contains("validation top-1 by epoch, mean over 2 fold runs: "));
+    assert_eq!(by_epoch.count(), 2, "one validation curve per arm:\n{curves}");
     // A synthetic stage per fold is refused, not run.
     let (ok, text) = bridge_sh(&data, &out, "j", &[("PCL_ON", "fold")]);
     assert!(!ok && text.contains("PCL_ON=fold needs SYNTH_STEPS=0"), "{text}");
