@@ -60,7 +60,8 @@ for arm, name in ARMS:
         if zs:
             per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
-        curves += [val_curve(f"{R}/{FINE}-{arm}/fold{k}") for k in range(NFOLDS)]
+        if CURVES:
+            curves += [val_curve(f"{R}/{FINE}-{arm}/fold{k}") for k in range(NFOLDS)]
         detail.append((s, zs, fs, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue

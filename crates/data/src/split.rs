@@ -338,6 +338,12 @@ impl Split {
         Split::from_json(path, &io::read_text(path)?, known_ids)
     }
 
+    /// [`Split::load`] against the ids of `ds`'s samples.
+    pub fn load_for(path: &Path, ds: &crate::formats::Dataset) -> Result<Split> {
+        let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+        Split::load(path, &known)
+    }
+
     /// Parses and checks split JSON read from `path` (see [`Split::load`]).
     pub fn from_json(path: &Path, text: &str, known_ids: &HashSet<&str>) -> Result<Split> {
         let s: Split =

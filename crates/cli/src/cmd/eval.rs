@@ -13,13 +13,12 @@ use gtpcl_grasp::{Grasp, MetricConfig};
 use gtpcl_learn::config::EvalConfig;
 use gtpcl_learn::infer::{validate, Predictor, ValReport};
 use gtpcl_picture::sheets::{case_grid, Case};
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
 fn split_ids(ds: &Dataset, path: &Path) -> Result<Vec<String>> {
-    let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
-    Ok(Split::load(path, &known).with_context(|| format!("cannot read the split {}", path.display()))?.test)
+    Ok(Split::load_for(path, ds).with_context(|| format!("cannot read the split {}", path.display()))?.test)
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {

@@ -32,7 +32,7 @@ use gtpcl_data::{Dataset, Format, JacquardDepth, Modality, ScanOptions};
 use gtpcl_nets::gt::{GtConfig, GtEncoder};
 use gtpcl_nets::precision::with_precision;
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -397,8 +397,7 @@ pub fn pretrain(cfg: &PclConfig, dir: &Path, force: bool, progress: &mut dyn Pro
 /// training and validation images (its held-out ones never), in the split's order.
 fn pcl_images(ds: &Dataset, cfg: &PclConfig) -> Result<Vec<usize>> {
     let Some(p) = &cfg.split_file else { return Ok((0..ds.samples.len()).collect()) };
-    let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
-    let split = Split::load(p, &known)?;
+    let split = Split::load_for(p, ds)?;
     let ids: Vec<String> = split.train.iter().chain(&split.val).cloned().collect();
     crate::train::positions(ds, &ids)
 }
@@ -513,6 +512,13 @@ mod tests {
         assert!(bad.validate().unwrap_err().to_string().contains("optim.beta2"));
     }
 
+    /// libtorch's generator is global: PCL runs in tests take turns, so that one run's
+    /// `manual_seed` and initialisation cannot interleave with another's.
+    fn pcl_turn() -> std::sync::MutexGuard<'static, ()> {
+        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// A tiny depth-only PCL run (64², a two-stage encoder of one block each).
     fn tiny(dir: PathBuf) -> PclConfig {
         let mut cfg = PclConfig::new(dir, Modality::Depth);
@@ -531,6 +537,7 @@ mod tests {
         // A copy of the unlabelled Jacquard scenes whose held-out object's files are
         // not images at all: PCL with the split must never open them, PCL without it must
         // fail on them.
+        let _turn = pcl_turn();
         let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
         let t = tempfile::tempdir().unwrap();
         let data = t.path().join("data");
@@ -566,6 +573,9 @@ mod tests {
         cfg.split_file = None;
         let all = pretrain(&cfg, &t.path().join("without"), false, &mut crate::run::Quiet);
         assert!(all.is_err(), "the held-out files are not images");
+        let held_out = objects[0].file_name().unwrap().to_string_lossy().into_owned();
+        let e = all.unwrap_err().to_string();
+        assert!(e.contains(&held_out), "the failure is a held-out file's: {e}");
         // An id the dataset does not have: an error naming the split file.
         let bad = t.path().join("bad.json");
         let mut s = split.clone();
@@ -579,6 +589,7 @@ mod tests {
     #[test]
     fn the_loss_falls_on_a_small_run() {
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+        let _turn = pcl_turn();
         let mut cfg = tiny(dir);
         cfg.schedule.epochs = 12;
         let t = tempfile::tempdir().unwrap();

@@ -29,7 +29,7 @@ use gtpcl_nets::{GraspOutput, Network};
 pub use heldout::{score_checkpoint, TestReport, TestScore};
 pub use report::{best_epoch, curves};
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -95,10 +95,7 @@ pub fn open_dataset(cfg: &TrainConfig) -> Result<Dataset> {
 pub fn resolve_split(ds: &Dataset, cfg: &TrainConfig) -> Result<Split> {
     let items: Vec<_> = ds.split_items();
     let split = match &cfg.data.split_file {
-        Some(p) => {
-            let known: HashSet<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
-            Split::load(p, &known)?
-        }
+        Some(p) => Split::load_for(p, ds)?,
         None => make_split(&items, cfg.data.split)?,
     };
     match cfg.data.val_fraction {
