@@ -512,13 +512,6 @@ mod tests {
         assert!(bad.validate().unwrap_err().to_string().contains("optim.beta2"));
     }
 
-    /// libtorch's generator is global: PCL runs in tests take turns, so that one run's
-    /// `manual_seed` and initialisation cannot interleave with another's.
-    fn pcl_turn() -> std::sync::MutexGuard<'static, ()> {
-        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
     /// A tiny depth-only PCL run (64², a two-stage encoder of one block each).
     fn tiny(dir: PathBuf) -> PclConfig {
         let mut cfg = PclConfig::new(dir, Modality::Depth);
@@ -537,7 +530,7 @@ mod tests {
         // A copy of the unlabelled Jacquard scenes whose held-out object's files are
         // not images at all: PCL with the split must never open them, PCL without it must
         // fail on them.
-        let _turn = pcl_turn();
+        let _turn = crate::testing::libtorch_turn();
         let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
         let t = tempfile::tempdir().unwrap();
         let data = t.path().join("data");
@@ -589,7 +582,7 @@ mod tests {
     #[test]
     fn the_loss_falls_on_a_small_run() {
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
-        let _turn = pcl_turn();
+        let _turn = crate::testing::libtorch_turn();
         let mut cfg = tiny(dir);
         cfg.schedule.epochs = 12;
         let t = tempfile::tempdir().unwrap();

@@ -323,6 +323,7 @@ mod tests {
 
     #[test]
     fn the_frozen_strategy_leaves_the_encoder_bit_identical() {
+        let _turn = crate::testing::libtorch_turn();
         let t = tempfile::tempdir().unwrap();
         let data = scenes(t.path(), 6);
         let first = t.path().join("scratch");
@@ -363,6 +364,7 @@ mod tests {
 
     #[test]
     fn fine_tuning_keeps_its_starting_weights_as_best_until_an_epoch_beats_them() {
+        let _turn = crate::testing::libtorch_turn();
         let t = tempfile::tempdir().unwrap();
         let data = scenes(t.path(), 6);
         let first = t.path().join("start");
