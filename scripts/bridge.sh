@@ -19,6 +19,8 @@
 #   fold's own training images of DATA, labels unused, its held-out images never: OUT/s<seed>/pcl-fold<k>)
 #   SYNTH_STEPS=0: no synthetic stage and no zero-shot score; each fold trains from the PCL encoder (j)
 #   or from scratch at REAL_LR (default 1e-3 without a synthetic stage, 1e-4 after one)
+#   PRECISION=fp32 or bf16 (autocast for every stage's forward passes: PCL, synthetic stage,
+#   fine-tuning; weights, losses and Adam stay fp32; a bf16 run needs an OUT of its own)
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
 # from the first unfinished stage; a stage that was killed half-way starts over (--force).
 # scripts/bridge_table.py prints the table from $OUT.
@@ -43,6 +45,7 @@ SYNTH_LOSS=${SYNTH_LOSS:-all}
 FINE_LOSS=${FINE_LOSS:-all}
 FINE=${FINE:-bridge}
 PCL_ON=${PCL_ON:-synth}
+PRECISION=${PRECISION:-fp32}
 if [ "$SYNTH_STEPS" = 0 ]; then REAL_LR=${REAL_LR:-1e-3}; else REAL_LR=${REAL_LR:-1e-4}; fi
 case $PCL_ON in
   synth) ;;
@@ -58,10 +61,10 @@ esac
 if [ "$FOLDS" = loo ]; then nfolds=${LOO_FOLDS:-6}; split=(--kind leave-one-object-out); else nfolds=$FOLDS; split=(--kind k-fold --folds "$FOLDS"); fi
 R=$OUT/s$seed
 mkdir -p "$R" "$OUT/folds"
-common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000)
+common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000 --precision "$PRECISION")
 pcl() { # pcl DIR OUT [ARGS...]: arm j's PCL run, skipped when finished
   [ -f "$2/report.json" ] || $B pretrain "$1" --out "$2" "${@:3}" --modality "$MODALITY" --size "$SIZE" \
-    --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --force
+    --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --precision "$PRECISION" --force
 }
 start=()
 if [ "$arm" = j ] && [ "$PCL_ON" = synth ]; then

@@ -481,6 +481,16 @@ fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_image
     let by_epoch =
         curves.lines().filter(|l| l.contains("validation top-1 by epoch, mean over 2 fold runs: "));
     assert_eq!(by_epoch.count(), 2, "one validation curve per arm:\n{curves}");
+    // PRECISION=bf16 reaches every stage (the per-fold PCL and the fine-tuning); fp32 is the default.
+    let fp32 = std::fs::read_to_string(out.join("s0/bridge-gt/fold0/config.json")).unwrap();
+    assert!(fp32.contains("\"precision\": \"fp32\""), "{fp32}");
+    let half = t.path().join("bf16");
+    let (ok, text) = bridge_sh(&data, &half, "j", &[env[0], env[1], ("PRECISION", "bf16")]);
+    assert!(ok, "bridge.sh 0 j in bf16 failed:\n{text}");
+    for stage in ["pcl-fold1", "bridge-j/fold1"] {
+        let cfg = std::fs::read_to_string(half.join(format!("s0/{stage}/config.json"))).unwrap();
+        assert!(cfg.contains("\"precision\": \"bf16\""), "{stage}: {cfg}");
+    }
     // A synthetic stage per fold is refused, not run.
     let (ok, text) = bridge_sh(&data, &out, "j", &[("PCL_ON", "fold")]);
     assert!(!ok && text.contains("PCL_ON=fold needs SYNTH_STEPS=0"), "{text}");
