@@ -17,6 +17,9 @@
 #   fine-tuning its own, and the PCL and synthetic stages are shared)
 #   PCL_ON=synth (arm j's PCL: once per seed on the synthetic scenes) or fold (once per fold on that
 #   fold's own training images of DATA, labels unused, its held-out images never: OUT/s<seed>/pcl-fold<k>)
+#   PCL_ENCODER=PATH: arm j starts from this saved encoder (a `gtpcl pretrain` run's
+#   encoder.safetensors, e.g. pre-trained once for every seed) and runs no PCL of its own; only
+#   with PCL_ON=synth
 #   SYNTH_STEPS=0: no synthetic stage and no zero-shot score; each fold trains from the PCL encoder (j)
 #   or from scratch at REAL_LR (default 1e-3 without a synthetic stage, 1e-4 after one)
 #   PRECISION=fp32 or bf16 (autocast for every stage's forward passes: PCL, synthetic stage,
@@ -46,12 +49,17 @@ FINE_LOSS=${FINE_LOSS:-all}
 FINE=${FINE:-bridge}
 PCL_ON=${PCL_ON:-synth}
 PRECISION=${PRECISION:-fp32}
+PCL_ENCODER=${PCL_ENCODER:-}
 if [ "$SYNTH_STEPS" = 0 ]; then REAL_LR=${REAL_LR:-1e-3}; else REAL_LR=${REAL_LR:-1e-4}; fi
 case $PCL_ON in
   synth) ;;
   fold) [ "$SYNTH_STEPS" = 0 ] || { echo "PCL_ON=fold needs SYNTH_STEPS=0 (a synthetic stage per fold is not supported)" >&2; exit 2; } ;;
   *) echo "unknown PCL_ON $PCL_ON (synth, fold)" >&2; exit 2 ;;
 esac
+if [ -n "$PCL_ENCODER" ]; then
+  [ "$PCL_ON" = synth ] || { echo "PCL_ENCODER is arm j's start with PCL_ON=synth; PCL_ON=fold runs PCL per fold" >&2; exit 2; }
+  [ -f "$PCL_ENCODER" ] || { echo "PCL_ENCODER $PCL_ENCODER: no such file" >&2; exit 2; }
+fi
 case $arm in
   j | gt) net=gt ;;
   gr) net=gr-conv-net ;;
@@ -67,7 +75,9 @@ pcl() { # pcl DIR OUT [ARGS...]: arm j's PCL run, skipped when finished
     --max-steps "$PCL_STEPS" --epochs 100000 --batch-size 8 --lr 1e-3 --seed "$seed" --precision "$PRECISION" --force
 }
 start=()
-if [ "$arm" = j ] && [ "$PCL_ON" = synth ]; then
+if [ "$arm" = j ] && [ -n "$PCL_ENCODER" ]; then
+  start=(--init-encoder "$PCL_ENCODER")
+elif [ "$arm" = j ] && [ "$PCL_ON" = synth ]; then
   pcl "$SYNTH" "$R/pcl"
   start=(--init-encoder "$R/pcl/encoder.safetensors")
 fi

@@ -1,7 +1,7 @@
 """#13: the synthetic-bridge table over seeds, from the run folders that scripts/bridge.sh writes
 (OUT/s<seed>/synth-<arm>, zero-<arm><fold>.json, <FINE>-<arm>/fold<k>/report.json; without a
 synthetic stage, SYNTH_STEPS=0, only the last, and the zero-shot column reads "-"; PCL's minutes from
-pcl/ or, with PCL_ON=fold, the sum over pcl-fold<k>/).
+pcl/ or, with PCL_ON=fold, the sum over pcl-fold<k>/; with PCL_ENCODER, the shared encoder's run, once).
 Usage: .venv/bin/python scripts/bridge_table.py [OUT] [FOLDS] [FINE] [--curves]   (defaults: runs/seeds 6 bridge)
 Per arm and seed: held-out top-1 (%) per fold zero-shot and fine-tuned, their mean ± std over the
 folds, the share of held-out images without a grasp, on how many folds validation kept the starting
@@ -27,6 +27,7 @@ ARMS = [("j", "GT-PCL[J]"), ("gt", "GT"), ("gr", "GR-ConvNet"), ("gg", "GG-CNN")
 seeds = sorted(int(d[1:]) for d in os.listdir(OUT) if d.startswith("s") and d[1:].isdigit())
 # Per arm, the mean over the folds of each finished seed, zero-shot and fine-tuned.
 means = {arm: {"zero": {}, "fine": {}} for arm, _ in ARMS}
+shared = {}  # encoder path -> its PCL report, for arm j's seeds that started from a shared encoder
 for arm, name in ARMS:
     per_seed = means[arm]
     detail, missing, curves = [], [], []
@@ -57,6 +58,11 @@ for arm, name in ARMS:
         if arm == "j":
             runs = [f"{R}/pcl"] + [f"{R}/pcl-fold{k}" for k in range(NFOLDS)]
             pcl = sum(json.load(open(f"{d}/report.json")).get("seconds", 0.0) for d in runs if os.path.exists(f"{d}/report.json"))
+            if not pcl:  # PCL_ENCODER: one saved encoder, pre-trained once for every seed
+                enc = json.load(open(f"{R}/{FINE}-{arm}/fold0/config.json"))["strategy"].get("encoder")
+                rep = os.path.join(os.path.dirname(enc), "report.json") if enc else None
+                if rep and os.path.exists(rep):
+                    shared[enc] = json.load(open(rep))
         if zs:
             per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
@@ -85,6 +91,9 @@ for arm, name in ARMS:
         if v:
             sd = st.stdev(v) if len(v) > 1 else 0.0
             print(f"  {key}: mean over {len(v)} seeds {st.mean(v):.1f} (std of the seed means {sd:.1f})")
+    if arm == "j":
+        for enc, rep in sorted(shared.items()):
+            print(f"  PCL once for every seed: {enc} ({rep['images']} images, {rep['steps']} steps, {rep['seconds'] / 60:.1f} min)")
     if CURVES and curves:
         n = min(len(c) for c in curves)
         mean = " ".join(f"{st.mean(c[e] for c in curves):.0f}" for e in range(n))
