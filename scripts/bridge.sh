@@ -22,6 +22,8 @@
 #   with PCL_ON=synth
 #   SYNTH_STEPS=0: no synthetic stage and no zero-shot score; each fold trains from the PCL encoder (j)
 #   or from scratch at REAL_LR (default 1e-3 without a synthetic stage, 1e-4 after one)
+#   LABEL_RATIO=0.3 (the share r of each real training image's rectangles the fine-tuning keeps, SPEC
+#   §"sparse annotations"; 1 keeps every label: name its FINE its own)
 #   PRECISION=fp32 or bf16 (autocast for every stage's forward passes: PCL, synthetic stage,
 #   fine-tuning; weights, losses and Adam stay fp32; a bf16 run needs an OUT of its own)
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
@@ -50,6 +52,7 @@ FINE=${FINE:-bridge}
 PCL_ON=${PCL_ON:-synth}
 PRECISION=${PRECISION:-fp32}
 PCL_ENCODER=${PCL_ENCODER:-}
+LABEL_RATIO=${LABEL_RATIO:-0.3}
 if [ "$SYNTH_STEPS" = 0 ]; then REAL_LR=${REAL_LR:-1e-3}; else REAL_LR=${REAL_LR:-1e-4}; fi
 case $PCL_ON in
   synth) ;;
@@ -98,6 +101,6 @@ for ((k = 0; k < nfolds; k++)); do
     start=(--init-encoder "$R/pcl-fold$k/encoder.safetensors")
   fi
   [ -f "$R/$FINE-$arm/fold$k/report.json" ] || $B train "$DATA" --out "$R/$FINE-$arm/fold$k" "${common[@]}" \
-    --split-file "$f" --val-fraction 0.2 --label-ratio 0.3 --lr "$REAL_LR" --max-steps "$REAL_STEPS" --loss-pixels "$FINE_LOSS" \
+    --split-file "$f" --val-fraction 0.2 --label-ratio "$LABEL_RATIO" --lr "$REAL_LR" --max-steps "$REAL_STEPS" --loss-pixels "$FINE_LOSS" \
     "${start[@]}" --force
 done

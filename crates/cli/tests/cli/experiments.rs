@@ -448,6 +448,12 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     assert!(cfg.contains("\"balanced\""), "{cfg}");
     let table = table_of(&["bal"]);
     assert!(table.contains("seed 0: zero-shot"), "{table}");
+    // Every label kept (LABEL_RATIO), again in folders of its own.
+    bridge_with("gg", &[("LABEL_RATIO", "1"), ("FINE", "dense")]);
+    let cfg = std::fs::read_to_string(out.join("s0/dense-gg/fold0/config.json")).unwrap();
+    assert!(cfg.contains("\"label_ratio\": 1.0"), "{cfg}");
+    let cfg = std::fs::read_to_string(out.join("s0/bal-j/fold0/config.json")).unwrap();
+    assert!(cfg.contains("\"label_ratio\": 0.3"), "{cfg}");
 }
 
 #[test]
