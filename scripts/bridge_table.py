@@ -5,8 +5,10 @@ pcl/ or, with PCL_ON=fold, the sum over pcl-fold<k>/; with PCL_ENCODER, the shar
 Usage: .venv/bin/python scripts/bridge_table.py [OUT] [FOLDS] [FINE] [--curves]   (defaults: runs/seeds 6 bridge)
 Per arm and seed: held-out top-1 (%) per fold zero-shot and fine-tuned, their mean ± std over the
 folds, the share of held-out images without a grasp, on how many folds validation kept the starting
-weights as `best`, and the wall clock; then the mean of the
-seeds' means. Seeds or arms whose folds are not all finished are left out (and said so).
+weights as `best`, the fold mean of the `last` checkpoints (also scored on the held-out images, with no
+selection; not the protocol's figure, which is `best`), and the wall clock; then the mean of the
+seeds' means, and GT-PCL[J]'s paired lead over each other arm (`best`, then `last`). Seeds or arms
+whose folds are not all finished are left out (and said so).
 --curves: also, per arm, the validation top-1 (on the validation part of the training images, not
 the scored ones) after each epoch of the fine-tuning, mean over its finished folds and seeds."""
 import json, os, statistics as st, sys
@@ -25,15 +27,15 @@ def val_curve(run):
 
 ARMS = [("j", "GT-PCL[J]"), ("gt", "GT"), ("gr", "GR-ConvNet"), ("gg", "GG-CNN")]
 seeds = sorted(int(d[1:]) for d in os.listdir(OUT) if d.startswith("s") and d[1:].isdigit())
-# Per arm, the mean over the folds of each finished seed, zero-shot and fine-tuned.
-means = {arm: {"zero": {}, "fine": {}} for arm, _ in ARMS}
+# Per arm, the mean over the folds of each finished seed: zero-shot, fine-tuned (`best`) and `last`.
+means = {arm: {"zero": {}, "fine": {}, "last": {}} for arm, _ in ARMS}
 shared = {}  # encoder path -> its PCL report, for arm j's seeds that started from a shared encoder
 for arm, name in ARMS:
     per_seed = means[arm]
     detail, missing, curves = [], [], []
     for s in seeds:
         R = f"{OUT}/s{s}"
-        zs, fs, ng_z, ng_f, secs, kept = [], [], [], [], [], 0
+        zs, fs, ls, ng_z, ng_f, secs, kept = [], [], [], [], [], [], 0
         staged = os.path.exists(f"{R}/synth-{arm}")  # a synthetic stage, so zero-shot scores
         for k in range(NFOLDS):
             zf, rf = f"{R}/zero-{arm}{k}.json", f"{R}/{FINE}-{arm}/fold{k}/report.json"
@@ -46,6 +48,8 @@ for arm, name in ARMS:
                 ng_z.append(z["summary"]["no_grasp"] / z["summary"]["images"])
             b = r["test"]["best"]
             fs.append(100 * b["topk"][0])
+            if r["test"].get("last"):
+                ls.append(100 * r["test"]["last"]["topk"][0])
             ng_f.append(b["no_grasp"])
             kept += bool(b.get("start"))
             secs.append(r["train_seconds"])
@@ -66,15 +70,17 @@ for arm, name in ARMS:
         if zs:
             per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
+        if len(ls) == NFOLDS:
+            per_seed["last"][s] = st.mean(ls)
         if CURVES:
             curves += [val_curve(f"{R}/{FINE}-{arm}/fold{k}") for k in range(NFOLDS)]
-        detail.append((s, zs, fs, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
+        detail.append((s, zs, fs, ls, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
     if not detail and not missing:
         continue
     print(f"## {name}")
     for m in missing:
         print(f"(not finished: {m})")
-    for s, zs, fs, nz, nf, ss, fsec, pcl, kept in detail:
+    for s, zs, fs, ls, nz, nf, ss, fsec, pcl, kept in detail:
         fold = lambda v: " / ".join(f"{x:.0f}" for x in v)
         zero = f"{fold(zs)} = {st.mean(zs):.1f} ± {st.stdev(zs):.1f} (no grasp {100 * nz:.0f}%)" if zs else "-"
         print(
@@ -82,11 +88,12 @@ for arm, name in ARMS:
             f"fine-tuned {fold(fs)} = {st.mean(fs):.1f} ± {st.stdev(fs):.1f} (no grasp {100 * nf:.0f}%"
             + (f"; best = the start on {kept} of {NFOLDS} folds" if kept else "")
             + ") | "
+            + (f"last {st.mean(ls):.1f} | " if len(ls) == NFOLDS else "")
             + (f"synthetic stage {ss / 60:.1f} min, " if ss else "no synthetic stage, ")
             + f"fine-tuning {fsec / 60:.1f} min over the folds"
             + (f", PCL {pcl / 60:.1f} min" if pcl else "")
         )
-    for key in ("zero", "fine"):
+    for key in ("zero", "fine", "last"):
         v = list(per_seed[key].values())
         if v:
             sd = st.stdev(v) if len(v) > 1 else 0.0
@@ -99,13 +106,14 @@ for arm, name in ARMS:
         mean = " ".join(f"{st.mean(c[e] for c in curves):.0f}" for e in range(n))
         print(f"  validation top-1 by epoch, mean over {len(curves)} fold runs: {mean}")
 
-lead = means["j"]["fine"]
-for arm, name in ARMS[1:]:
-    other = means[arm]["fine"]
-    common = sorted(set(lead) & set(other))
-    if not common:
-        continue
-    d = [lead[s] - other[s] for s in common]
-    sd = f", std {st.stdev(d):.1f}" if len(d) > 1 else ""
-    per = ", ".join(f"seed {s} {x:+.1f}" for s, x in zip(common, d))
-    print(f"GT-PCL[J] - {name}, fine-tuned: {per}; mean {st.mean(d):+.1f}{sd} over {len(d)} seeds")
+for key, what in (("fine", "fine-tuned"), ("last", "last")):
+    lead = means["j"][key]
+    for arm, name in ARMS[1:]:
+        other = means[arm][key]
+        common = sorted(set(lead) & set(other))
+        if not common:
+            continue
+        d = [lead[s] - other[s] for s in common]
+        sd = f", std {st.stdev(d):.1f}" if len(d) > 1 else ""
+        per = ", ".join(f"seed {s} {x:+.1f}" for s, x in zip(common, d))
+        print(f"GT-PCL[J] - {name}, {what}: {per}; mean {st.mean(d):+.1f}{sd} over {len(d)} seeds")

@@ -427,12 +427,15 @@ fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() 
     let table = table_of(&[]);
     assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
     assert!(table.contains("fine: mean over 1 seeds"), "{table}");
+    // The `last` checkpoints beside `best`: per seed and their mean over the seeds.
+    assert!(table.contains(") | last ") && table.contains("last: mean over 1 seeds"), "{table}");
     assert!(!table.contains("GT-PCL[J] - "), "a lead printed with one arm:\n{table}");
     // A second arm on the same seed: the table gives GT-PCL[J]'s paired lead over it.
     bridge("gg");
     let table = table_of(&[]);
     let lead = table.lines().find(|l| l.starts_with("GT-PCL[J] - GG-CNN, fine-tuned: seed 0 "));
     assert!(table.contains("## GG-CNN") && lead.is_some_and(|l| l.ends_with(" over 1 seeds")), "{table}");
+    assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GG-CNN, last: seed 0 ")), "{table}");
 
     // A variant of the fine-tuning (the balanced loss) in folders of its own, on the same
     // PCL and synthetic stages.
