@@ -48,8 +48,7 @@ for arm, name in ARMS:
                 ng_z.append(z["summary"]["no_grasp"] / z["summary"]["images"])
             b = r["test"]["best"]
             fs.append(100 * b["topk"][0])
-            if r["test"].get("last"):
-                ls.append(100 * r["test"]["last"]["topk"][0])
+            ls.append(100 * r["test"]["last"]["topk"][0])
             ng_f.append(b["no_grasp"])
             kept += bool(b.get("start"))
             secs.append(r["train_seconds"])
@@ -70,8 +69,7 @@ for arm, name in ARMS:
         if zs:
             per_seed["zero"][s] = st.mean(zs)
         per_seed["fine"][s] = st.mean(fs)
-        if len(ls) == NFOLDS:
-            per_seed["last"][s] = st.mean(ls)
+        per_seed["last"][s] = st.mean(ls)
         if CURVES:
             curves += [val_curve(f"{R}/{FINE}-{arm}/fold{k}") for k in range(NFOLDS)]
         detail.append((s, zs, fs, ls, st.mean(ng_z) if ng_z else 0.0, st.mean(ng_f), synth_s, sum(secs), pcl, kept))
@@ -88,7 +86,7 @@ for arm, name in ARMS:
             f"fine-tuned {fold(fs)} = {st.mean(fs):.1f} ± {st.stdev(fs):.1f} (no grasp {100 * nf:.0f}%"
             + (f"; best = the start on {kept} of {NFOLDS} folds" if kept else "")
             + ") | "
-            + (f"last {st.mean(ls):.1f} | " if len(ls) == NFOLDS else "")
+            + f"last {st.mean(ls):.1f} | "
             + (f"synthetic stage {ss / 60:.1f} min, " if ss else "no synthetic stage, ")
             + f"fine-tuning {fsec / 60:.1f} min over the folds"
             + (f", PCL {pcl / 60:.1f} min" if pcl else "")
