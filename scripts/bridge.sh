@@ -26,6 +26,8 @@
 #   §"sparse annotations"; 1 keeps every label: name its FINE its own)
 #   PRECISION=fp32 or bf16 (autocast for every stage's forward passes: PCL, synthetic stage,
 #   fine-tuning; weights, losses and Adam stay fp32; a bf16 run needs an OUT of its own)
+#   FOLD=K: only fold K's fine-tuning (default: every fold), e.g. to interleave two arms fold by fold so
+#   that a run stopped early leaves them paired on the same folds
 # Finished stages are skipped (their report.json, or the zero-shot JSON, exists), so a rerun goes on
 # from the first unfinished stage; a stage that was killed half-way starts over (--force).
 # scripts/bridge_table.py prints the table from $OUT.
@@ -70,6 +72,11 @@ case $arm in
   *) echo "unknown arm $arm (j, gt, gr, gg)" >&2; exit 2 ;;
 esac
 if [ "$FOLDS" = loo ]; then nfolds=${LOO_FOLDS:-6}; split=(--kind leave-one-object-out); else nfolds=$FOLDS; split=(--kind k-fold --folds "$FOLDS"); fi
+FOLD=${FOLD:-}
+if [ -n "$FOLD" ]; then
+  [[ "$FOLD" =~ ^[0-9]+$ ]] && [ "$FOLD" -lt "$nfolds" ] || { echo "FOLD $FOLD: not a fold of 0..$((nfolds - 1))" >&2; exit 2; }
+  FOLD=$((10#$FOLD))
+fi
 R=$OUT/s$seed
 mkdir -p "$R" "$OUT/folds"
 common=(--network "$net" --modality "$MODALITY" --size "$SIZE" --batch-size 8 --seed "$seed" --epochs 100000 --precision "$PRECISION")
@@ -90,6 +97,7 @@ if [ "$SYNTH_STEPS" != 0 ]; then
   start=(--init-from "$R/synth-$arm/last.safetensors")
 fi
 for ((k = 0; k < nfolds; k++)); do
+  [ -z "$FOLD" ] || [ "$k" = "$FOLD" ] || continue
   f=$OUT/folds/fold$k.json
   [ -f "$f" ] || $B dataset split "$DATA" "${split[@]}" --fold "$k" --seed 0 -o "$f"
   if [ "$SYNTH_STEPS" != 0 ]; then

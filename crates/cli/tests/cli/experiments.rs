@@ -503,4 +503,12 @@ fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_image
     // A synthetic stage per fold is refused, not run.
     let (ok, text) = bridge_sh(&data, &out, "j", &[("PCL_ON", "fold")]);
     assert!(!ok && text.contains("PCL_ON=fold needs SYNTH_STEPS=0"), "{text}");
+    // FOLD=K trains that fold only (two arms interleaved fold by fold); a fold the split lacks
+    // is refused before anything runs.
+    let (ok, text) = bridge_sh(&data, &out, "gt", &[env[1], ("FOLD", "1"), ("FINE", "one")]);
+    assert!(ok, "bridge.sh 0 gt with FOLD=1 failed:\n{text}");
+    assert!(out.join("s0/one-gt/fold1/report.json").is_file() && !out.join("s0/one-gt/fold0").exists());
+    let (ok, text) = bridge_sh(&data, &out, "gt", &[env[1], ("FOLD", "2"), ("FINE", "two")]);
+    assert!(!ok && text.contains("FOLD 2: not a fold of 0..1"), "{text}");
+    assert!(!out.join("s0/two-gt").exists(), "a refused FOLD trained");
 }
