@@ -59,6 +59,45 @@ pub fn cpu_autocast_enabled() -> bool {
     unsafe { gtpcl_autocast_cpu_enabled() }
 }
 
+/// How this CPU runs bf16 matrix products: what `--precision bf16` costs here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CpuBf16 {
+    /// AMX tiles (`amx_bf16`: Intel Sapphire Rapids and later).
+    Amx,
+    /// AVX-512 bf16 dot products (`avx512_bf16`: AMD Zen 4 and later, Intel Cooper Lake).
+    Avx512,
+    /// Arm's BF16 extension (`bf16` among the `Features`).
+    Arm,
+    /// No bf16 units: libtorch emulates the bf16 products, and that costs more than
+    /// fp32 itself (measured on an AVX2 AMD EPYC, Zen 3, 2 threads: GT's training step
+    /// 18× and its forward 10.7× the fp32 time; `gtpcl bench --only nets --precision bf16`).
+    Emulated,
+}
+
+impl CpuBf16 {
+    /// From the text of `/proc/cpuinfo`: the first `flags` (x86) or `Features` (Arm)
+    /// line; `None` when there is neither.
+    pub fn from_cpuinfo(cpuinfo: &str) -> Option<CpuBf16> {
+        let line = cpuinfo.lines().find(|l| l.starts_with("flags") || l.starts_with("Features"))?;
+        let words: Vec<&str> = line.split(':').nth(1)?.split_whitespace().collect();
+        let has = |w: &str| words.contains(&w);
+        Some(if has("amx_bf16") {
+            CpuBf16::Amx
+        } else if has("avx512_bf16") {
+            CpuBf16::Avx512
+        } else if line.starts_with("Features") && has("bf16") {
+            CpuBf16::Arm
+        } else {
+            CpuBf16::Emulated
+        })
+    }
+
+    /// This machine's, from `/proc/cpuinfo`; `None` where it cannot be read (not Linux).
+    pub fn detect() -> Option<CpuBf16> {
+        CpuBf16::from_cpuinfo(&std::fs::read_to_string("/proc/cpuinfo").ok()?)
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::print_stderr)] // the tolerance test reports the differences it measured
 mod tests {
@@ -111,5 +150,27 @@ mod tests {
                 assert!(rel < 0.03, "{m}: {rel}");
             }
         }
+    }
+
+    #[test]
+    fn bf16_units_are_read_off_the_cpuinfo_flags() {
+        let x86 =
+            |flags: &str| format!("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 {flags}\n");
+        // This workplace's Zen 3 guest (AVX2 only) and Zen 4 guest (AVX-512 with bf16).
+        assert_eq!(CpuBf16::from_cpuinfo(&x86("avx avx2 fma f16c sha_ni vaes")), Some(CpuBf16::Emulated));
+        assert_eq!(
+            CpuBf16::from_cpuinfo(&x86("avx2 avx512f avx512bw avx512_bf16 avx512_vnni")),
+            Some(CpuBf16::Avx512)
+        );
+        // AVX-512 without the bf16 instructions (Skylake-SP) emulates too.
+        assert_eq!(CpuBf16::from_cpuinfo(&x86("avx2 avx512f avx512bw avx512_vnni")), Some(CpuBf16::Emulated));
+        assert_eq!(CpuBf16::from_cpuinfo(&x86("avx512_bf16 amx_bf16 amx_tile amx_int8")), Some(CpuBf16::Amx));
+        // A word, not a substring: `avx512_bf16x` is not `avx512_bf16`.
+        assert_eq!(CpuBf16::from_cpuinfo(&x86("avx512_bf16x")), Some(CpuBf16::Emulated));
+        // Arm: `bf16` among the Features; an x86 flags line's `bf16` would not count.
+        assert_eq!(CpuBf16::from_cpuinfo("Features\t: fp asimd sve bf16 i8mm\n"), Some(CpuBf16::Arm));
+        assert_eq!(CpuBf16::from_cpuinfo("Features\t: fp asimd\n"), Some(CpuBf16::Emulated));
+        assert_eq!(CpuBf16::from_cpuinfo(&x86("avx2 bf16")), Some(CpuBf16::Emulated));
+        assert_eq!(CpuBf16::from_cpuinfo("processor\t: 0\n"), None);
     }
 }

@@ -42,6 +42,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let device = a.device.resolve()?;
             let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
             p.precision = a.precision;
+            super::warn_if_bf16_emulated(a.precision, a.device);
             let pcfg = PipelineConfig {
                 size: p.card.input_size,
                 modality: p.card.modality,

@@ -42,6 +42,7 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
     if let Some(p) = a.precision {
         c.runtime.precision = p;
     }
+    super::warn_if_bf16_emulated(c.runtime.precision, c.runtime.device);
     let mut meter = TrainMeter::new("PCL", Some(pcl_line))
         .with_tensorboard(a.tensorboard.as_deref())
         .context("--tensorboard")?;
@@ -198,6 +199,7 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     if let Some(p) = a.precision {
         base.runtime.precision = p;
     }
+    super::warn_if_bf16_emulated(base.runtime.precision, base.runtime.device);
     if folds.is_some() {
         base.data.val_fraction = Some(a.val_fraction);
     }

@@ -81,3 +81,51 @@ pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Resu
     gtpcl_data::io::write_atomic(path, text.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))
 }
+
+/// What a bf16 run on this machine's CPU should be told before it starts: `None` unless
+/// `precision` is bf16 on the CPU and `cpu` has no bf16 units.
+pub fn bf16_warning(
+    precision: gtpcl_nets::precision::Precision,
+    device: gtpcl_learn::config::DeviceKind,
+    cpu: Option<gtpcl_nets::precision::CpuBf16>,
+) -> Option<&'static str> {
+    use gtpcl_learn::config::DeviceKind;
+    use gtpcl_nets::precision::{CpuBf16, Precision};
+    match (precision, device, cpu) {
+        (Precision::Bf16, DeviceKind::Cpu, Some(CpuBf16::Emulated)) => Some(
+            "warning: --precision bf16 on a CPU without bf16 units (no avx512_bf16 or amx_bf16 in \
+             /proc/cpuinfo): libtorch emulates it, many times slower than fp32 (GT's training step 18× \
+             on an AVX2 EPYC; `gtpcl bench --only nets --precision bf16` measures it here). \
+             --precision fp32 is the fast choice on this machine.",
+        ),
+        _ => None,
+    }
+}
+
+/// Prints [`bf16_warning`] for this machine to stderr.
+pub fn warn_if_bf16_emulated(
+    precision: gtpcl_nets::precision::Precision,
+    device: gtpcl_learn::config::DeviceKind,
+) {
+    if let Some(w) = bf16_warning(precision, device, gtpcl_nets::precision::CpuBf16::detect()) {
+        eprintln!("{w}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bf16_warning;
+    use gtpcl_learn::config::DeviceKind;
+    use gtpcl_nets::precision::{CpuBf16, Precision};
+
+    #[test]
+    fn only_emulated_bf16_on_the_cpu_is_warned_of() {
+        let w = bf16_warning(Precision::Bf16, DeviceKind::Cpu, Some(CpuBf16::Emulated)).unwrap();
+        assert!(w.contains("--precision fp32") && w.contains("avx512_bf16"), "{w}");
+        for cpu in [Some(CpuBf16::Avx512), Some(CpuBf16::Amx), Some(CpuBf16::Arm), None] {
+            assert_eq!(bf16_warning(Precision::Bf16, DeviceKind::Cpu, cpu), None, "{cpu:?}");
+        }
+        assert_eq!(bf16_warning(Precision::Fp32, DeviceKind::Cpu, Some(CpuBf16::Emulated)), None);
+        assert_eq!(bf16_warning(Precision::Bf16, DeviceKind::Cuda, Some(CpuBf16::Emulated)), None);
+    }
+}

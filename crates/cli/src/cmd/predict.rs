@@ -25,6 +25,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
     let device = a.device.resolve()?;
     let mut p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
     p.precision = a.precision;
+    super::warn_if_bf16_emulated(a.precision, a.device);
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
     let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
     let intrinsics = match a.intrinsics.as_deref() {

@@ -26,6 +26,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
     }
     gtpcl_learn::run::set_threads(a.threads);
     let device = a.device.resolve()?;
+    super::warn_if_bf16_emulated(a.precision, a.device);
     let predictors = (0..a.workers)
         .map(|_| Predictor::load(&a.checkpoint, device).map(|p| Predictor { precision: a.precision, ..p }))
         .collect::<Result<Vec<_>, _>>()

@@ -169,6 +169,7 @@ fn epoch_line(row: &EpochRow) -> String {
 
 pub fn run(a: TrainArgs) -> Result<()> {
     let cfg = resolve(&a)?;
+    super::warn_if_bf16_emulated(cfg.runtime.precision, cfg.runtime.device);
     let start = if a.resume { Start::Resume } else { Start::Fresh { force: a.force } };
     if !a.resume {
         println!(

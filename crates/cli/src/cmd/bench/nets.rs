@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use gtpcl_learn::adam::Adam;
 use gtpcl_learn::config::{OptimConfig, Preset};
 use gtpcl_nets::loss::grasp_loss;
-use gtpcl_nets::precision::{with_precision, Precision};
+use gtpcl_nets::precision::{with_precision, CpuBf16, Precision};
 use gtpcl_nets::Network;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -276,7 +276,8 @@ pub fn run(
 /// AVX-512 era have two) × the clock `/proc/cpuinfo` reports now (turbo may run higher).
 /// bf16: with AMX-BF16, one TMUL per core doing a 16×32 by 32×16 tile product (16·16·32
 /// multiply-adds) every 16 cycles, i.e. 1024 FLOP per cycle per core (Intel's figure for
-/// Sapphire Rapids); with only AVX-512-BF16, twice the fp32 lanes. `None` off Linux.
+/// Sapphire Rapids); with only AVX-512-BF16 (or Arm's BF16), twice the fp32 lanes; without
+/// bf16 units ([`CpuBf16::Emulated`]) the fp32 peak, which emulation does not reach. `None` off Linux.
 pub fn peak_gflops(threads: usize, precision: Precision) -> Option<(f64, String)> {
     let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
     let flags = info.lines().find(|l| l.starts_with("flags"))?;
@@ -294,13 +295,22 @@ pub fn peak_gflops(threads: usize, precision: Precision) -> Option<(f64, String)
             threads as f64 * lanes * 2.0 * 2.0 * ghz,
             format!("{threads} cores × {lanes} lanes × 2 FMA × 2 units × {ghz:.2} GHz"),
         ),
-        Precision::Bf16 if flags.contains(" amx_bf16") => {
-            (threads as f64 * 1024.0 * ghz, format!("{threads} cores × AMX 1024 FLOP/cycle × {ghz:.2} GHz"))
-        }
-        Precision::Bf16 => (
-            threads as f64 * lanes * 2.0 * 2.0 * 2.0 * ghz,
-            format!("{threads} cores × {} bf16 lanes × 2 FMA × 2 units × {ghz:.2} GHz", 2.0 * lanes),
-        ),
+        Precision::Bf16 => match CpuBf16::from_cpuinfo(&info)? {
+            CpuBf16::Amx => {
+                (threads as f64 * 1024.0 * ghz, format!("{threads} cores × AMX 1024 FLOP/cycle × {ghz:.2} GHz"))
+            }
+            CpuBf16::Avx512 | CpuBf16::Arm => (
+                threads as f64 * lanes * 2.0 * 2.0 * 2.0 * ghz,
+                format!("{threads} cores × {} bf16 lanes × 2 FMA × 2 units × {ghz:.2} GHz", 2.0 * lanes),
+            ),
+            // Emulated bf16 runs on the fp32 units at best.
+            CpuBf16::Emulated => (
+                threads as f64 * lanes * 2.0 * 2.0 * ghz,
+                format!(
+                    "no bf16 units, emulated: the fp32 peak, {threads} cores × {lanes} lanes × 2 FMA × 2 units × {ghz:.2} GHz"
+                ),
+            ),
+        },
     })
 }
 
