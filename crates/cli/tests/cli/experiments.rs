@@ -389,6 +389,44 @@ fn bridge_table(out: &Path, fine: &[&str]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// scripts/paired_images.py on two arms' fine-tuning folders of 2 folds: each fold's top-1 is
+/// its report's, the discordant images account for the difference, and a missing fold is refused.
+fn paired_images_agree_with_the_reports(a: &Path, b: &Path) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let run = |args: &[&Path]| {
+        Command::new("python3")
+            .arg(root.join("scripts/paired_images.py"))
+            .args(args)
+            .arg("2")
+            .output()
+            .unwrap()
+    };
+    let o = run(&[a, b]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    let top1 = |run: &Path, k: usize| {
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join(format!("fold{k}/report.json"))).unwrap())
+                .unwrap();
+        100.0 * r["test"]["best"]["topk"][0].as_f64().unwrap()
+    };
+    for k in 0..2 {
+        let row =
+            text.lines().find(|l| l.starts_with(&format!("| {k} | "))).unwrap_or_else(|| panic!("{text}"));
+        let cells: Vec<f64> = row.split('|').filter_map(|c| c.trim().parse().ok()).collect();
+        // fold, images, A top-1, B top-1, only A, only B, p
+        assert_eq!(cells.len(), 7, "{row}");
+        assert!((cells[2] - top1(a, k)).abs() < 0.051 && (cells[3] - top1(b, k)).abs() < 0.051, "{row}");
+        let from_pairs = 100.0 * (cells[4] - cells[5]) / cells[1];
+        assert!((cells[2] - cells[3] - from_pairs).abs() < 0.11, "{row}");
+        assert!((0.0..=1.0).contains(&cells[6]), "{row}");
+    }
+    assert!(text.lines().any(|l| l.starts_with("| all | ")), "{text}");
+    let missing = run(&[a, &a.join("nowhere")]);
+    assert!(!missing.status.success(), "a missing fold was not refused");
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("fold0/report.json: no such file"));
+}
+
 #[test]
 fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() {
     // scripts/bridge.sh (the README's #13 tables) in miniature: PCL, the synthetic stage,
@@ -486,6 +524,7 @@ fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_image
     assert!(table.contains("seed 0: zero-shot - | fine-tuned"), "{table}");
     assert!(table.contains("no synthetic stage") && table.contains(", PCL "), "{table}");
     assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GT, fine-tuned: seed 0 ")), "{table}");
+    paired_images_agree_with_the_reports(&out.join("s0/bridge-j"), &out.join("s0/bridge-gt"));
     let curves = bridge_table(&out, &["bridge", "--curves"]);
     let by_epoch =
         curves.lines().filter(|l| l.contains("validation top-1 by epoch, mean over 2 fold runs: "));
