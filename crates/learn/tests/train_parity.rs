@@ -21,7 +21,8 @@ const BATCHES: usize = 3;
 /// (both sides still see the same ones, through the file). On some draws GR-ConvNet's early
 /// loss jump amplifies the kernels' last-bit differences past the 3% bound (its step 15 6%
 /// off PyTorch's in one of three runs of this binary; a clean-clone CI failed at step 25 by
-/// 3.13%). One at a time, each test sees the same draws on every run.
+/// 3.13%). One at a time, each test sees the same draws on every run. The crate's unit tests
+/// take the same turn through `testing::libtorch_turn`, which an integration test cannot reach.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn root() -> PathBuf {
