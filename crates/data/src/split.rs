@@ -11,6 +11,11 @@
 //! - leave-one-object-out: the objects sorted by id, fold k holds out the k-th object
 //!   (one fold per object; the protocol for a handful of real objects). On CBRGD an
 //!   image's object id is its scene: this is then the dataset's leave-one-scene-out;
+//! - leave-one-folder-out: Cornell's folders (image `pcdNNxx` is in folder NN, and each
+//!   object is photographed in consecutive numbers, so a folder holds whole objects: close
+//!   to object-disjoint), sorted; fold k holds out the k-th folder; validation then holds
+//!   out whole training folders. The object-disjoint yardstick for Cornell crops, whose
+//!   object ids are unknown;
 //! - regrad-seen / regrad-unseen: REGRAD's release folders, training on `train/` and
 //!   holding out `seen_valid/` (objects of the training categories) or `unseen_valid/`
 //!   (unseen categories), the two subsets the paper reports; other folders are unused.
@@ -68,6 +73,12 @@ pub enum SplitKind {
         /// Held-out object, `0..objects`.
         fold: usize,
     },
+    /// Cornell's folders sorted (`pcdNNxx` is in folder NN); the images of folder number
+    /// `fold` held out.
+    LeaveOneFolderOut {
+        /// Held-out folder, `0..folders`.
+        fold: usize,
+    },
     /// REGRAD: `train/` against `seen_valid/`.
     RegradSeen,
     /// REGRAD: `train/` against `unseen_valid/`.
@@ -110,6 +121,7 @@ impl SplitKind {
             }
             SplitKind::KFold { .. }
             | SplitKind::LeaveOneObjectOut { .. }
+            | SplitKind::LeaveOneFolderOut { .. }
             | SplitKind::RegradSeen
             | SplitKind::RegradUnseen => Ok(()),
         }
@@ -126,6 +138,34 @@ impl SplitKind {
                 | SplitKind::RegradUnseen
         )
     }
+}
+
+/// Cornell's folder of an image id: `NN` of `pcdNNxx…` (the dataset's own numbering:
+/// folder NN holds images pcdNN00–pcdNN99), or `None` for an id of another form.
+pub fn cornell_folder(id: &str) -> Option<&str> {
+    let digits = id.strip_prefix("pcd")?;
+    let b = digits.as_bytes();
+    (b.len() >= 4 && b[..4].iter().all(u8::is_ascii_digit)).then(|| &digits[..2])
+}
+
+/// The distinct Cornell folders of `items` in sorted order (the fold numbering of
+/// leave-one-folder-out), or an error naming an id that is not Cornell's `pcdNNxx`.
+pub fn folders(items: &[(String, Option<String>)]) -> Result<Vec<String>> {
+    let mut out = std::collections::BTreeSet::new();
+    for (id, _) in items {
+        match cornell_folder(id) {
+            Some(f) => out.insert(f.to_string()),
+            None => {
+                return Err(DataError::invalid(
+                    "split",
+                    format!(
+                        "image `{id}` is not named like Cornell's pcdNNxx; leave-one-folder-out needs                          Cornell's image numbers"
+                    ),
+                ))
+            }
+        };
+    }
+    Ok(out.into_iter().collect())
 }
 
 /// The distinct object ids of `items` in sorted order (the fold numbering of
@@ -249,6 +289,17 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
             }
             (tr, te)
         }
+        SplitKind::LeaveOneFolderOut { fold } => {
+            let all = folders(items)?;
+            if all.len() < 2 || fold >= all.len() {
+                return Err(DataError::invalid(
+                    "split.fold",
+                    format!("fold {fold} of leave-one-folder-out over {} folders", all.len()),
+                ));
+            }
+            let out = all[fold].as_str();
+            ids.iter().map(|i| i.0.clone()).partition(|id| cornell_folder(id) != Some(out))
+        }
         SplitKind::RegradSeen | SplitKind::RegradUnseen => {
             let held = if kind == SplitKind::RegradSeen { "seen_valid" } else { "unseen_valid" };
             let part = |name: &str| -> Vec<String> {
@@ -276,7 +327,7 @@ pub fn make_split(items: &[(String, Option<String>)], kind: SplitKind) -> Result
 
 /// Moves a seeded share `fraction` of `split`'s training images into its validation
 /// part: whole objects when the split holds out objects and the training images have
-/// at least two, single images otherwise; at least one image (or object) each side.
+/// at least two, whole folders when it holds out Cornell folders, single images otherwise; at least one image (or object) each side.
 pub fn with_validation(
     mut split: Split,
     items: &[(String, Option<String>)],
@@ -298,8 +349,10 @@ pub fn with_validation(
     let mut groups: BTreeMap<String, Vec<String>> = BTreeMap::new();
     let by_object =
         split.kind.by_object() && train.iter().all(|id| object.get(id.as_str()).is_some_and(|o| o.is_some()));
+    let by_folder = matches!(split.kind, SplitKind::LeaveOneFolderOut { .. });
     for id in &train {
         let key = match (by_object, object.get(id.as_str())) {
+            _ if by_folder => cornell_folder(id).unwrap_or(id).to_string(),
             (true, Some(Some(o))) => o.to_string(),
             _ => id.clone(),
         };
@@ -407,6 +460,36 @@ mod tests {
             a.test,
             make_split(&it, SplitKind::ImageWise { test_fraction: 0.1, seed: 2 }).unwrap().test
         );
+    }
+
+    #[test]
+    fn leave_one_folder_out_holds_out_cornell_folders() {
+        // Folders 01, 02, 06 (sorted: fold 2 is folder 06); ivalab-style stems.
+        let it: Vec<(String, Option<String>)> =
+            ["pcd0100r_preprocessed_1", "pcd0199r", "pcd0203r", "pcd0601r", "pcd0650r"]
+                .iter()
+                .map(|s| (s.to_string(), None))
+                .collect();
+        assert_eq!(folders(&it).unwrap(), ["01", "02", "06"]);
+        let s = make_split(&it, SplitKind::LeaveOneFolderOut { fold: 2 }).unwrap();
+        assert_eq!(s.test, ["pcd0601r", "pcd0650r"]);
+        assert_eq!(s.train, ["pcd0100r_preprocessed_1", "pcd0199r", "pcd0203r"]);
+        let s = make_split(&it, SplitKind::LeaveOneFolderOut { fold: 0 }).unwrap();
+        assert_eq!(s.test, ["pcd0100r_preprocessed_1", "pcd0199r"]);
+        // Validation carves whole training folders: 02 and 06 stay together.
+        let v = with_validation(s, &it, 0.3, 0).unwrap();
+        fn folder_of(ids: &[String]) -> HashSet<&str> {
+            ids.iter().map(|i| cornell_folder(i).unwrap()).collect()
+        }
+        assert_eq!(folder_of(&v.val).len(), 1);
+        assert!(folder_of(&v.val).is_disjoint(&folder_of(&v.train)));
+        let err = make_split(&it, SplitKind::LeaveOneFolderOut { fold: 3 }).unwrap_err().to_string();
+        assert!(err.contains("3 folders"), "{err}");
+        let bad = vec![("img001".to_string(), None), ("pcd0100".to_string(), None)];
+        let err = make_split(&bad, SplitKind::LeaveOneFolderOut { fold: 0 }).unwrap_err().to_string();
+        assert!(err.contains("img001"), "{err}");
+        assert_eq!(cornell_folder("pcd01"), None);
+        assert_eq!(cornell_folder("pcd0412d"), Some("04"));
     }
 
     #[test]

@@ -34,8 +34,9 @@ pub enum Command {
     Train(Box<TrainArgs>),
     /// Pre-train a GT encoder without labels by pixel-wise contrastive learning (PCL).
     Pretrain(PretrainArgs),
-    /// Run one of the paper's experiments over seeds: attention, components, eta,
-    /// strategy, ratio, maps (tables as markdown + JSON, PNG plots; resumable).
+    /// Run a recipe file (`--config recipes/<name>.toml`: data, folds, stages, arms) or one
+    /// of the paper's experiments over seeds: attention, components, eta, strategy, ratio,
+    /// maps, arms (tables as markdown + JSON, PNG plots; resumable).
     Experiment(ExperimentArgs),
     /// Linear probes of frozen features on folds: do the input pixels, a random-weight GT
     /// encoder or a pre-trained one (PCL, supervised) say where grasps are on unseen
@@ -181,6 +182,9 @@ pub enum SplitKindArg {
     Sorted,
     /// One object held out per fold (objects sorted by id; --fold picks it).
     LeaveOneObjectOut,
+    /// Cornell: one folder held out per fold (pcdNNxx is in folder NN; folders sorted;
+    /// --fold picks it): close to object-disjoint.
+    LeaveOneFolderOut,
     /// CBRGD: one scene held out per fold (a CBRGD image's object id is its scene).
     LeaveOneSceneOut,
     /// REGRAD: train/ against seen_valid/.

@@ -70,6 +70,7 @@ pub fn split_kind(
         A::ObjectWise => SplitKind::ObjectWise { test_fraction, seed },
         A::Sorted => SplitKind::Sorted { test_fraction },
         A::LeaveOneObjectOut | A::LeaveOneSceneOut => SplitKind::LeaveOneObjectOut { fold },
+        A::LeaveOneFolderOut => SplitKind::LeaveOneFolderOut { fold },
         A::RegradSeen => SplitKind::RegradSeen,
         A::RegradUnseen => SplitKind::RegradUnseen,
     }

@@ -47,7 +47,9 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
             SplitKind::ImageWise { test_fraction, .. }
             | SplitKind::ObjectWise { test_fraction, .. }
             | SplitKind::Sorted { test_fraction } => *test_fraction = f,
-            SplitKind::KFold { .. } | SplitKind::LeaveOneObjectOut { .. } => {
+            SplitKind::KFold { .. }
+            | SplitKind::LeaveOneObjectOut { .. }
+            | SplitKind::LeaveOneFolderOut { .. } => {
                 bail!("--test-fraction does not apply to a fold split (use --fold)")
             }
             SplitKind::RegradSeen | SplitKind::RegradUnseen => {
@@ -61,8 +63,12 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
                 *fold = a.fold.unwrap_or(*fold);
                 *folds = a.folds.unwrap_or(*folds);
             }
-            SplitKind::LeaveOneObjectOut { fold } if a.folds.is_none() => *fold = a.fold.unwrap_or(*fold),
-            _ => bail!("--fold / --folds need --split k-fold or leave-one-object-out"),
+            SplitKind::LeaveOneObjectOut { fold } | SplitKind::LeaveOneFolderOut { fold }
+                if a.folds.is_none() =>
+            {
+                *fold = a.fold.unwrap_or(*fold)
+            }
+            _ => bail!("--fold / --folds need --split k-fold, leave-one-object-out or leave-one-folder-out"),
         }
     }
     if let Some(v) = a.val_fraction {
@@ -110,7 +116,7 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
         (None, Some(p)) => c.strategy = Strategy::FineTune { weights: p.clone() },
         (None, None) => {}
     }
-    if let Some(r) = a.recipe {
+    if let Some(r) = a.schedule {
         let gt = matches!(c.network, gtpcl_nets::NetworkConfig::Gt(_));
         r.apply(&mut c.optim, gt);
     }
