@@ -3,7 +3,7 @@
 use super::SplitKindArg;
 use clap::Args;
 use gtpcl_data::Modality;
-use gtpcl_learn::config::{DeviceKind, Preset, Recipe};
+use gtpcl_learn::config::{DeviceKind, LrSchedule, Preset};
 use gtpcl_learn::experiment::Kind as ExperimentKind;
 use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
@@ -61,11 +61,11 @@ pub struct TrainArgs {
     /// --max-steps; the steps done are in the report).
     #[arg(long)]
     pub budget_minutes: Option<f64>,
-    /// Training recipe (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up over
+    /// Learning-rate schedule and initialisation (`paper`: constant lr, PyTorch's default init; `tuned`: warm-up over
     /// the first 10% of the run, cosine decay, transformer-style init for GT); it sets
     /// those fields over --config's.
     #[arg(long, value_enum)]
-    pub recipe: Option<Recipe>,
+    pub schedule: Option<LrSchedule>,
     /// Which pixels the loss reads: `all` (SPEC §5, the paper's), or `balanced` for sparse
     /// labels (quality over the labelled pixels and a background weighted down to
     /// --background-per-positive times them; angle and width over the labelled pixels only).
@@ -221,92 +221,106 @@ pub struct PretrainArgs {
 /// `gtpcl experiment`
 #[derive(Debug, Args)]
 pub struct ExperimentArgs {
-    /// Which experiment.
-    #[arg(value_enum)]
-    pub name: ExperimentKind,
-    /// Labelled dataset folder.
-    pub dir: PathBuf,
+    /// Which experiment (not with --config).
+    #[arg(value_enum, required_unless_present = "config", conflicts_with = "config")]
+    pub name: Option<ExperimentKind>,
+    /// Labelled dataset folder (not with --config: the recipe names its data).
+    #[arg(required_unless_present = "config")]
+    pub dir: Option<PathBuf>,
+    /// A recipe file (`recipes/<name>.toml`): its data, folds, stages, arms and
+    /// comparisons; the flags below that a recipe sets are then refused.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// With --config: the same recipe scaled down (one seed, two folds, a few steps and
+    /// scenes, 64² views), every stage run: a check that the recipe runs end to end.
+    #[arg(long, requires = "config")]
+    pub miniature: bool,
+    /// With --config: where the synthetic scenes, PCL encoders and synthetic stages are
+    /// kept, each in a folder keyed by its settings, so that other recipes with the same
+    /// stage reuse it (default: the output folder).
+    #[arg(long, value_name = "DIR", requires = "config")]
+    pub shared: Option<PathBuf>,
     /// Output folder (re-running resumes: finished runs are skipped).
     #[arg(long, short)]
     pub out: PathBuf,
     /// Seeds per arm.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, conflicts_with = "config")]
     pub seeds: u64,
     /// Optimiser steps per supervised run.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, conflicts_with = "config")]
     pub budget_steps: u64,
     /// Optimiser steps per PCL pre-training.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, conflicts_with = "config")]
     pub pcl_steps: u64,
     /// Images for PCL (default: the dataset's own images, labels unused).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub pcl_data: Option<PathBuf>,
     /// GT preset of the arms (gt, gt-small).
-    #[arg(long, value_enum, default_value = "gt")]
+    #[arg(long, value_enum, default_value = "gt", conflicts_with = "config")]
     pub network: Preset,
     /// View side.
-    #[arg(long, default_value_t = 224)]
+    #[arg(long, default_value_t = 224, conflicts_with = "config")]
     pub size: usize,
     /// Input channels (where the experiment does not vary them).
-    #[arg(long, value_enum, default_value = "rgbd")]
+    #[arg(long, value_enum, default_value = "rgbd", conflicts_with = "config")]
     pub modality: Modality,
     /// Split kind.
-    #[arg(long, value_enum, default_value = "object-wise")]
+    #[arg(long, value_enum, default_value = "object-wise", conflicts_with = "config")]
     pub split: SplitKindArg,
     /// Held-out share.
-    #[arg(long, default_value_t = 0.17)]
+    #[arg(long, default_value_t = 0.17, conflicts_with = "config")]
     pub test_fraction: f64,
     /// Sparse label ratio.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, conflicts_with = "config")]
     pub sparse_ratio: f64,
     /// Batch size.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 8, conflicts_with = "config")]
     pub batch_size: usize,
     /// Learning rate (supervised and PCL).
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = 1e-3, conflicts_with = "config")]
     pub lr: f64,
     /// libtorch threads.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX; weights, loss and
     /// Adam stay fp32).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with = "config")]
     pub precision: Option<Precision>,
     /// Cross-validation: `leave-one-object-out` (`leave-one-scene-out` on CBRGD) or a number
     /// of image-wise folds; each run is then scored on its held-out fold, chosen on a
     /// validation part of its training images (--val-fraction).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub folds: Option<String>,
     /// Share of each fold's training images (whole objects for leave-one-object-out)
     /// that validates and chooses `best`.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, conflicts_with = "config")]
     pub val_fraction: f64,
     /// Wall-clock minutes per supervised run (beside --budget-steps): an equal time budget.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub budget_minutes: Option<f64>,
     /// Synthetic scenes (`gtpcl synth`) for supervised pre-training of every network before
     /// it fine-tunes on the real labels (the `arms` experiment's bridge column).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub synth_data: Option<PathBuf>,
     /// Optimiser steps of the synthetic pre-training.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, conflicts_with = "config")]
     pub synth_steps: u64,
     /// Wall-clock minutes of the synthetic pre-training (beside --synth-steps).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub synth_minutes: Option<f64>,
     /// Learning rate of the fine-tuning after synthetic pre-training (default: --lr).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub finetune_lr: Option<f64>,
     /// Which pixels every run's loss reads, the synthetic pre-training's too (see `train
     /// --loss-pixels`; default: all).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with = "config")]
     pub loss_pixels: Option<LossPixelsArg>,
     /// The fine-tuning's loss pixels, when they differ from --loss-pixels.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with = "config")]
     pub finetune_loss_pixels: Option<LossPixelsArg>,
-    /// Training recipe of every run.
-    #[arg(long, value_enum)]
-    pub recipe: Option<Recipe>,
+    /// Learning-rate schedule and initialisation of every run (see `train --schedule`).
+    #[arg(long, value_enum, conflicts_with = "config")]
+    pub schedule: Option<LrSchedule>,
     /// Write every job (PCL and synthetic pre-training, each run of the table) to this
     /// file with its command, folder and dependencies, and run none: for many machines.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["run", "collect"])]

@@ -157,9 +157,10 @@ fn parse_folds(s: &str) -> Result<Folds> {
     match s {
         // CBRGD's object id is its scene: leave-one-scene-out is the same protocol there.
         "leave-one-object-out" | "leave-one-scene-out" | "loo" => Ok(Folds::LeaveOneObjectOut),
+        "leave-one-folder-out" => Ok(Folds::LeaveOneFolderOut),
         n => match n.parse::<usize>() {
             Ok(k) if k >= 2 => Ok(Folds::KFold { folds: k }),
-            _ => bail!("--folds {n}: expected `leave-one-object-out`, `leave-one-scene-out` or a number of folds ≥ 2"),
+            _ => bail!("--folds {n}: expected `leave-one-object-out`, `leave-one-scene-out`, `leave-one-folder-out` or a number of folds ≥ 2"),
         },
     }
 }
@@ -184,44 +185,25 @@ fn run_bar() -> RunBar {
     }
 }
 
+/// The experiment of a recipe file (scaled down with --miniature).
+fn from_recipe(a: &ExperimentArgs, file: &std::path::Path) -> Result<ExperimentConfig> {
+    let mut r = gtpcl_learn::experiment::recipe::Recipe::load(file)?;
+    if a.miniature {
+        r = r.miniature();
+    }
+    let mut e = r.experiment(a.shared.as_deref().unwrap_or(&a.out));
+    e.base.runtime.threads = a.threads;
+    super::warn_if_bf16_emulated(e.base.runtime.precision, e.base.runtime.device);
+    Ok(e)
+}
+
 pub fn run(a: ExperimentArgs) -> Result<()> {
-    let kind = a.name;
-    let folds = a.folds.as_deref().map(parse_folds).transpose()?;
-    let mut base = gt_base(&a.dir, a.modality, a.network, a.size, "the experiments vary GT")?;
-    base.data.split = super::split_kind(a.split, a.test_fraction, 5, 0, 0);
-    base.optim.batch_size = a.batch_size;
-    base.optim.lr = a.lr;
-    base.runtime.threads = a.threads;
-    base.data.regrad = a.regrad.apply(base.data.regrad.clone());
-    if let Some(p) = a.loss_pixels {
-        base.optim.loss_pixels = p.pixels();
-    }
-    if let Some(p) = a.precision {
-        base.runtime.precision = p;
-    }
-    super::warn_if_bf16_emulated(base.runtime.precision, base.runtime.device);
-    if folds.is_some() {
-        base.data.val_fraction = Some(a.val_fraction);
-    }
-    let e = ExperimentConfig {
-        kind,
-        base,
-        seeds: a.seeds,
-        train_steps: a.budget_steps,
-        pcl_steps: a.pcl_steps,
-        pcl_dir: a.pcl_data.clone(),
-        sparse_ratio: a.sparse_ratio,
-        folds,
-        budget_minutes: a.budget_minutes,
-        synth: a.synth_data.clone().map(|dir| SynthPretrain {
-            dir,
-            steps: a.synth_steps,
-            minutes: a.synth_minutes,
-            finetune_lr: a.finetune_lr,
-            finetune_loss_pixels: a.finetune_loss_pixels.map(LossPixelsArg::pixels),
-        }),
-        recipe: a.recipe,
+    let e = match (&a.config, a.name, &a.dir) {
+        (Some(file), _, _) => from_recipe(&a, file)?,
+        (None, Some(kind), Some(dir)) => from_flags(&a, kind, dir)?,
+        _ => bail!("give an experiment's name and dataset folder, or --config RECIPE"),
     };
+    let kind = e.kind;
     use gtpcl_learn::experiment::plan;
     let failed = || format!("experiment {} in {} failed", kind.name(), a.out.display());
     if let Some(file) = &a.plan {
@@ -268,6 +250,52 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     }
     println!("wrote {}/results.md, runs.json and {}.png", a.out.display(), kind.name());
     Ok(())
+}
+
+/// The experiment of the flags.
+fn from_flags(
+    a: &ExperimentArgs,
+    kind: gtpcl_learn::experiment::Kind,
+    dir: &std::path::Path,
+) -> Result<ExperimentConfig> {
+    let folds = a.folds.as_deref().map(parse_folds).transpose()?;
+    let mut base = gt_base(dir, a.modality, a.network, a.size, "the experiments vary GT")?;
+    base.data.split = super::split_kind(a.split, a.test_fraction, 5, 0, 0);
+    base.optim.batch_size = a.batch_size;
+    base.optim.lr = a.lr;
+    base.runtime.threads = a.threads;
+    base.data.regrad = a.regrad.apply(base.data.regrad.clone());
+    if let Some(p) = a.loss_pixels {
+        base.optim.loss_pixels = p.pixels();
+    }
+    if let Some(p) = a.precision {
+        base.runtime.precision = p;
+    }
+    super::warn_if_bf16_emulated(base.runtime.precision, base.runtime.device);
+    if folds.is_some() {
+        base.data.val_fraction = Some(a.val_fraction);
+    }
+    Ok(ExperimentConfig {
+        kind,
+        base,
+        seeds: a.seeds,
+        train_steps: a.budget_steps,
+        pcl_steps: a.pcl_steps,
+        pcl_dir: a.pcl_data.clone(),
+        sparse_ratio: a.sparse_ratio,
+        folds,
+        budget_minutes: a.budget_minutes,
+        synth: a.synth_data.clone().map(|dir| SynthPretrain {
+            dir,
+            steps: a.synth_steps,
+            minutes: a.synth_minutes,
+            finetune_lr: a.finetune_lr,
+            finetune_loss_pixels: a.finetune_loss_pixels.map(LossPixelsArg::pixels),
+        }),
+        schedule: a.schedule,
+        recipe: None,
+        shared: None,
+    })
 }
 
 /// This process's command line (the binary by its absolute path) with `--plan FILE`

@@ -121,7 +121,7 @@ fn folds_choose_on_training_objects_and_score_the_held_out_object_once() {
             "0.3",
             "--max-steps",
             "3",
-            "--recipe",
+            "--schedule",
             "tuned",
         ],
     ));
@@ -348,206 +348,78 @@ fn walk_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// scripts/bridge.sh SEED 0 ARM in miniature (64², 2 image-wise folds, 2 steps a stage) on
-/// `data` (also its synthetic scenes), with more settings in `env`; its output, or the
-/// failure's.
-fn bridge_sh(data: &str, out: &Path, arm: &str, env: &[(&str, &str)]) -> (bool, String) {
-    let _turn = gtpcl_turn();
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let o = Command::new("bash")
-        .arg(root.join("scripts/bridge.sh"))
-        .args(["0", arm])
-        .env("B", env!("CARGO_BIN_EXE_gtpcl"))
-        .env("DATA", data)
-        .env("SYNTH", data)
-        .env("OUT", out)
-        .env("MODALITY", "rgb")
-        .env("FOLDS", "2")
-        .env("SIZE", "64")
-        .env("SYNTH_STEPS", "2")
-        .env("REAL_STEPS", "2")
-        .env("PCL_STEPS", "2")
-        .envs(env.iter().copied())
-        .output()
-        .unwrap();
-    (
-        o.status.success(),
-        format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)),
-    )
-}
-
-/// scripts/bridge_table.py OUT 2 [FINE]: its stdout.
-fn bridge_table(out: &Path, fine: &[&str]) -> String {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let o = Command::new("python3")
-        .arg(root.join("scripts/bridge_table.py"))
-        .arg(out)
-        .arg("2")
-        .args(fine)
-        .output()
-        .unwrap();
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// scripts/paired_images.py on two arms' fine-tuning folders of 2 folds: each fold's top-1 is
-/// its report's, the discordant images account for the difference, and a missing fold is refused.
-fn paired_images_agree_with_the_reports(a: &Path, b: &Path) {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let run = |args: &[&Path]| {
-        Command::new("python3")
-            .arg(root.join("scripts/paired_images.py"))
-            .args(args)
-            .arg("2")
-            .output()
-            .unwrap()
-    };
-    let o = run(&[a, b]);
-    let text = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
-    let top1 = |run: &Path, k: usize| {
-        let r: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(run.join(format!("fold{k}/report.json"))).unwrap())
-                .unwrap();
-        100.0 * r["test"]["best"]["topk"][0].as_f64().unwrap()
-    };
-    for k in 0..2 {
-        let row =
-            text.lines().find(|l| l.starts_with(&format!("| {k} | "))).unwrap_or_else(|| panic!("{text}"));
-        let cells: Vec<f64> = row.split('|').filter_map(|c| c.trim().parse().ok()).collect();
-        // fold, images, A top-1, B top-1, only A, only B, p
-        assert_eq!(cells.len(), 7, "{row}");
-        assert!((cells[2] - top1(a, k)).abs() < 0.051 && (cells[3] - top1(b, k)).abs() < 0.051, "{row}");
-        let from_pairs = 100.0 * (cells[4] - cells[5]) / cells[1];
-        assert!((cells[2] - cells[3] - from_pairs).abs() < 0.11, "{row}");
-        assert!((0.0..=1.0).contains(&cells[6]), "{row}");
-    }
-    assert!(text.lines().any(|l| l.starts_with("| all | ")), "{text}");
-    let missing = run(&[a, &a.join("nowhere")]);
-    assert!(!missing.status.success(), "a missing fold was not refused");
-    assert!(String::from_utf8_lossy(&missing.stderr).contains("fold0/report.json: no such file"));
-}
-
+/// Every recipe file of `recipes/` in miniature (`--miniature`: one seed, two folds, a few
+/// steps and scenes, every stage run) on the real data it names: the table holds every arm
+/// and comparison, a rerun trains nothing, and `--collect` writes the same table.
 #[test]
-fn the_bridge_recipe_runs_every_stage_resumes_and_its_table_reads_the_folders() {
-    // scripts/bridge.sh (the README's #13 tables) in miniature: PCL, the synthetic stage,
-    // zero-shot scoring and fine-tuning on two image-wise folds; then scripts/bridge_table.py.
-    let t = tempfile::tempdir().unwrap();
-    let data = tiny_scenes(t.path(), 4);
-    let out = t.path().join("bridge");
+fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let bridge_with = |arm: &str, env: &[(&str, &str)]| {
-        let (ok, text) = bridge_sh(&data, &out, arm, env);
-        assert!(ok, "bridge.sh 0 {arm} failed:\n{text}");
-        text
-    };
-    let bridge = |arm: &str| bridge_with(arm, &[]);
-    bridge("j");
-    for k in 0..2 {
-        assert!(out.join(format!("s0/zero-j{k}.json")).is_file());
-        let report = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/report.json"))).unwrap();
-        assert!(report.contains("\"test\""), "{report}");
-        let cfg = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/config.json"))).unwrap();
-        assert!(cfg.contains("synth-j/last.safetensors"), "{cfg}");
-        // The fine-tuning validated its starting weights before its first step.
-        let metrics =
-            std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/metrics.jsonl"))).unwrap();
-        assert!(metrics.starts_with("{\"kind\":\"start\""), "{metrics}");
-    }
-    assert!(out.join("s0/pcl/encoder.safetensors").is_file());
-    // A second run finds every stage finished and trains nothing.
-    let again = bridge("j");
-    assert!(!again.contains("step"), "{again}");
-    let bad =
-        Command::new("bash").arg(root.join("scripts/bridge.sh")).args(["0", "resnet"]).output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown arm resnet"));
-    // scripts/bridge_table.py on the run folders, with its optional fine-tuning name.
-    let table_of = |fine: &[&str]| bridge_table(&out, fine);
-    let table = table_of(&[]);
-    assert!(table.contains("## GT-PCL[J]") && table.contains("seed 0: zero-shot"), "{table}");
-    assert!(table.contains("fine: mean over 1 seeds"), "{table}");
-    // The `last` checkpoints beside `best`: per seed and their mean over the seeds.
-    assert!(table.contains(") | last ") && table.contains("last: mean over 1 seeds"), "{table}");
-    assert!(!table.contains("GT-PCL[J] - "), "a lead printed with one arm:\n{table}");
-    // A second arm on the same seed: the table gives GT-PCL[J]'s paired lead over it.
-    bridge("gg");
-    let table = table_of(&[]);
-    let lead = table.lines().find(|l| l.starts_with("GT-PCL[J] - GG-CNN, fine-tuned: seed 0 "));
-    assert!(table.contains("## GG-CNN") && lead.is_some_and(|l| l.ends_with(" over 1 seeds")), "{table}");
-    assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GG-CNN, last: seed 0 ")), "{table}");
-
-    // A variant of the fine-tuning (the balanced loss) in folders of its own, on the same
-    // PCL and synthetic stages.
-    let synth_report = out.join("s0/synth-j/report.json");
-    let before = std::fs::metadata(&synth_report).unwrap().modified().unwrap();
-    bridge_with("j", &[("FINE_LOSS", "balanced"), ("FINE", "bal")]);
-    assert_eq!(
-        std::fs::metadata(&synth_report).unwrap().modified().unwrap(),
-        before,
-        "the synthetic stage reran"
-    );
-    let cfg = std::fs::read_to_string(out.join("s0/bal-j/fold1/config.json")).unwrap();
-    assert!(cfg.contains("\"balanced\""), "{cfg}");
-    let table = table_of(&["bal"]);
-    assert!(table.contains("seed 0: zero-shot"), "{table}");
-    // Every label kept (LABEL_RATIO), again in folders of its own.
-    bridge_with("gg", &[("LABEL_RATIO", "1"), ("FINE", "dense")]);
-    let cfg = std::fs::read_to_string(out.join("s0/dense-gg/fold0/config.json")).unwrap();
-    assert!(cfg.contains("\"label_ratio\": 1.0"), "{cfg}");
-    let cfg = std::fs::read_to_string(out.join("s0/bal-j/fold0/config.json")).unwrap();
-    assert!(cfg.contains("\"label_ratio\": 0.3"), "{cfg}");
-}
-
-#[test]
-fn the_bridge_recipe_without_a_synthetic_stage_pretrains_on_each_folds_own_images() {
-    // PCL_ON=fold, SYNTH_STEPS=0: per fold, PCL on that fold's training images only, then
-    // training on its sparse labels from that encoder (GT-PCL[J]) or from scratch (GT).
+    let base = PathBuf::from(shared("jacquard-samples")).parent().unwrap().to_path_buf();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root.join("recipes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "{files:?}");
     let t = tempfile::tempdir().unwrap();
-    let data = tiny_scenes(t.path(), 4);
-    let out = t.path().join("domain");
-    let env = [("PCL_ON", "fold"), ("SYNTH_STEPS", "0")];
-    for arm in ["j", "gt"] {
-        let (ok, text) = bridge_sh(&data, &out, arm, &env);
-        assert!(ok, "bridge.sh 0 {arm} failed:\n{text}");
+    // One folder of shared stages for all: recipes with the same scenes reuse them.
+    let shared_stages = t.path().join("shared");
+    for file in &files {
+        let text = std::fs::read_to_string(file).unwrap();
+        let recipe: toml::Value = toml::from_str(&text).unwrap();
+        let name = recipe["name"].as_str().unwrap();
+        assert_eq!(Some(name), file.file_stem().and_then(|s| s.to_str()), "a recipe is named by its file");
+        // The recipe's data path is from the repository root; here from wherever the data is.
+        let local = t.path().join(format!("{name}.toml"));
+        std::fs::write(&local, text.replace("\"../shared/data/", &format!("\"{}/", base.display()))).unwrap();
+        let out = t.path().join(name);
+        let args = [
+            "experiment",
+            "--config",
+            s(&local),
+            "--miniature",
+            "--shared",
+            s(&shared_stages),
+            "--out",
+            s(&out),
+        ];
+        let table = ok(&args);
+        assert!(table.contains(&format!("# Recipe `{name}`")), "{table}");
+        for arm in recipe["arms"].as_array().unwrap() {
+            let arm = arm["name"].as_str().unwrap();
+            assert!(table.contains(&format!("| {arm} |")), "{name}: no row {arm}:\n{table}");
+        }
+        for pair in recipe["compare"].as_array().unwrap() {
+            let (a, b) = (pair[0].as_str().unwrap(), pair[1].as_str().unwrap());
+            let line = table.lines().find(|l| l.starts_with(&format!("**{a} − {b}**, paired")));
+            let line = line.unwrap_or_else(|| panic!("{name}: no {a} − {b}:\n{table}"));
+            assert!(line.contains("seed 0: ") && line.contains("sign test p = "), "{line}");
+        }
+        if recipe.get("synthetic").is_some() {
+            assert!(table.contains("zero-shot"), "{name}: the synthetic stage is scored as it is:\n{table}");
+        }
+        let results = std::fs::read_to_string(out.join("results.md")).unwrap();
+        assert_eq!(
+            results.trim(),
+            table.lines().take_while(|l| !l.starts_with("wrote ")).collect::<Vec<_>>().join("\n").trim()
+        );
+        // A rerun finds every job finished; --collect writes the same table.
+        let o = gtpcl(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success() && !err.contains("step "), "{name}: the rerun trained:\n{err}");
+        let mut collect = args.to_vec();
+        collect.push("--collect");
+        ok(&collect);
+        assert_eq!(std::fs::read_to_string(out.join("results.md")).unwrap(), results);
     }
-    for k in 0..2 {
-        let pcl = std::fs::read_to_string(out.join(format!("s0/pcl-fold{k}/config.json"))).unwrap();
-        assert!(pcl.contains(&format!("fold{k}.json")), "PCL on the fold's split: {pcl}");
-        let r = read_json(&out.join(format!("s0/pcl-fold{k}/report.json")));
-        let split = read_json(&out.join(format!("folds/fold{k}.json")));
-        assert_eq!(r["images"], split["train"].as_array().unwrap().len(), "the held-out images left out");
-        let cfg = std::fs::read_to_string(out.join(format!("s0/bridge-j/fold{k}/config.json"))).unwrap();
-        assert!(cfg.contains(&format!("pcl-fold{k}/encoder.safetensors")), "{cfg}");
-        assert!(!out.join(format!("s0/zero-j{k}.json")).exists(), "no zero-shot without a synthetic stage");
-    }
-    assert!(!out.join("s0/synth-j").exists() && !out.join("s0/pcl").exists());
-    let table = bridge_table(&out, &[]);
-    assert!(table.contains("seed 0: zero-shot - | fine-tuned"), "{table}");
-    assert!(table.contains("no synthetic stage") && table.contains(", PCL "), "{table}");
-    assert!(table.lines().any(|l| l.starts_with("GT-PCL[J] - GT, fine-tuned: seed 0 ")), "{table}");
-    paired_images_agree_with_the_reports(&out.join("s0/bridge-j"), &out.join("s0/bridge-gt"));
-    let curves = bridge_table(&out, &["bridge", "--curves"]);
-    let by_epoch =
-        curves.lines().filter(|l| l.contains("validation top-1 by epoch, mean over 2 fold runs: "));
-    assert_eq!(by_epoch.count(), 2, "one validation curve per arm:\n{curves}");
-    // PRECISION=bf16 reaches every stage (the per-fold PCL and the fine-tuning); fp32 is the default.
-    let fp32 = std::fs::read_to_string(out.join("s0/bridge-gt/fold0/config.json")).unwrap();
-    assert!(fp32.contains("\"precision\": \"fp32\""), "{fp32}");
-    let half = t.path().join("bf16");
-    let (ok, text) = bridge_sh(&data, &half, "j", &[env[0], env[1], ("PRECISION", "bf16")]);
-    assert!(ok, "bridge.sh 0 j in bf16 failed:\n{text}");
-    for stage in ["pcl-fold1", "bridge-j/fold1"] {
-        let cfg = std::fs::read_to_string(half.join(format!("s0/{stage}/config.json"))).unwrap();
-        assert!(cfg.contains("\"precision\": \"bf16\""), "{stage}: {cfg}");
-    }
-    // A synthetic stage per fold is refused, not run.
-    let (ok, text) = bridge_sh(&data, &out, "j", &[("PCL_ON", "fold")]);
-    assert!(!ok && text.contains("PCL_ON=fold needs SYNTH_STEPS=0"), "{text}");
-    // FOLD=K trains that fold only (two arms interleaved fold by fold); a fold the split lacks
-    // is refused before anything runs.
-    let (ok, text) = bridge_sh(&data, &out, "gt", &[env[1], ("FOLD", "1"), ("FINE", "one")]);
-    assert!(ok, "bridge.sh 0 gt with FOLD=1 failed:\n{text}");
-    assert!(out.join("s0/one-gt/fold1/report.json").is_file() && !out.join("s0/one-gt/fold0").exists());
-    let (ok, text) = bridge_sh(&data, &out, "gt", &[env[1], ("FOLD", "2"), ("FINE", "two")]);
-    assert!(!ok && text.contains("FOLD 2: not a fold of 0..1"), "{text}");
-    assert!(!out.join("s0/two-gt").exists(), "a refused FOLD trained");
+    // The scenes were made once, for every recipe that names the same ones.
+    let scenes: Vec<_> = std::fs::read_dir(shared_stages.join("scenes")).unwrap().collect();
+    assert_eq!(scenes.len(), 1, "{scenes:?}");
+    // A flag the recipe sets is refused beside it, not silently overridden.
+    let err =
+        fails(&["experiment", "--config", s(&files[0]), "--seeds", "5", "--out", s(&t.path().join("x"))]);
+    assert!(err.contains("--seeds") && err.contains("--config"), "{err}");
+    let err = fails(&["experiment", "--out", s(&t.path().join("x"))]);
+    assert!(err.contains("--config") || err.contains("<NAME>"), "{err}");
 }

@@ -3,6 +3,7 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 mod data;
+mod docs;
 mod experiments;
 mod service;
 mod training;
@@ -100,11 +101,6 @@ fn quick_train<'a>(data: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a st
     ];
     v.extend_from_slice(extra);
     v
-}
-
-/// A JSON file, parsed.
-fn read_json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
 /// The reproducible fields of a metrics log (wall-clock rates removed).

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 mod optim;
 mod strategy;
-pub use optim::{Init, LrDecay, OptimConfig, Recipe};
+pub use optim::{Init, LrDecay, LrSchedule, OptimConfig};
 pub use strategy::Strategy;
 
 /// Everything that decides a training run.

@@ -89,29 +89,30 @@ pub enum Init {
     TruncNormal,
 }
 
-/// A named training recipe: the paper's, or the tuned one.
+/// A named learning-rate schedule and initialisation (`--schedule`): the paper's, or the
+/// tuned one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
-pub enum Recipe {
+pub enum LrSchedule {
     /// SPEC §5 as written: constant learning rate, default initialisation.
     Paper,
     /// Warm-up over the first 10% of the run and cosine decay, truncated-normal init.
     Tuned,
 }
 
-impl Recipe {
-    /// Sets the recipe's fields of `o` (`gt`: whether the network is GT — the baselines
+impl LrSchedule {
+    /// Sets the schedule's fields of `o` (`gt`: whether the network is GT — the baselines
     /// keep their reference initialisation).
     pub fn apply(self, o: &mut OptimConfig, gt: bool) {
         o.warmup_steps = 0;
         match self {
-            Recipe::Paper => {
+            LrSchedule::Paper => {
                 o.warmup_share = 0.0;
                 o.decay = LrDecay::Constant;
                 o.init = Init::Default;
             }
-            Recipe::Tuned => {
+            LrSchedule::Tuned => {
                 o.warmup_share = 0.1;
                 o.decay = LrDecay::Cosine;
                 o.init = if gt { Init::TruncNormal } else { Init::Default };
@@ -198,7 +199,7 @@ mod tests {
         let mut o = OptimConfig { lr: 1.0, ..Default::default() };
         assert_eq!(o.lr_at(0, 0.0), 1.0);
         assert_eq!(o.lr_at(500, 0.7), 1.0, "the paper's lr is constant");
-        Recipe::Tuned.apply(&mut o, true);
+        LrSchedule::Tuned.apply(&mut o, true);
         assert_eq!(o.init, Init::TruncNormal);
         assert!((o.lr_at(0, 0.0) - 0.01).abs() < 1e-12, "warm-up starts at lr / 100");
         let cos = |p: f64| 0.01 + 0.99 * 0.5 * (1.0 + (p * std::f64::consts::PI).cos());
@@ -209,10 +210,10 @@ mod tests {
         // Warm-up by steps, when given.
         let s = OptimConfig { lr: 1.0, warmup_steps: 20, ..Default::default() };
         assert!((s.lr_at(0, 0.0) - 0.05).abs() < 1e-12 && s.lr_at(20, 0.0) == 1.0);
-        Recipe::Paper.apply(&mut o, true);
+        LrSchedule::Paper.apply(&mut o, true);
         assert_eq!(o.lr_at(3, 0.9), 1.0);
         let mut b = OptimConfig::default();
-        Recipe::Tuned.apply(&mut b, false);
+        LrSchedule::Tuned.apply(&mut b, false);
         assert_eq!(b.init, Init::Default, "the baselines keep their reference init");
     }
 }

@@ -21,7 +21,16 @@ pub(super) struct Arm {
     pub(super) synth: bool,
     /// Whether the arm is that pre-trained model scored as it is (no real labels).
     pub(super) zero_shot: bool,
+    /// Its own supervised step budget (a recipe's arm), instead of the experiment's.
+    pub(super) steps: Option<u64>,
+    /// Its own synthetic-stage step budget (a recipe's arm).
+    pub(super) synth_steps: Option<u64>,
 }
+
+/// The table's column of a recipe's arms after the real labels.
+pub(super) const FINE_TUNED: &str = "fine-tuned";
+/// The table's column of a recipe's synthetic stage scored as it is.
+pub(super) const ZERO_SHOT: &str = "zero-shot";
 
 pub(super) fn gt_of(cfg: &TrainConfig) -> GtConfig {
     match &cfg.network {
@@ -63,6 +72,8 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         pcl,
         synth: false,
         zero_shot: false,
+        steps: None,
+        synth_steps: None,
     };
     let baseline = |c: &TrainConfig, p: Preset| {
         let mut c = c.clone();
@@ -158,6 +169,24 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                     out.push(Arm { synth: true, zero_shot: true, ..arm(row, zero, cfg.clone(), pcl) });
                     out.push(Arm { synth: true, ..arm(row, bridge, cfg, pcl) });
                 }
+            }
+        }
+        Kind::Recipe => {
+            use super::recipe::PclUse;
+            let Some(recipe) = &e.recipe else { return out };
+            for ra in &recipe.arms {
+                let c = baseline(&sparse(b, e.sparse_ratio), ra.network);
+                let pcl = match ra.pcl {
+                    PclUse::None => None,
+                    PclUse::Joint => Some((DEFAULT_ETA, false)),
+                    PclUse::Frozen => Some((DEFAULT_ETA, true)),
+                };
+                let own = |a: Arm| Arm { steps: ra.steps, synth_steps: ra.synthetic_steps, ..a };
+                let synth = recipe.synthetic.is_some();
+                if synth {
+                    out.push(own(Arm { synth, zero_shot: true, ..arm(&ra.name, ZERO_SHOT, c.clone(), pcl) }));
+                }
+                out.push(own(Arm { synth, ..arm(&ra.name, FINE_TUNED, c, pcl) }));
             }
         }
         Kind::Maps => {

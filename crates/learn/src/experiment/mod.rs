@@ -22,9 +22,10 @@
 mod arms;
 mod maps;
 pub mod plan;
+pub mod recipe;
 mod tables;
 
-use crate::config::{Recipe, Strategy, TrainConfig};
+use crate::config::{LrSchedule, Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::pcl::PclConfig;
 use crate::run::{files, Progress};
@@ -58,6 +59,9 @@ pub enum Kind {
     /// The real-data yardstick: GT-PCL, GT-PCL[J], GT, GR-ConvNet and GG-CNN at the
     /// sparse ratio, and with synthetic pre-training when it is given.
     Arms,
+    /// A recipe file's arms and stages (`experiment --config recipes/<name>.toml`).
+    #[cfg_attr(feature = "clap", value(skip))]
+    Recipe,
 }
 
 impl Kind {
@@ -71,6 +75,7 @@ impl Kind {
             Kind::Ratio => "ratio",
             Kind::Maps => "maps",
             Kind::Arms => "arms",
+            Kind::Recipe => "recipe",
         }
     }
 }
@@ -103,9 +108,18 @@ pub struct ExperimentConfig {
     /// Supervised pre-training on synthetic scenes for the bridge arms.
     #[serde(default)]
     pub synth: Option<SynthPretrain>,
-    /// The training recipe of every run (`None`: the base config's fields as they are).
+    /// The learning-rate schedule and initialisation of every run (`None`: the base
+    /// config's fields as they are).
     #[serde(default)]
-    pub recipe: Option<Recipe>,
+    pub schedule: Option<LrSchedule>,
+    /// The recipe file of a [`Kind::Recipe`] experiment: its arms, stages and comparisons.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recipe: Option<recipe::Recipe>,
+    /// Where the synthetic scenes, PCL encoders and synthetic stages are kept, each in a
+    /// folder keyed by its settings so that other experiments reuse them (`None`: the
+    /// experiment's own folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared: Option<PathBuf>,
 }
 
 /// How the labelled data is folded.
@@ -114,6 +128,9 @@ pub struct ExperimentConfig {
 pub enum Folds {
     /// One fold per object (objects sorted by id).
     LeaveOneObjectOut,
+    /// One fold per Cornell folder (`pcdNNxx` is in folder NN; sorted): the
+    /// object-disjoint folds of Cornell crops, whose object ids are unknown.
+    LeaveOneFolderOut,
     /// `folds` image-wise folds (shuffled with seed 0).
     KFold {
         /// Number of folds.
@@ -126,6 +143,7 @@ impl Folds {
     pub fn split(self, fold: usize) -> SplitKind {
         match self {
             Folds::LeaveOneObjectOut => SplitKind::LeaveOneObjectOut { fold },
+            Folds::LeaveOneFolderOut => SplitKind::LeaveOneFolderOut { fold },
             Folds::KFold { folds } => SplitKind::KFold { folds, fold, seed: 0 },
         }
     }
@@ -150,6 +168,9 @@ pub struct SynthPretrain {
     pub finetune_loss_pixels: Option<gtpcl_nets::loss::LossPixels>,
 }
 
+/// Per held-out image: its id and whether the top grasp matched a labelled rectangle.
+pub type Hits = Vec<(String, bool)>;
+
 /// One finished run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
@@ -171,6 +192,11 @@ pub struct RunResult {
     /// Held-out top-1 of the last weights (folds only).
     #[serde(default)]
     pub last_top1: Option<f64>,
+    /// Per held-out image: its id and whether the chosen checkpoint's top grasp matched,
+    /// then the same for the last weights (folds only; read from the run's report, for the
+    /// image-by-image comparisons, not written to `runs.json`).
+    #[serde(skip)]
+    pub hits: (Hits, Hits),
     /// Optimiser steps done.
     #[serde(default)]
     pub steps: u64,
@@ -201,12 +227,16 @@ fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> P
     p.schedule =
         crate::config::Schedule { epochs: 100_000, max_steps: Some(e.pcl_steps), ..Default::default() };
     p.seed = seed;
+    if let Some(stage) = e.recipe.as_ref().and_then(|r| r.pcl.as_ref()) {
+        p.optim.lr = stage.lr;
+        p.seed = stage.seed.unwrap_or(seed);
+    }
     p.runtime = arm.runtime;
     p
 }
 
 /// The supervised pre-training on synthetic scenes of an arm's network: its network,
-/// modality, size, optimiser and recipe, on every label of the scenes; a frozen GT-PCL
+/// modality, size, optimiser and schedule, on every label of the scenes; a frozen GT-PCL
 /// arm keeps its PCL encoder frozen there too (only its decoder learns), a GT-PCL[J] arm
 /// starts from its PCL encoder.
 fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig {
@@ -304,6 +334,13 @@ pub(crate) fn fold_ids(folds: Option<Folds>, base: &TrainConfig) -> Result<Vec<O
                 .len();
             (0..n).map(Some).collect()
         }
+        Some(Folds::LeaveOneFolderOut) => {
+            let ds = crate::train::open_dataset(base)?;
+            let n = gtpcl_data::split::folders(&ds.split_items())
+                .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
+                .len();
+            (0..n).map(Some).collect()
+        }
     })
 }
 
@@ -396,12 +433,15 @@ fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
 }
 
 fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf) -> RunResult {
-    let (top1, no_grasp, last_top1) = match &r.test {
+    let hits_of = |s: &crate::train::TestScore| -> Hits {
+        s.images.iter().map(|(id, rank)| (id.clone(), *rank == Some(0))).collect()
+    };
+    let (top1, no_grasp, last_top1, hits) = match &r.test {
         Some(t) => {
             let chosen = t.best.as_ref().unwrap_or(&t.last);
-            (chosen.top1(), Some(chosen.no_grasp), Some(t.last.top1()))
+            (chosen.top1(), Some(chosen.no_grasp), Some(t.last.top1()), (hits_of(chosen), hits_of(&t.last)))
         }
-        None => (r.best.map_or(0.0, |b| b.0), None, None),
+        None => (r.best.map_or(0.0, |b| b.0), None, None, Default::default()),
     };
     RunResult {
         row: a.row.clone(),
@@ -411,6 +451,7 @@ fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf
         top1,
         no_grasp,
         last_top1,
+        hits,
         steps: r.steps,
         seconds: r.train_seconds,
         dir,
@@ -436,7 +477,9 @@ mod tests {
             folds: None,
             budget_minutes: None,
             synth: None,
+            schedule: None,
             recipe: None,
+            shared: None,
         }
     }
 

@@ -15,8 +15,8 @@
 
 use super::arms::{arms, Arm};
 use super::{
-    check, files, finished, fold_ids, hash_of, pcl_config, result, same_config, slug, synth_config,
-    train_once, zero_shot, ExperimentConfig, ExperimentProgress, ExperimentReport, RunResult,
+    check, files, finished, fold_ids, hash_of, pcl_config, recipe, result, same_config, slug, synth_config,
+    train_once, zero_shot, ExperimentConfig, ExperimentProgress, ExperimentReport, RunResult, SynthPretrain,
 };
 use crate::config::{Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
@@ -37,6 +37,8 @@ pub const EXPERIMENT_FILE: &str = "experiment.json";
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum JobKind {
+    /// Generates synthetic scenes.
+    Scenes,
     /// Pre-trains a PCL encoder.
     Pcl,
     /// Supervised pre-training on synthetic scenes.
@@ -76,6 +78,7 @@ pub struct Plan {
 
 /// How a job runs.
 pub(super) enum Step {
+    Scenes(recipe::ScenesStage),
     Pcl(Box<PclConfig>),
     Synth(Box<TrainConfig>),
     Train(Box<TrainConfig>),
@@ -109,17 +112,24 @@ fn resolve(
     let mut pre = Vec::new();
     let mut cfg = a.cfg.clone();
     cfg.seed = seed;
-    cfg.schedule.max_steps = Some(e.train_steps);
+    cfg.schedule.max_steps = Some(a.steps.unwrap_or(e.train_steps));
     cfg.schedule.max_minutes = e.budget_minutes;
     cfg.schedule.epochs = cfg.schedule.epochs.max(100_000);
     cfg.schedule.checkpoint_every = None;
-    if let Some(r) = e.recipe {
+    if let Some(r) = e.schedule {
         r.apply(&mut cfg.optim, matches!(cfg.network, NetworkConfig::Gt(_)));
     }
     if let (Some(folds), Some(f)) = (e.folds, fold) {
         cfg.data.split = folds.split(f);
         cfg.data.split_file = None;
         cfg.data.val_fraction = Some(cfg.data.val_fraction.unwrap_or(0.2));
+    }
+    let shared = e.shared.as_deref().unwrap_or(out);
+    if let Some((dir, stage)) = recipe::scenes_of(e) {
+        let pcl_on_scenes = a.pcl.is_some() && e.pcl_dir.as_deref() == Some(dir.as_path());
+        if pcl_on_scenes || a.synth {
+            pre.push(("synthetic scenes".to_string(), dir, Step::Scenes(stage)));
+        }
     }
     if let Some((eta, frozen)) = a.pcl {
         let p = pcl_config(e, &cfg, eta, seed);
@@ -129,7 +139,7 @@ fn resolve(
             slug(&format!("{:?}{:?}", p.encoder.attention, p.encoder.ffl)),
             hash_of(&p)
         );
-        let pdir = out.join("pcl").join(key);
+        let pdir = shared.join("pcl").join(key);
         let enc = pdir.join(ENCODER_FILE);
         pre.push((
             format!("PCL η {eta} for {} / {} seed {seed}", a.row, a.column),
@@ -143,6 +153,7 @@ fn resolve(
         };
     }
     if let (true, Some(s)) = (a.synth, &e.synth) {
+        let s = &SynthPretrain { steps: a.synth_steps.unwrap_or(s.steps), ..s.clone() };
         let sc = synth_config(s, &cfg, seed);
         let name = match &sc.network {
             NetworkConfig::Gt(_) if matches!(sc.strategy, Strategy::Frozen { .. }) => "gt-pcl",
@@ -151,7 +162,7 @@ fn resolve(
             NetworkConfig::GrConvNet { .. } => "gr-convnet",
             NetworkConfig::GgCnn { .. } => "gg-cnn",
         };
-        let sdir = out.join("synth").join(format!(
+        let sdir = shared.join("synth").join(format!(
             "{name}-{}-seed{seed}-{:016x}",
             sc.data.modality.name(),
             hash_of(&TrainConfig {
@@ -187,7 +198,10 @@ fn resolve(
 /// shared by several runs is one job.
 pub(super) fn plan_jobs(e: &ExperimentConfig, out: &Path) -> Result<Vec<Planned>> {
     check(e)?;
-    let folds = fold_ids(e.folds, &e.base)?;
+    let mut folds = fold_ids(e.folds, &e.base)?;
+    if let Some(n) = e.recipe.as_ref().and_then(|r| r.data.first_folds) {
+        folds.truncate(n);
+    }
     let arms = arms(e);
     let mut jobs: Vec<Planned> = Vec::new();
     let mut by_dir: HashMap<PathBuf, usize> = HashMap::new();
@@ -200,8 +214,11 @@ pub(super) fn plan_jobs(e: &ExperimentConfig, out: &Path) -> Result<Vec<Planned>
                     let i = match by_dir.get(&dir) {
                         Some(&i) => i,
                         None => {
-                            let kind =
-                                if matches!(step, Step::Pcl(_)) { JobKind::Pcl } else { JobKind::Synth };
+                            let kind = match step {
+                                Step::Scenes(_) => JobKind::Scenes,
+                                Step::Pcl(_) => JobKind::Pcl,
+                                _ => JobKind::Synth,
+                            };
                             let index = jobs.len();
                             let job = Job {
                                 index,
@@ -315,6 +332,11 @@ pub(super) fn execute(p: &Planned, total: usize, progress: &mut dyn ExperimentPr
         return Ok(false);
     };
     match &p.step {
+        Step::Scenes(s) => {
+            if !finished(&j.dir) {
+                recipe::make_scenes(s, &j.dir, progress)?;
+            }
+        }
         Step::Pcl(c) => {
             if !finished(&j.dir) {
                 pretrain(c, &j.dir, true, progress)?;
