@@ -154,8 +154,13 @@ pub fn source_overlay(
         draw_text(&mut top, lx + 1, ly + 1, &label, [0, 0, 0], text_scale);
         draw_text(&mut top, lx, ly, &label, c, text_scale);
     }
-    let title =
-        format!("{} GRASPS (RANK QUALITY), SOURCE {}X{} PX", grasps.len(), source.width, source.height);
+    let title = format!(
+        "{} {} (RANK QUALITY), SOURCE {}X{} PX",
+        grasps.len(),
+        if grasps.len() == 1 { "GRASP" } else { "GRASPS" },
+        source.width,
+        source.height
+    );
     draw_text(&mut top, 9, 9, &title, [0, 0, 0], text_scale);
     draw_text(&mut top, 8, 8, &title, [255, 255, 255], text_scale);
     let s = view.size;

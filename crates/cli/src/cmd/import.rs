@@ -8,6 +8,7 @@ pub fn run(a: ImportArgs) -> Result<()> {
     if a.out.exists() && !a.force {
         bail!("{} exists; pass --force to replace it", a.out.display());
     }
+    super::make_parent(&a.out)?;
     let opts = ImportOptions { modality: a.modality, input_size: a.input_size };
     let r = import_checkpoint(&a.file, &a.out, &opts)
         .with_context(|| format!("cannot import {}", a.file.display()))?;

@@ -76,6 +76,15 @@ pub fn split_kind(
     }
 }
 
+/// Creates the folder an output file goes into, so that `-o runs/x/model.safetensors`
+/// works on a fresh clone, where `runs/` does not exist yet.
+pub fn make_parent(path: &std::path::Path) -> Result<()> {
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display())),
+        None => Ok(()),
+    }
+}
+
 /// Writes JSON atomically.
 pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;

@@ -72,7 +72,10 @@ pub fn run(a: PredictArgs) -> Result<()> {
         grasps: &d.grasps,
     };
     match &a.json {
-        Some(path) => super::write_json(path, &out)?,
+        Some(path) => {
+            super::make_parent(path)?;
+            super::write_json(path, &out)?
+        }
         None => println!("{}", serde_json::to_string_pretty(&out)?),
     }
     let post = PostprocessConfig::default();
@@ -82,6 +85,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
             Some(src) => source_overlay(&src, &pr.view, &pr.maps, &pr.grasps, &post),
             None => prediction_sheet(&pr.view, &pr.maps, &pr.view_grasps, &post),
         };
+        super::make_parent(png)?;
         save_rgb_png(png, &sheet)?;
         eprintln!("wrote {}", png.display());
     }

@@ -307,7 +307,8 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
         return;
     }
     let t = tempfile::tempdir().unwrap();
-    let ckpt = t.path().join("grconvnet3.safetensors");
+    // Into folders that do not exist yet (a fresh clone has no runs/): import and predict make them.
+    let ckpt = t.path().join("runs/imported/grconvnet3.safetensors");
     let out = ok(&["import", s(&weights), "-o", s(&ckpt)]);
     assert!(
         out.contains("torch-legacy") && out.contains("479156 parameters") && out.contains("D, R, G, B"),
@@ -316,7 +317,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     assert!(fails(&["import", s(&weights), "-o", s(&ckpt)]).contains("--force"));
     let frames = PathBuf::from(shared("cornell-raw-frames/01"));
     let (rgb, depth) = (frames.join("pcd0100r.png"), frames.join("pcd0100d.tiff"));
-    let png = t.path().join("overlay.png");
+    let png = t.path().join("pictures/overlay.png");
     let json = t.path().join("grasps.json");
     // A camera 0.9 m above the base frame's (0.4, 0, 0), looking straight down.
     let cam = t.path().join("camera.json");
