@@ -352,6 +352,14 @@ impl Progress for TrainMeter {
     }
 
     fn step(&mut self, loss: f64) {
+        if loss.is_nan() {
+            // A step without a loss (a synthetic scene written): the count and the rate only.
+            self.step += 1;
+            if let Some(m) = &self.meter {
+                m.inc(1);
+            }
+            return;
+        }
         self.loss += loss;
         self.n += 1;
         self.step += 1;

@@ -37,7 +37,7 @@ pub trait Progress {
     fn training_start(&mut self, _total_steps: u64, _done: u64, _batch: usize, _budget_s: Option<f64>) {}
     /// An epoch starts with `steps` steps of `batch` images (`done` already done).
     fn epoch_start(&mut self, _epoch: u64, _epochs: u64, _steps: u64, _done: u64, _batch: usize) {}
-    /// A step finished with this loss.
+    /// A step finished with this loss (NaN: a step that has none, e.g. a scene written).
     fn step(&mut self, _loss: f64) {}
     /// Validation progress.
     fn validating(&mut self, _done: usize, _total: usize) {}

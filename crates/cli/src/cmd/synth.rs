@@ -3,10 +3,8 @@
 use crate::args::SynthArgs;
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
-use gtpcl_data::synth::{write_scene, SynthConfig};
+use gtpcl_data::synth::{write_scenes, SynthConfig};
 use gtpcl_grasp::trial::Gripper;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc;
 
 /// The file that marks a folder as written by `gtpcl synth` (and holds its settings).
 pub const CONFIG_FILE: &str = "synth_config.json";
@@ -23,34 +21,9 @@ pub fn run(a: SynthArgs) -> Result<()> {
     super::write_json(&a.out.join(CONFIG_FILE), &serde_json::json!({ "scenes": a.scenes, "config": cfg }))?;
     let threads =
         a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let next = AtomicUsize::new(0);
     let pb = bar(a.scenes, "scenes", "scenes");
-    let (tx, rx) = mpsc::channel();
-    let labels = std::thread::scope(|s| -> Result<usize> {
-        for _ in 0..threads.min(a.scenes.max(1)) {
-            let tx = tx.clone();
-            let (next, cfg, out) = (&next, &cfg, &a.out);
-            s.spawn(move || loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= a.scenes {
-                    break;
-                }
-                let r = write_scene(out, cfg, i);
-                let failed = r.is_err();
-                if tx.send(r).is_err() || failed {
-                    next.store(usize::MAX / 2, Ordering::Relaxed);
-                    break;
-                }
-            });
-        }
-        drop(tx);
-        let mut labels = 0;
-        for r in rx {
-            labels += r.context("cannot write a synthetic scene")?.labels;
-            pb.inc(1);
-        }
-        Ok(labels)
-    })?;
+    let labels = write_scenes(&a.out, &cfg, a.scenes, threads, || pb.inc(1))
+        .context("cannot write a synthetic scene")?;
     pb.finish();
     println!("wrote {} scenes ({} labels) to {}", a.scenes, labels, a.out.display());
     Ok(())

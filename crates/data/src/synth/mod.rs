@@ -311,6 +311,46 @@ pub fn write_scene(out: &Path, cfg: &SynthConfig, index: usize) -> Result<Writte
     Ok(WrittenScene { dir, labels: labels.len() })
 }
 
+/// Writes scenes `0..scenes` under `out` ([`write_scene`]) on `threads` threads; each
+/// scene is keyed by its index, so the files are the same whatever the thread count.
+/// `done` is called once per written scene, as they finish. Returns the labels written;
+/// the first error stops the other threads.
+pub fn write_scenes(
+    out: &Path,
+    cfg: &SynthConfig,
+    scenes: usize,
+    threads: usize,
+    mut done: impl FnMut(),
+) -> Result<usize> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::scope(|s| {
+        for _ in 0..threads.clamp(1, scenes.max(1)) {
+            let (tx, next) = (tx.clone(), &next);
+            s.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= scenes {
+                    break;
+                }
+                let r = write_scene(out, cfg, i);
+                let failed = r.is_err();
+                if tx.send(r).is_err() || failed {
+                    next.store(usize::MAX / 2, Ordering::Relaxed);
+                    break;
+                }
+            });
+        }
+        drop(tx);
+        let mut labels = 0;
+        for r in rx {
+            labels += r?.labels;
+            done();
+        }
+        Ok(labels)
+    })
+}
+
 /// Reads a `_scene.json` side file.
 pub fn load_scene(path: &Path) -> Result<Scene> {
     let text = io::read_text(path)?;

@@ -407,33 +407,8 @@ pub(super) fn make_scenes(s: &ScenesStage, dir: &Path, progress: &mut dyn Progre
     let json = serde_json::json!({ "scenes": s.scenes, "config": cfg });
     gtpcl_data::io::write_atomic(&tmp.join("synth_config.json"), json.to_string().as_bytes())?;
     progress.training_start(s.scenes as u64, 0, 1, None);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, s.scenes);
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel();
-    let labels = std::thread::scope(|scope| -> Result<usize> {
-        for _ in 0..threads {
-            let (tx, next, cfg, tmp) = (tx.clone(), &next, &cfg, &tmp);
-            scope.spawn(move || loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if i >= s.scenes {
-                    break;
-                }
-                let r = gtpcl_data::synth::write_scene(tmp, cfg, i);
-                let failed = r.is_err();
-                if tx.send(r).is_err() || failed {
-                    next.store(usize::MAX / 2, std::sync::atomic::Ordering::Relaxed);
-                    break;
-                }
-            });
-        }
-        drop(tx);
-        let mut labels = 0;
-        for r in rx {
-            labels += r?.labels;
-            progress.step(0.0);
-        }
-        Ok(labels)
-    })?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let labels = gtpcl_data::synth::write_scenes(&tmp, &cfg, s.scenes, threads, || progress.step(f64::NAN))?;
     let report = serde_json::json!({ "scenes": s.scenes, "labels": labels });
     gtpcl_data::io::write_atomic(&tmp.join(files::REPORT), report.to_string().as_bytes())?;
     if dir.exists() {
