@@ -404,10 +404,13 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
             results.trim(),
             table.lines().take_while(|l| !l.starts_with("wrote ")).collect::<Vec<_>>().join("\n").trim()
         );
-        // A rerun finds every job finished; --collect writes the same table.
+        // A rerun finds every job finished (each job's plain line off a terminal says so);
+        // --collect writes the same table.
         let o = gtpcl(&args);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success() && !err.contains("step "), "{name}: the rerun trained:\n{err}");
+        let jobs: Vec<&str> = err.lines().filter(|l| l.starts_with("run ")).collect();
+        assert!(o.status.success() && !jobs.is_empty(), "{name}: {err}");
+        assert!(jobs.iter().all(|l| l.contains(": already done: ")), "{name}: the rerun trained:\n{err}");
         let mut collect = args.to_vec();
         collect.push("--collect");
         ok(&collect);

@@ -192,11 +192,11 @@ pub struct RunResult {
     /// Held-out top-1 of the last weights (folds only).
     #[serde(default)]
     pub last_top1: Option<f64>,
-    /// Per held-out image: its id and whether the chosen checkpoint's top grasp matched,
-    /// then the same for the last weights (folds only; read from the run's report, for the
-    /// image-by-image comparisons, not written to `runs.json`).
+    /// Per held-out image: its id and whether the chosen checkpoint's top grasp matched
+    /// (folds only; read from the run's report for the image-by-image comparisons, not
+    /// written to `runs.json`).
     #[serde(skip)]
-    pub hits: (Hits, Hits),
+    pub hits: Hits,
     /// Optimiser steps done.
     #[serde(default)]
     pub steps: u64,
@@ -326,19 +326,14 @@ pub(crate) fn fold_ids(folds: Option<Folds>, base: &TrainConfig) -> Result<Vec<O
     Ok(match folds {
         None => vec![None],
         Some(Folds::KFold { folds }) => (0..folds).map(Some).collect(),
-        Some(Folds::LeaveOneObjectOut) => {
-            let ds = crate::train::open_dataset(base)?;
-            let items: Vec<_> = ds.split_items();
-            let n = gtpcl_data::split::objects(&items)
-                .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
-                .len();
-            (0..n).map(Some).collect()
-        }
-        Some(Folds::LeaveOneFolderOut) => {
-            let ds = crate::train::open_dataset(base)?;
-            let n = gtpcl_data::split::folders(&ds.split_items())
-                .map_err(|err| LearnError::config("experiment.folds", err.to_string()))?
-                .len();
+        Some(f @ (Folds::LeaveOneObjectOut | Folds::LeaveOneFolderOut)) => {
+            let items = crate::train::open_dataset(base)?.split_items();
+            let groups = if f == Folds::LeaveOneObjectOut {
+                gtpcl_data::split::objects(&items)
+            } else {
+                gtpcl_data::split::folders(&items)
+            };
+            let n = groups.map_err(|err| LearnError::config("experiment.folds", err.to_string()))?.len();
             (0..n).map(Some).collect()
         }
     })
@@ -360,6 +355,9 @@ fn check(e: &ExperimentConfig) -> Result<()> {
             "with folds, PCL must pre-train on images outside the folds (--pcl-data): the base \
              dataset's images include every held-out fold",
         ));
+    }
+    if e.kind == Kind::Recipe && e.recipe.is_none() {
+        return Err(LearnError::config("experiment.recipe", "a recipe experiment needs its recipe file"));
     }
     if e.kind == Kind::Arms && e.synth.as_ref().is_some_and(|s| s.steps == 0) {
         return Err(LearnError::config("experiment.synth.steps", "must be at least 1"));
@@ -433,13 +431,11 @@ fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
 }
 
 fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf) -> RunResult {
-    let hits_of = |s: &crate::train::TestScore| -> Hits {
-        s.images.iter().map(|(id, rank)| (id.clone(), *rank == Some(0))).collect()
-    };
     let (top1, no_grasp, last_top1, hits) = match &r.test {
         Some(t) => {
             let chosen = t.best.as_ref().unwrap_or(&t.last);
-            (chosen.top1(), Some(chosen.no_grasp), Some(t.last.top1()), (hits_of(chosen), hits_of(&t.last)))
+            let hits = chosen.images.iter().map(|(id, rank)| (id.clone(), *rank == Some(0))).collect();
+            (chosen.top1(), Some(chosen.no_grasp), Some(t.last.top1()), hits)
         }
         None => (r.best.map_or(0.0, |b| b.0), None, None, Default::default()),
     };
@@ -534,6 +530,12 @@ mod tests {
         assert!(err.contains("pcl_dir"), "{err}");
         check(&ExperimentConfig { pcl_dir: Some("u".into()), ..e }).unwrap();
         assert_eq!(Folds::KFold { folds: 5 }.split(3), SplitKind::KFold { folds: 5, fold: 3, seed: 0 });
+    }
+
+    #[test]
+    fn a_recipe_experiment_without_its_recipe_is_refused() {
+        let err = check(&ExperimentConfig { kind: Kind::Recipe, ..base() }).unwrap_err().to_string();
+        assert!(err.contains("experiment.recipe"), "{err}");
     }
 
     #[test]

@@ -215,7 +215,7 @@ pub struct RecipeArm {
 impl RecipeArm {
     /// Whether the network is a GT preset.
     pub fn is_gt(&self) -> bool {
-        matches!(self.network, Preset::Gt | Preset::GtSmall | Preset::GtSsa)
+        matches!(self.network.config(1), gtpcl_nets::NetworkConfig::Gt(_))
     }
 }
 

@@ -192,8 +192,8 @@ pub(super) fn paired(runs: &[RunResult], a: &str, b: &str, col: &str) -> String 
         per_seed.push(format!("seed {seed}: {lead:+.1} ({} folds)", pairs.len()));
         for (x, y) in pairs {
             let theirs: std::collections::HashMap<&str, bool> =
-                y.hits.0.iter().map(|(id, h)| (id.as_str(), *h)).collect();
-            for (id, h) in &x.hits.0 {
+                y.hits.iter().map(|(id, h)| (id.as_str(), *h)).collect();
+            for (id, h) in &x.hits {
                 if let Some(&g) = theirs.get(id.as_str()) {
                     images += 1;
                     only_a += u64::from(*h && !g);
@@ -281,7 +281,7 @@ mod tests {
             top1,
             no_grasp: Some(0.0),
             last_top1: Some(top1 / 2.0),
-            hits: (h.clone(), h),
+            hits: h,
             steps: 1,
             seconds: 1.0,
             dir: "d".into(),
