@@ -89,7 +89,8 @@ fn decode_png_unguarded(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage
     reader.decode().map_err(|e| image_err(path, format!("cannot decode PNG: {e}")))
 }
 
-/// Decodes 8-bit RGB PNG bytes (grey or RGBA are converted; 16-bit is rejected).
+/// Decodes a PNG as 8-bit RGB (RGB, RGBA, grey or grey + alpha, 8 or 16 bits: see
+/// [`rgb_from_dynamic`]).
 pub fn rgb_png_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     rgb_from_dynamic(path, decode_png_bytes(path, bytes)?)
 }
@@ -131,8 +132,8 @@ pub fn rgb_from_bytes(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     rgb_png_from_bytes(path, bytes)
 }
 
-/// Loads an 8-bit RGB image, PNG or JPEG (see [`rgb_from_bytes`]; grey or RGBA are
-/// converted, 16-bit is rejected).
+/// Loads an 8-bit RGB image, PNG or JPEG (see [`rgb_from_bytes`]; RGBA, grey, grey + alpha
+/// and 16-bit PNGs are converted by [`rgb_from_dynamic`]).
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     rgb_from_bytes(path, &read_bytes(path)?)
 }
@@ -176,14 +177,29 @@ pub fn image_header(path: &Path, bytes: &[u8]) -> Result<(ImageKind, u32, u32)> 
     Err(image_err(path, "neither a PNG, a TIFF nor a JPEG image (unknown first bytes)"))
 }
 
-/// Converts a decoded image to 8-bit RGB.
+/// Converts a decoded image to 8-bit RGB: RGB, RGBA, grey or grey + alpha, 8 or 16 bits per
+/// sample. 16-bit samples are rounded to the nearest 8-bit value, round(v / 257) (so 65535 →
+/// 255, 257·k → k; `image`'s conversion, `(v + 128) / 257`), alpha is dropped (not composited),
+/// and grey is copied into R, G and B. Float images are refused.
 pub fn rgb_from_dynamic(path: &Path, img: image::DynamicImage) -> Result<RgbImage> {
     use image::DynamicImage as D;
     let rgb = match img {
         D::ImageRgb8(i) => i,
-        D::ImageRgba8(_) | D::ImageLuma8(_) | D::ImageLumaA8(_) => img.to_rgb8(),
+        D::ImageRgba8(_)
+        | D::ImageLuma8(_)
+        | D::ImageLumaA8(_)
+        | D::ImageRgb16(_)
+        | D::ImageRgba16(_)
+        | D::ImageLuma16(_)
+        | D::ImageLumaA16(_) => img.to_rgb8(),
         other => {
-            return Err(image_err(path, format!("expected an 8-bit RGB image, found {:?}", other.color())))
+            return Err(image_err(
+                path,
+                format!(
+                    "expected an 8- or 16-bit RGB, RGBA, grey or grey + alpha image, found {:?}",
+                    other.color()
+                ),
+            ))
         }
     };
     let (w, h) = rgb.dimensions();
@@ -400,6 +416,78 @@ mod tests {
         assert!(e.contains("cut.jpg"), "{e}");
         let e = rgb_from_bytes(Path::new("x.jpg"), b"GIF89a....").unwrap_err().to_string();
         assert!(e.contains("x.jpg") && e.contains("PNG or a JPEG"), "{e}");
+    }
+
+    /// Every PNG an RGB camera or an editor writes reads as 8-bit RGB: 16-bit samples rounded
+    /// (65280 → 254 and 255 → 1, where `v >> 8` would give 255 and 0), alpha dropped (a fully
+    /// transparent pixel keeps its colour), grey copied into R, G and B.
+    #[test]
+    fn rgb_pngs_of_every_depth_and_channel_layout_read_as_8_bit_rgb() {
+        use image::{DynamicImage as D, ImageBuffer, Luma, LumaA, Rgb, Rgba};
+        let png = |img: D| {
+            let mut out = Cursor::new(Vec::new());
+            img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+            out.into_inner()
+        };
+        let wide = [[65280, 255, 32896], [65535, 0, 384]];
+        let narrow = [254, 1, 128, 255, 0, 1];
+        let cases: Vec<(D, image::ColorType, Vec<u8>)> = vec![
+            (
+                D::ImageRgb8(ImageBuffer::from_fn(2, 1, |x, _| Rgb([x as u8, 2, 3]))),
+                image::ColorType::Rgb8,
+                vec![0, 2, 3, 1, 2, 3],
+            ),
+            (
+                D::ImageRgba8(ImageBuffer::from_fn(2, 1, |x, _| Rgba([10 + x as u8, 20, 30, 255 * x as u8]))),
+                image::ColorType::Rgba8,
+                vec![10, 20, 30, 11, 20, 30],
+            ),
+            (
+                D::ImageLuma8(ImageBuffer::from_fn(2, 1, |x, _| Luma([7 + 193 * x as u8]))),
+                image::ColorType::L8,
+                vec![7, 7, 7, 200, 200, 200],
+            ),
+            (
+                D::ImageLumaA8(ImageBuffer::from_fn(2, 1, |x, _| LumaA([7 + 193 * x as u8, 128 * x as u8]))),
+                image::ColorType::La8,
+                vec![7, 7, 7, 200, 200, 200],
+            ),
+            (
+                D::ImageRgb16(ImageBuffer::from_fn(2, 1, |x, _| Rgb(wide[x as usize]))),
+                image::ColorType::Rgb16,
+                narrow.to_vec(),
+            ),
+            (
+                D::ImageRgba16(ImageBuffer::from_fn(2, 1, |x, _| {
+                    let [r, g, b] = wide[x as usize];
+                    Rgba([r, g, b, 65535 * x as u16])
+                })),
+                image::ColorType::Rgba16,
+                narrow.to_vec(),
+            ),
+            (
+                D::ImageLuma16(ImageBuffer::from_fn(2, 1, |x, _| Luma([[65280, 255][x as usize]]))),
+                image::ColorType::L16,
+                vec![254, 254, 254, 1, 1, 1],
+            ),
+            (
+                D::ImageLumaA16(ImageBuffer::from_fn(2, 1, |x, _| {
+                    LumaA([[65280, 255][x as usize], 65535 * (1 - x as u16)])
+                })),
+                image::ColorType::La16,
+                vec![254, 254, 254, 1, 1, 1],
+            ),
+        ];
+        for (img, color, want) in cases {
+            let bytes = png(img);
+            let p = Path::new("camera.png");
+            assert_eq!(decode_png_bytes(p, &bytes).unwrap().color(), color, "the PNG holds {color:?}");
+            let rgb = rgb_from_bytes(p, &bytes).unwrap_or_else(|e| panic!("{color:?}: {e}"));
+            assert_eq!((rgb.width, rgb.height, &rgb.data), (2, 1, &want), "{color:?}");
+        }
+        let float = D::ImageRgb32F(ImageBuffer::from_pixel(2, 1, Rgb([0.5f32; 3])));
+        let e = rgb_from_dynamic(Path::new("f.exr"), float).unwrap_err().to_string();
+        assert!(e.starts_with("f.exr: ") && e.contains("8- or 16-bit") && e.contains("Rgb32F"), "{e}");
     }
 
     #[test]

@@ -1,24 +1,17 @@
 //! Reads every real sample in `../shared/data` (the project's sibling folder) and checks
-//! counts and value ranges. Set `GTPCL_SHARED_DATA` to point elsewhere. These tests fail,
-//! not skip, when the data is absent: CI always has it.
+//! counts and value ranges. Set `GTPCL_SHARED_DATA` to point elsewhere. Where the data is
+//! absent each test skips with a message, and fails instead where `GTPCL_REQUIRE_SHARED_DATA=1`
+//! (CI sets it; see `gtpcl_testing`).
 
 use gtpcl_data::formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};
 use gtpcl_data::pipeline::{make_example, PipelineConfig};
 use gtpcl_data::{DataError, Format, JacquardDepth};
-use std::path::PathBuf;
-
-fn shared(sub: &str) -> PathBuf {
-    let base = std::env::var_os("GTPCL_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let p = base.join(sub);
-    assert!(p.is_dir(), "real data folder {} is missing (set GTPCL_SHARED_DATA)", p.display());
-    p
-}
+use gtpcl_testing::shared_data;
 
 #[test]
 fn jacquard_samples_all_load() {
-    let ds = Dataset::open(&shared("jacquard-samples"), ScanOptions::default()).unwrap();
+    let Some(dir) = shared_data("jacquard-samples") else { return };
+    let ds = Dataset::open(&dir, ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Jacquard);
     assert_eq!(ds.samples.len(), 28);
     let objects: std::collections::HashSet<_> =
@@ -47,7 +40,8 @@ fn jacquard_samples_all_load() {
 #[test]
 fn jacquard_stereo_depth_has_holes_that_inpaint() {
     let opts = ScanOptions { jacquard_depth: JacquardDepth::Stereo, ..Default::default() };
-    let ds = Dataset::open(&shared("jacquard-samples"), opts).unwrap();
+    let Some(dir) = shared_data("jacquard-samples") else { return };
+    let ds = Dataset::open(&dir, opts).unwrap();
     let s = ds.load(0, &LoadOptions::default()).unwrap();
     let d = s.depth.as_ref().unwrap();
     assert!(d.holes() > 0, "stereo depth marks invalid pixels");
@@ -60,7 +54,8 @@ fn jacquard_stereo_depth_has_holes_that_inpaint() {
 
 #[test]
 fn jacquard_unlabeled_needs_optional_labels() {
-    let ds = Dataset::open(&shared("jacquard-unlabeled"), ScanOptions::default()).unwrap();
+    let Some(dir) = shared_data("jacquard-unlabeled") else { return };
+    let ds = Dataset::open(&dir, ScanOptions::default()).unwrap();
     assert_eq!(ds.samples.len(), 10);
     let e = ds.load(0, &LoadOptions::default()).unwrap_err();
     assert!(matches!(e, DataError::Missing { what: "grasp label file", .. }), "{e}");
@@ -73,7 +68,8 @@ fn jacquard_unlabeled_needs_optional_labels() {
 
 #[test]
 fn cornell_ivalab_crops_all_load() {
-    let ds = Dataset::open(&shared("cornell-ivalab-rgb224"), ScanOptions::default()).unwrap();
+    let Some(dir) = shared_data("cornell-ivalab-rgb224") else { return };
+    let ds = Dataset::open(&dir, ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Ivalab);
     assert_eq!(ds.samples.len(), 493);
     let opts = LoadOptions { depth: false, ..Default::default() };
@@ -94,7 +90,8 @@ fn cornell_ivalab_crops_all_load() {
 
 #[test]
 fn cornell_raw_frames_load_without_labels() {
-    let ds = Dataset::open(&shared("cornell-raw-frames"), ScanOptions::default()).unwrap();
+    let Some(dir) = shared_data("cornell-raw-frames") else { return };
+    let ds = Dataset::open(&dir, ScanOptions::default()).unwrap();
     assert_eq!(ds.format, Format::Cornell);
     assert_eq!(ds.samples.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(), ["pcd0100", "pcd0101"]);
     let e = ds.load(0, &LoadOptions::default()).unwrap_err();

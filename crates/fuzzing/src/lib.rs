@@ -349,12 +349,6 @@ fn service_request(data: &[u8]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
-
-    fn shared() -> Option<PathBuf> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-        p.is_dir().then_some(p)
-    }
 
     #[test]
     fn names_round_trip() {
@@ -365,10 +359,11 @@ mod tests {
     }
 
     /// Every seed runs clean, and every target has seeds (those from the real samples
-    /// when `../shared/data` is there).
+    /// when `../shared/data` is there; where it is not, they are skipped with a message, or
+    /// the test fails where `GTPCL_REQUIRE_SHARED_DATA=1`).
     #[test]
     fn every_seed_runs_clean() {
-        let seeds = seeds::seeds(shared().as_deref()).unwrap();
+        let seeds = seeds::seeds(gtpcl_testing::shared_data("").as_deref()).unwrap();
         for t in Target::ALL {
             let mine: Vec<_> = seeds.iter().filter(|s| s.target == t).collect();
             assert!(mine.len() >= 2, "{}: {} seeds", t.name(), mine.len());

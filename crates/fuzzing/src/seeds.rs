@@ -123,6 +123,10 @@ const Z_TXT: &str = "100 1 toy\n101 1 toy\n102 2 bowl\n";
 
 const IVALAB: &str = "10 80.5 90.0 140.0 110.5\n1 20 30 60 44\n19 100 100 130 115\n";
 
+/// Jacquard's `*_grasps.txt` written by hand as the release does (`x;y;θ°;opening;jaw`, integer
+/// and negative values), so that the target has two seeds without `../shared/data`.
+const JACQUARD_GRASPS: &str = "512;480;-30;60;20\n512;480;-30;60;40\n100.5;900.25;90;35.5;10\n";
+
 /// A view's 2D grasps as the release writes them (Python's `json`: `NaN` is bare).
 const REGRAD: &str = r#"[[3.0, [[120.5, 80.0], [40.0, 12.0], -30.0], [0.9, 0.5, 0.8, 2.2]],
  [1.0, [[200.0, 150.0], [10.0, 55.5], -75.0], [0.8, 0.7, 0.1, 1.6]],
@@ -323,6 +327,7 @@ pub fn seeds(shared: Option<&Path>) -> Result<Vec<Seed>> {
         seed(CornellPcd, "pcd-16x12.txt", pcd(16, 12)),
         seed(CornellPcd, "pcd-5x3.txt", pcd(5, 3)),
         seed(IvalabAnnotations, "annotations.txt", IVALAB),
+        seed(IvalabAnnotations, "one-box.txt", "3 0 0 224 224\n"),
         seed(RegradGrasps, "view.json", REGRAD),
         seed(RegradGrasps, "camera_info.json", REGRAD_CAMERA),
         seed(RegradGrasps, "empty.json", "[]"),
@@ -341,6 +346,7 @@ pub fn seeds(shared: Option<&Path>) -> Result<Vec<Seed>> {
     .map(jacquard::format_grasp)
     .collect();
     out.push(seed(JacquardGrasps, "synth-grasps.txt", grasps.join("\n") + "\n"));
+    out.push(seed(JacquardGrasps, "grasps.txt", JACQUARD_GRASPS));
     out.extend(torch_checkpoints());
     let d = depth_image(24, 16);
     out.push(seed(Images, "rgb.png", encode_rgb_png(&rgb_image(24, 16))?));

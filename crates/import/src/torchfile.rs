@@ -76,17 +76,33 @@ pub const MAX_ELEMENTS: usize = 1 << 31;
 
 pub(crate) const LEGACY_MAGIC: [u8; 10] = [0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19];
 
+/// What a file's first bytes say it is: safetensors (an 8-byte header length, then the
+/// header's `{`), `torch.save`'s zip format (`PK\x03\x04`) or its legacy pickle (protocol
+/// opcode `0x80` first); `None` for anything else. Safetensors is tried first: a header length
+/// whose low byte is 0x80 (384, 640, …) starts a safetensors file with that byte, and neither
+/// PyTorch format has a `{` at byte 8.
+pub fn sniff(bytes: &[u8]) -> Option<SourceFormat> {
+    if bytes.len() >= 9 && bytes[8] == b'{' {
+        Some(SourceFormat::Safetensors)
+    } else if bytes.starts_with(b"PK\x03\x04") {
+        Some(SourceFormat::TorchZip)
+    } else if bytes.first() == Some(&0x80) {
+        Some(SourceFormat::TorchLegacy)
+    } else {
+        None
+    }
+}
+
 /// Reads a checkpoint file's bytes; `name` is the file, for errors.
 pub fn read(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
-    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
-    if bytes.starts_with(b"PK\x03\x04") {
-        read_zip(name, bytes)
-    } else if bytes.first() == Some(&0x80) {
-        read_legacy(name, bytes)
-    } else if bytes.len() >= 9 && bytes[8] == b'{' {
-        read_safetensors(name, bytes)
-    } else {
-        Err(bad("neither a PyTorch file (zip or legacy pickle) nor safetensors".into()))
+    match sniff(bytes) {
+        Some(SourceFormat::TorchZip) => read_zip(name, bytes),
+        Some(SourceFormat::TorchLegacy) => read_legacy(name, bytes),
+        Some(SourceFormat::Safetensors) => read_safetensors(name, bytes),
+        None => Err(ImportError::Format {
+            file: name.to_string(),
+            msg: "neither a PyTorch file (zip or legacy pickle) nor safetensors".into(),
+        }),
     }
 }
 
@@ -470,5 +486,29 @@ mod tests {
         }
         let e = read("x.pt", b"\x80\x02cposix\nsystem\n(Vls\ntR.").unwrap_err().to_string();
         assert!(e.contains("not a PyTorch file"), "{e}");
+    }
+
+    #[test]
+    fn the_first_bytes_tell_the_formats_apart() {
+        let t: &[(&str, &[usize], &[f32])] = &[("w", &[2], &[1.0, 2.0])];
+        assert_eq!(sniff(&crate::fixture::zip_state_dict(t)), Some(SourceFormat::TorchZip));
+        assert_eq!(sniff(&crate::fixture::legacy_state_dict(t)), Some(SourceFormat::TorchLegacy));
+        assert_eq!(sniff(b"PK\x03\x04\x14\x00\x00\x00"), Some(SourceFormat::TorchZip));
+        assert_eq!(sniff(&[0x80, 2, 0x8a, 10]), Some(SourceFormat::TorchLegacy));
+        assert_eq!(sniff(b"hello"), None);
+        assert_eq!(sniff(b""), None);
+        // A safetensors file whose header is 384 bytes long starts with 0x80, as a pickle does.
+        let tensor = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![1], &[0, 0, 128, 63])
+            .expect("4 bytes for one f32");
+        let bytes = (0..64)
+            .map(|n| {
+                let meta = std::collections::HashMap::from([("pad".to_string(), "x".repeat(n))]);
+                safetensors::serialize([("w", &tensor)], &Some(meta)).expect("serialises")
+            })
+            .find(|b| b[0] == 0x80)
+            .expect("some padding gives a header length of 0x80 mod 256");
+        assert_eq!(sniff(&bytes), Some(SourceFormat::Safetensors));
+        let f = read("w.safetensors", &bytes).unwrap();
+        assert_eq!((f.format, f.tensors.len()), (SourceFormat::Safetensors, 1));
     }
 }

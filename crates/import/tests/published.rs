@@ -6,14 +6,10 @@
 use gtpcl_import::{read_published, torchfile, Architecture, SourceFormat};
 use std::path::PathBuf;
 
+/// A file of `../shared/weights`; absent, the test skips (fails where
+/// `GTPCL_REQUIRE_SHARED_DATA=1`, see `gtpcl_testing`).
 fn weights(name: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/weights").join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipped: {} is not here", p.display());
-        None
-    }
+    gtpcl_testing::shared_file(&format!("weights/{name}"))
 }
 
 #[test]

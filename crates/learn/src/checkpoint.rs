@@ -239,13 +239,30 @@ pub struct RawCheckpoint {
     pub tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
 }
 
-/// Parses safetensors bytes, naming `path` in errors.
+/// Parses safetensors bytes, naming `path` in errors. A PyTorch file (`torch.save`'s zip or
+/// legacy pickle, as [`gtpcl_import::torchfile::sniff`] tells them) is refused with the
+/// command that converts it.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<RawCheckpoint> {
     let err = |m: String| LearnError::checkpoint(path, m);
-    let (_, meta) =
-        SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a safetensors file: {e:?}")))?;
+    let not_safetensors = |e: safetensors::SafeTensorError| {
+        use gtpcl_import::SourceFormat as F;
+        match gtpcl_import::torchfile::sniff(bytes) {
+            Some(f @ (F::TorchZip | F::TorchLegacy)) => err(format!(
+                "not a safetensors file but a PyTorch checkpoint ({}); convert it first with \
+                 `gtpcl import {} -o model.safetensors`, then use model.safetensors",
+                if f == F::TorchZip {
+                    "torch.save's zip format"
+                } else {
+                    "torch.save's legacy pickle format"
+                },
+                path.display()
+            )),
+            _ => err(format!("not a safetensors file: {e:?}")),
+        }
+    };
+    let (_, meta) = SafeTensors::read_metadata(bytes).map_err(not_safetensors)?;
     let metadata = meta.metadata().clone().unwrap_or_default();
-    let st = SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a safetensors file: {e:?}")))?;
+    let st = SafeTensors::deserialize(bytes).map_err(not_safetensors)?;
     let mut tensors = Vec::new();
     for (name, view) in st.tensors() {
         let dtype = view.dtype();
@@ -361,5 +378,31 @@ mod tests {
         }
         let e = meta_json::<TrainState>(Path::new("y"), &HashMap::new(), STATE_KEY).unwrap_err().to_string();
         assert!(e.contains("gtpcl.state") && e.contains("not a gtpcl checkpoint"), "{e}");
+    }
+
+    #[test]
+    fn a_pytorch_file_is_refused_with_the_import_command() {
+        let t: &[(&str, &[usize], &[f32])] = &[("w", &[2], &[1.0, 2.0])];
+        let files = [
+            (gtpcl_import::fixture::zip_state_dict(t), "zip format"),
+            (gtpcl_import::fixture::legacy_state_dict(t), "legacy pickle format"),
+            // A few bytes of each: the zip magic, and a pickle's protocol opcode.
+            (b"PK\x03\x04\x14\x00\x00\x00\x08\x00".to_vec(), "zip format"),
+            (vec![0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc], "legacy pickle format"),
+        ];
+        for (bytes, kind) in files {
+            let e = parse(Path::new("runs/model.pt"), &bytes).unwrap_err().to_string();
+            assert!(
+                e.starts_with("checkpoint runs/model.pt: not a safetensors file but a PyTorch checkpoint"),
+                "{e}"
+            );
+            assert!(
+                e.contains(kind) && e.contains("`gtpcl import runs/model.pt -o model.safetensors`"),
+                "{e}"
+            );
+        }
+        // Other bytes keep the plain message.
+        let e = parse(Path::new("notes.txt"), b"hello, world").unwrap_err().to_string();
+        assert!(e.contains("not a safetensors file: ") && !e.contains("gtpcl import"), "{e}");
     }
 }

@@ -8,18 +8,9 @@ use gtpcl_data::transform::{make_view, Augmentation};
 use gtpcl_learn::import::{import_checkpoint, ImportOptions};
 use gtpcl_learn::infer::Predictor;
 use gtpcl_learn::request::{decode_inputs, DetectOptions};
+use gtpcl_testing::{shared_data, shared_file};
 use std::path::PathBuf;
 use tch::{Device, Tensor};
-
-fn shared(rel: &str) -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared").join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipped: {} is not here", p.display());
-        None
-    }
-}
 
 fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
     assert_eq!(a.size(), b.size());
@@ -28,7 +19,9 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
 
 #[test]
 fn published_grconvnet_reproduces_the_authors_maps_on_real_frames() {
-    let (Some(w), Some(frames)) = (shared("weights"), shared("data/cornell-raw-frames/01")) else { return };
+    let (Some(w), Some(frames)) = (shared_file("weights"), shared_data("cornell-raw-frames/01")) else {
+        return;
+    };
     let reference: std::collections::HashMap<String, Tensor> =
         Tensor::read_safetensors(w.join("grconvnet3-cornell-rgbd-ch16.reference-outputs.safetensors"))
             .unwrap()

@@ -29,10 +29,10 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn reference() -> PathBuf {
-    std::env::var_os("GTPCL_SHARED_DATA")
-        .map(|d| PathBuf::from(d).join("../bench/torch_reference.py"))
-        .unwrap_or_else(|| root().join("../shared/bench/torch_reference.py"))
+/// The PyTorch reference (`../shared/bench/torch_reference.py`); absent, the test skips
+/// (fails where `GTPCL_REQUIRE_SHARED_DATA=1`, see `gtpcl_testing`).
+fn reference() -> Option<PathBuf> {
+    gtpcl_testing::shared_file("bench/torch_reference.py")
 }
 
 /// Batches with targets shaped like real ones: sparse quality pixels, (cos, sin) of an
@@ -53,6 +53,7 @@ fn batches(channels: i64, size: i64, batch: i64) -> Vec<(Tensor, [Tensor; 4])> {
 }
 
 fn parity(preset: Preset, model: &str, size: i64, batch: i64) {
+    let Some(reference) = reference() else { return };
     // A test that failed still held it: the next one runs all the same.
     let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     tch::set_num_threads(2);
@@ -77,7 +78,7 @@ fn parity(preset: Preset, model: &str, size: i64, batch: i64) {
         }
     }
     Tensor::write_safetensors(&named, &file).unwrap();
-    let theirs = torch_losses(&py, model, &file);
+    let theirs = torch_losses(&py, &reference, model, &file);
 
     let mut ours = Vec::new();
     for s in 0..STEPS {
@@ -108,11 +109,11 @@ fn parity(preset: Preset, model: &str, size: i64, batch: i64) {
     assert!(mean < 5e-3, "{model}: mean relative difference {mean:.2e}\nours {ours:?}\ntheirs {theirs:?}");
 }
 
-fn torch_losses(py: &Path, model: &str, file: &Path) -> Vec<f64> {
+fn torch_losses(py: &Path, reference: &Path, model: &str, file: &Path) -> Vec<f64> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/train_parity.py");
     let o = std::process::Command::new(py)
         .arg(&script)
-        .arg(reference())
+        .arg(reference)
         .args([model, "4"])
         .arg(file)
         .output()

@@ -12,15 +12,18 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn export(model: &str, channels: i64, size: i64, dir: &Path) -> PathBuf {
+/// The PyTorch reference (`../shared/bench/torch_reference.py`); absent, the test skips
+/// (fails where `GTPCL_REQUIRE_SHARED_DATA=1`, see `gtpcl_testing`).
+fn reference() -> Option<PathBuf> {
+    gtpcl_testing::shared_file("bench/torch_reference.py")
+}
+
+fn export(reference: &Path, model: &str, channels: i64, size: i64, dir: &Path) -> PathBuf {
     let out = dir.join(format!("{model}.safetensors"));
-    let reference = std::env::var_os("GTPCL_SHARED_DATA")
-        .map(|d| PathBuf::from(d).join("../bench/torch_reference.py"))
-        .unwrap_or_else(|| root().join("../shared/bench/torch_reference.py"));
     let py = root().join(".venv/bin/python");
     assert!(py.is_file(), "{} is missing: run scripts/setup.sh", py.display());
     let o = std::process::Command::new(py)
-        .arg(&reference)
+        .arg(reference)
         .args([
             "--model",
             model,
@@ -40,9 +43,10 @@ fn export(model: &str, channels: i64, size: i64, dir: &Path) -> PathBuf {
 }
 
 fn parity(model: &str, cfg: NetworkConfig, channels: i64, size: i64) {
+    let Some(reference) = reference() else { return };
     tch::set_num_threads(2);
     let dir = tempfile::tempdir().unwrap();
-    let file = export(model, channels, size, dir.path());
+    let file = export(&reference, model, channels, size, dir.path());
     let mut vs = nn::VarStore::new(Device::Cpu);
     let net = Network::new(&vs.root(), &cfg).unwrap();
     weights::load_strict(&mut vs, &file).unwrap();
@@ -101,9 +105,7 @@ for m in ["gt", "grconvnet", "ggcnn"]:
         net(torch.zeros(1, 4, 224, 224))
     print(m, c.get_total_flops())
 "#;
-    let reference = std::env::var_os("GTPCL_SHARED_DATA")
-        .map(|d| PathBuf::from(d).join("../bench/torch_reference.py"))
-        .unwrap_or_else(|| root().join("../shared/bench/torch_reference.py"));
+    let Some(reference) = reference() else { return };
     let o =
         std::process::Command::new(py).args(["-c", script]).arg(&reference).output().expect("python runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -231,7 +231,7 @@ pub struct ExperimentArgs {
     /// comparisons; the flags below that a recipe sets are then refused.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// With --config: the same recipe scaled down (one seed, two folds, a few steps and
+    /// With --config: the same recipe scaled down (one seed, one fold, a few steps and
     /// scenes, 64² views), every stage run: a check that the recipe runs end to end.
     #[arg(long, requires = "config")]
     pub miniature: bool,
@@ -378,3 +378,4 @@ pub struct ProbeArgs {
     #[arg(long)]
     pub force: bool,
 }
+

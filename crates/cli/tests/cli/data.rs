@@ -4,49 +4,44 @@ use super::*;
 
 #[test]
 fn inspect_reports_real_counts() {
-    let out = ok(&["dataset", "inspect", &shared("jacquard-samples")]);
+    let (Some(jq), Some(cornell)) = (shared_data("jacquard-samples"), shared_data("cornell-ivalab-rgb224"))
+    else {
+        return;
+    };
+    let out = ok(&["dataset", "inspect", s(&jq)]);
     assert!(out.contains("images    28  objects 6"), "{out}");
     assert!(out.contains("bad       0 samples"), "{out}");
-    let out = ok(&["dataset", "inspect", &shared("cornell-ivalab-rgb224")]);
+    let out = ok(&["dataset", "inspect", s(&cornell)]);
     assert!(out.contains("images    493"), "{out}");
     assert!(out.contains("dropped   7 rectangles"), "{out}");
 }
 
 #[test]
 fn render_writes_png_and_json() {
+    let Some(jq) = shared_data("jacquard-samples") else { return };
     let t = tempfile::tempdir().unwrap();
     let png = t.path().join("sheet.png");
-    ok(&[
-        "dataset",
-        "render",
-        &shared("jacquard-samples"),
-        "--index",
-        "2",
-        "-o",
-        s(&png),
-        "--augment",
-        "--label-ratio",
-        "0.3",
-    ]);
+    ok(&["dataset", "render", s(&jq), "--index", "2", "-o", s(&png), "--augment", "--label-ratio", "0.3"]);
     // View + depth + 4 maps, 224 px each, 4 px gaps.
     assert_eq!(png_size(&png), (6 * 224 + 5 * 4, 224));
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(t.path().join("sheet.json")).unwrap()).unwrap();
     assert_eq!(j["label_ratio"], 0.3);
     assert!(j["kept_rectangles"].as_u64().unwrap() < j["grasps_in_view"].as_array().unwrap().len() as u64);
-    let e = fails(&["dataset", "render", &shared("jacquard-samples"), "--id", "nope", "-o", s(&png)]);
+    let e = fails(&["dataset", "render", s(&jq), "--id", "nope", "-o", s(&png)]);
     assert!(e.contains("no sample with id `nope`"), "{e}");
 }
 
 #[test]
 fn split_files_are_reproducible() {
+    let Some(jq) = shared_data("jacquard-samples") else { return };
     let t = tempfile::tempdir().unwrap();
     let (a, b) = (t.path().join("a.json"), t.path().join("b.json"));
     for p in [&a, &b] {
         ok(&[
             "dataset",
             "split",
-            &shared("jacquard-samples"),
+            s(&jq),
             "--kind",
             "object-wise",
             "--test-fraction",
@@ -125,16 +120,9 @@ fn errors_name_the_input_and_exit_non_zero() {
     let e = fails(&["dataset", "inspect", "/no/such/folder"]);
     assert!(e.starts_with("error: cannot open dataset /no/such/folder"), "{e}");
     assert!(e.contains("caused by: /no/such/folder: missing dataset folder"), "{e}");
+    let Some(jq) = shared_data("jacquard-samples") else { return };
     let t = tempfile::tempdir().unwrap();
-    let e = fails(&[
-        "dataset",
-        "render",
-        &shared("jacquard-samples"),
-        "--label-ratio",
-        "0",
-        "-o",
-        s(&t.path().join("x.png")),
-    ]);
+    let e = fails(&["dataset", "render", s(&jq), "--label-ratio", "0", "-o", s(&t.path().join("x.png"))]);
     assert!(e.contains("label_ratio"), "{e}");
 }
 

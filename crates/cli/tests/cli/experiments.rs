@@ -348,13 +348,13 @@ fn walk_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Every recipe file of `recipes/` in miniature (`--miniature`: one seed, two folds, a few
+/// Every recipe file of `recipes/` in miniature (`--miniature`: one seed, one fold, a few
 /// steps and scenes, every stage run) on the real data it names: the table holds every arm
 /// and comparison, a rerun trains nothing, and `--collect` writes the same table.
 #[test]
 fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let base = PathBuf::from(shared("jacquard-samples")).parent().unwrap().to_path_buf();
+    let Some(base) = shared_data("") else { return };
     let mut files: Vec<PathBuf> = std::fs::read_dir(root.join("recipes"))
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -394,7 +394,11 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
             let (a, b) = (pair[0].as_str().unwrap(), pair[1].as_str().unwrap());
             let line = table.lines().find(|l| l.starts_with(&format!("**{a} − {b}**, paired")));
             let line = line.unwrap_or_else(|| panic!("{name}: no {a} − {b}:\n{table}"));
-            assert!(line.contains("seed 0: ") && line.contains("sign test p = "), "{line}");
+            // A miniature's one fold still gives a paired lead.
+            assert!(
+                line.contains("seed 0: ") && line.contains("(1 fold)") && line.contains("sign test p = "),
+                "{line}"
+            );
         }
         if recipe.get("synthetic").is_some() {
             assert!(table.contains("zero-shot"), "{name}: the synthetic stage is scored as it is:\n{table}");

@@ -8,6 +8,9 @@ mod experiments;
 mod service;
 mod training;
 
+// The real data and weights in `../shared`: a test that needs them skips where they are
+// absent, and fails instead where `GTPCL_REQUIRE_SHARED_DATA=1` (CI).
+use gtpcl_testing::{shared_data, shared_file};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -49,15 +52,6 @@ fn fails(args: &[&str]) -> String {
     let o = gtpcl(args);
     assert!(!o.status.success(), "gtpcl {args:?} should fail");
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn shared(sub: &str) -> String {
-    let base = std::env::var_os("GTPCL_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let p = base.join(sub);
-    assert!(p.is_dir(), "real data folder {} is missing", p.display());
-    p.to_string_lossy().into_owned()
 }
 
 fn s(p: &Path) -> &str {

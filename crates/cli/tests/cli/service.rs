@@ -3,13 +3,13 @@
 use super::*;
 
 /// A running `gtpcl serve`, killed when dropped.
-struct Server {
+pub(super) struct Server {
     child: std::process::Child,
-    addr: String,
+    pub(super) addr: String,
 }
 
 impl Server {
-    fn start(checkpoint: &Path, extra: &[&str]) -> Server {
+    pub(super) fn start(checkpoint: &Path, extra: &[&str]) -> Server {
         Server::spawn(checkpoint, extra, std::process::Stdio::null())
     }
 
@@ -42,12 +42,12 @@ impl Drop for Server {
     }
 }
 
-fn b64(bytes: &[u8]) -> String {
+pub(super) fn b64(bytes: &[u8]) -> String {
     use base64::Engine;
     base64::engine::general_purpose::STANDARD.encode(bytes)
 }
 
-fn post(addr: &str, body: &serde_json::Value) -> gtpcl_serve::client::Reply {
+pub(super) fn post(addr: &str, body: &serde_json::Value) -> gtpcl_serve::client::Reply {
     gtpcl_serve::client::post_json(addr, "/v1/grasps", body.to_string().as_bytes()).unwrap()
 }
 
@@ -301,11 +301,11 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
 /// imported model exports to ONNX.
 #[test]
 fn the_published_grconvnet_imports_predicts_serves_and_exports() {
-    let weights = PathBuf::from(shared("")).join("../weights/grconvnet3-cornell-rgbd-ch16.pt");
-    if !weights.exists() {
-        eprintln!("skipped: {} is not here", weights.display());
+    let (Some(weights), Some(frames)) =
+        (shared_file("weights/grconvnet3-cornell-rgbd-ch16.pt"), shared_data("cornell-raw-frames/01"))
+    else {
         return;
-    }
+    };
     let t = tempfile::tempdir().unwrap();
     // Into folders that do not exist yet (a fresh clone has no runs/): import and predict make them.
     let ckpt = t.path().join("runs/imported/grconvnet3.safetensors");
@@ -315,7 +315,6 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
         "{out}"
     );
     assert!(fails(&["import", s(&weights), "-o", s(&ckpt)]).contains("--force"));
-    let frames = PathBuf::from(shared("cornell-raw-frames/01"));
     let (rgb, depth) = (frames.join("pcd0100r.png"), frames.join("pcd0100d.tiff"));
     let png = t.path().join("pictures/overlay.png");
     let json = t.path().join("grasps.json");

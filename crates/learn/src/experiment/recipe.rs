@@ -223,8 +223,9 @@ impl RecipeArm {
 pub const MINIATURE_STEPS: u64 = 2;
 /// Scenes of a miniature.
 pub const MINIATURE_SCENES: usize = 6;
-/// Folds of a miniature (the first ones).
-pub const MINIATURE_FOLDS: usize = 2;
+/// Folds of a miniature (the first ones): one, which runs every stage and gives every table
+/// and paired lead (a seed's lead over one fold); more only cost CI time.
+pub const MINIATURE_FOLDS: usize = 1;
 
 impl Recipe {
     /// Reads and checks a recipe file.
@@ -468,7 +469,10 @@ steps = 31
         assert_eq!((m.seeds, m.data.size, m.scenes.unwrap().scenes), (1, 64, MINIATURE_SCENES));
         assert_eq!((m.finetune.steps, m.arms[1].steps), (MINIATURE_STEPS, Some(MINIATURE_STEPS + 1)));
         assert_eq!(m.name, r.name, "a miniature is the same recipe");
-        assert_eq!((r.data.first_folds, m.data.first_folds), (None, Some(MINIATURE_FOLDS)));
+        assert_eq!((r.data.first_folds, m.data.first_folds), (None, Some(1)), "one fold");
+        let mut three = r.clone();
+        three.data.first_folds = Some(3);
+        assert_eq!(three.miniature().data.first_folds, Some(1), "a recipe's own first_folds is cut to one");
     }
 
     #[test]

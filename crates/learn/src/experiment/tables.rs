@@ -80,8 +80,9 @@ pub(super) fn table_markdown(
             let n = runs.iter().filter_map(|r| r.fold).max().map_or(0, |m| m + 1);
             format!(
                 "Top-1 rectangle-metric accuracy (%) on the **held-out fold**, scored once by the checkpoint chosen on a \
-                 validation part of the fold's training images (never on the scored images); mean ± std over {n} folds \
+                 validation part of the fold's training images (never on the scored images); mean ± std over {} \
                  ({}) × {} seed(s)",
+                folds(n),
                 match f {
                     super::Folds::LeaveOneObjectOut => "leave-one-object-out".to_string(),
                     super::Folds::LeaveOneFolderOut => "leave-one-folder-out".to_string(),
@@ -138,6 +139,11 @@ pub(super) fn table_markdown(
     s
 }
 
+/// "1 fold", "2 folds".
+fn folds(n: usize) -> String {
+    format!("{n} fold{}", if n == 1 { "" } else { "s" })
+}
+
 fn question(q: &str) -> String {
     if q.is_empty() {
         String::new()
@@ -189,7 +195,7 @@ pub(super) fn paired(runs: &[RunResult], a: &str, b: &str, col: &str) -> String 
             / n;
         best.push(lead);
         last.push(lead_last);
-        per_seed.push(format!("seed {seed}: {lead:+.1} ({} folds)", pairs.len()));
+        per_seed.push(format!("seed {seed}: {lead:+.1} ({})", folds(pairs.len())));
         for (x, y) in pairs {
             let theirs: std::collections::HashMap<&str, bool> =
                 y.hits.iter().map(|(id, h)| (id.as_str(), *h)).collect();
@@ -304,5 +310,23 @@ mod tests {
         assert!(t.contains("`last` +25.0"), "{t}");
         assert!(t.contains("over 4 held-out images") && t.contains("wrong on 2, the reverse on 1"), "{t}");
         assert!(paired(&runs, "A", "C", "fine-tuned").contains("no seed and fold"));
+    }
+
+    /// A miniature runs one fold: the lead is still paired, per seed and image by image.
+    #[test]
+    fn one_fold_gives_paired_leads() {
+        let runs = vec![
+            run("A", 0, 0, 0.75, &[true, true, true, false]),
+            run("B", 0, 0, 0.25, &[false, true, false, false]),
+            run("A", 1, 0, 0.5, &[true, false, true, false]),
+            run("B", 1, 0, 0.5, &[false, true, true, false]),
+        ];
+        let t = paired(&runs, "A", "B", "fine-tuned");
+        assert!(
+            t.contains("seed 0: +50.0 (1 fold), seed 1: +0.0 (1 fold) → **+25.0** ± 35.4 over 2 seed(s)"),
+            "{t}"
+        );
+        assert!(t.contains("over 8 held-out images") && t.contains("wrong on 3, the reverse on 1"), "{t}");
+        assert_eq!((folds(1), folds(2)), ("1 fold".to_string(), "2 folds".to_string()));
     }
 }

@@ -530,8 +530,8 @@ mod tests {
         // A copy of the unlabelled Jacquard scenes whose held-out object's files are
         // not images at all: PCL with the split must never open them, PCL without it must
         // fail on them.
+        let Some(src) = gtpcl_testing::shared_data("jacquard-unlabeled") else { return };
         let _turn = crate::testing::libtorch_turn();
-        let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
         let t = tempfile::tempdir().unwrap();
         let data = t.path().join("data");
         let mut objects: Vec<_> = std::fs::read_dir(&src).unwrap().map(|e| e.unwrap().path()).collect();
@@ -581,7 +581,7 @@ mod tests {
 
     #[test]
     fn the_loss_falls_on_a_small_run() {
-        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jacquard-unlabeled");
+        let Some(dir) = gtpcl_testing::shared_data("jacquard-unlabeled") else { return };
         let _turn = crate::testing::libtorch_turn();
         let mut cfg = tiny(dir);
         cfg.schedule.epochs = 12;
