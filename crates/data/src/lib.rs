@@ -12,6 +12,7 @@
 pub mod error;
 pub mod evaluate;
 pub mod formats;
+pub mod frame;
 pub mod image;
 pub mod inpaint;
 pub mod inspect;
@@ -26,5 +27,6 @@ pub mod transform;
 
 pub use error::{DataError, Result};
 pub use formats::{BadSamples, Dataset, Labels, LoadOptions, ScanOptions};
+pub use frame::{CropCentre, Frame, Window};
 pub use sample::{Format, Framing, JacquardDepth, Sample, SampleRef};
 pub use transform::Modality;

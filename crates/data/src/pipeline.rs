@@ -5,6 +5,7 @@
 
 use crate::error::Result;
 use crate::formats::{Dataset, Labels, LoadOptions};
+use crate::frame::Frame;
 use crate::sparse::{keyed_seed, sparse_indices, validate_ratio};
 use crate::targets::{make_targets, Targets};
 use crate::transform::{make_view, AugmentConfig, Augmentation, Modality, View};
@@ -26,6 +27,10 @@ pub struct PipelineConfig {
     pub label_ratio: f64,
     /// Seed of augmentation and of the sparse subsets.
     pub seed: u64,
+    /// How images are framed; `None`: the dataset's protocol (what training uses).
+    /// `eval` of a checkpoint frames by the model's card instead (see [`crate::frame`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<Frame>,
 }
 
 impl Default for PipelineConfig {
@@ -36,6 +41,7 @@ impl Default for PipelineConfig {
             augment: Some(AugmentConfig::default()),
             label_ratio: 1.0,
             seed: 0,
+            frame: None,
         }
     }
 }
@@ -72,7 +78,8 @@ pub fn make_example(
         }
         _ => Augmentation::NONE,
     };
-    let view = make_view(&sample, ds.format.framing(), &aug, cfg.size)?;
+    let frame = cfg.frame.unwrap_or_else(|| Frame::protocol(ds.format.framing()));
+    let view = make_view(&sample, frame, &aug, cfg.size)?;
     let kept: Vec<_> = if training && cfg.label_ratio < 1.0 {
         sparse_indices(view.rects.len(), cfg.label_ratio, cfg.seed, &sample.id)
             .into_iter()

@@ -15,9 +15,12 @@
 //! the targets are drawn from, so the input does not depend on the label ratio.
 
 use crate::error::{DataError, Result};
+use crate::frame::{Frame, Window};
 use crate::image::{DepthImage, RgbImage};
 use crate::inpaint::inpaint;
-use crate::sample::{Framing, Sample};
+#[cfg(test)]
+use crate::sample::Framing;
+use crate::sample::Sample;
 use gtpcl_grasp::GraspRect;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -136,39 +139,14 @@ fn quarter_turn(k: u8) -> [[f64; 2]; 2] {
 pub fn view_affine(
     src_w: usize,
     src_h: usize,
-    framing: Framing,
+    frame: impl Into<Frame>,
     rects: &[GraspRect],
     aug: &Augmentation,
     size: usize,
 ) -> Affine {
     let half = (size as f64 - 1.0) / 2.0;
-    let (centre, scale) = match framing {
-        Framing::CropAroundLabels => {
-            let c = if rects.is_empty() {
-                [(src_w as f64 - 1.0) / 2.0, (src_h as f64 - 1.0) / 2.0]
-            } else {
-                let mut c = [0.0, 0.0];
-                for r in rects {
-                    let rc = r.center();
-                    c[0] += rc[0] / rects.len() as f64;
-                    c[1] += rc[1] / rects.len() as f64;
-                }
-                c
-            };
-            let tl = |c: f64, n: usize| {
-                if n >= size {
-                    (c - size as f64 / 2.0).round().clamp(0.0, (n - size) as f64)
-                } else {
-                    (n as f64 - size as f64) / 2.0
-                }
-            };
-            ([tl(c[0], src_w) + half, tl(c[1], src_h) + half], 1.0)
-        }
-        Framing::Resize => {
-            let side = src_w.min(src_h).max(1) as f64;
-            ([(src_w as f64 - 1.0) / 2.0, (src_h as f64 - 1.0) / 2.0], size as f64 / side)
-        }
-    };
+    let window = frame.into().window(src_w, src_h, rects, size);
+    let (centre, scale) = (window.centre(), size as f64 / window.side_px);
     let r = quarter_turn(aug.quarter_turns);
     let k = scale / aug.zoom;
     let a = [[r[0][0] * k, r[0][1] * k], [r[1][0] * k, r[1][1] * k]];
@@ -237,14 +215,17 @@ pub struct View {
     pub source_rects: Vec<GraspRect>,
     /// The source → view map.
     pub affine: Affine,
+    /// The square of the source the view shows before augmentation.
+    pub window: Window,
 }
 
 /// Warps a sample into a `size²` view.
-pub fn make_view(sample: &Sample, framing: Framing, aug: &Augmentation, size: usize) -> Result<View> {
+pub fn make_view(sample: &Sample, frame: impl Into<Frame>, aug: &Augmentation, size: usize) -> Result<View> {
     let (w, h) = sample
         .size()
         .ok_or_else(|| DataError::invalid(format!("sample {}", sample.id), "has neither RGB nor depth"))?;
-    let affine = view_affine(w, h, framing, &sample.rects, aug, size);
+    let frame = frame.into();
+    let affine = view_affine(w, h, frame, &sample.rects, aug, size);
     let inv = affine.inverse();
     let rgb = sample.rgb.as_ref().map(|img| warp_rgb(img, &inv, size));
     let depth = match &sample.depth {
@@ -261,7 +242,8 @@ pub fn make_view(sample: &Sample, framing: Framing, aug: &Augmentation, size: us
         None => None,
     };
     let rects = sample.rects.iter().map(|r| r.transformed(affine.a, affine.b)).collect();
-    Ok(View { size, rgb, depth, rects, source_rects: sample.rects.clone(), affine })
+    let window = frame.window(w, h, &sample.rects, size);
+    Ok(View { size, rgb, depth, rects, source_rects: sample.rects.clone(), affine, window })
 }
 
 /// The four source pixels (flat indices) and bilinear weights that view pixel `(x, y)`
@@ -470,6 +452,7 @@ mod tests {
             rects: vec![],
             source_rects: vec![],
             affine: view_affine(2, 2, Framing::Resize, &[], &Augmentation::NONE, 2),
+            window: Frame::from(Framing::Resize).window(2, 2, &[], 2),
         };
         let x = v.input(Modality::Rgbd).unwrap();
         assert_eq!(x.len(), 16);

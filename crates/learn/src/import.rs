@@ -18,7 +18,7 @@
 use crate::checkpoint::{self, CardData, CardMetric, CardSource, ModelCard, TrainState, NORMALISATION};
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
-use gtpcl_data::{Format, Modality};
+use gtpcl_data::{Format, Framing, Modality};
 use gtpcl_grasp::metric::MetricConfig;
 use gtpcl_import::{Architecture, GgCnnLayout, Imported, TensorData};
 use gtpcl_nets::baselines::GgCnnLayout as NetLayout;
@@ -36,6 +36,10 @@ pub struct ImportOptions {
     /// The input side the weights were trained at; by default the authors' (224 for
     /// GR-ConvNet, 300 for GG-CNN in its published layout).
     pub input_size: Option<usize>,
+    /// How the weights' training images were framed; by default Cornell's crop (the
+    /// authors' Cornell models). `Resize` for a model trained on whole resized frames
+    /// (the authors' Jacquard models).
+    pub framing: Option<Framing>,
 }
 
 /// What `import` wrote.
@@ -154,7 +158,7 @@ pub fn import_checkpoint(src: &Path, out: &Path, opts: &ImportOptions) -> Result
         strategy: "imported".into(),
         modality,
         input_size: size,
-        framing: Format::Cornell.framing(),
+        framing: opts.framing.unwrap_or(Format::Cornell.framing()),
         normalisation: NORMALISATION.to_string(),
         data: CardData {
             dir: config.data.dir.clone(),

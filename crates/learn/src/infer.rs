@@ -14,10 +14,11 @@ use crate::checkpoint::{self, ModelCard};
 use crate::config::EvalConfig;
 use crate::error::{LearnError, Result};
 use crate::loader::{BatchData, Loader};
+use crate::tta::{forward_tta, Tta};
 use gtpcl_data::evaluate::{self, EvalReport, ImageEval, Truth};
 use gtpcl_data::pipeline::PipelineConfig;
 use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
-use gtpcl_data::{Dataset, Sample};
+use gtpcl_data::{Dataset, Frame, Sample};
 use gtpcl_grasp::metric::MetricSummary;
 use gtpcl_grasp::postprocess::{
     decode_maps, detect_grasps, grasps_from_decoded, GraspMaps, PostprocessConfig,
@@ -195,6 +196,11 @@ pub struct Predictor {
     pub device: Device,
     /// fp32 or bf16 autocast (`--precision`).
     pub precision: Precision,
+    /// How [`Predictor::predict`] frames an image: the card's framing, crops centred on
+    /// the image, unless the user overrode it.
+    pub frame: Frame,
+    /// Test-time augmentation of every forward pass (`--tta`).
+    pub tta: Tta,
 }
 
 /// What [`Predictor::predict`] gives for one image.
@@ -224,20 +230,22 @@ impl Predictor {
             .filter(|(k, _)| !k.starts_with("optimizer."))
             .collect();
         gtpcl_nets::weights::load_map(&mut vs, weights, &path.display().to_string())?;
-        Ok(Predictor { vs, net, card, device, precision: Precision::Fp32 })
+        let frame = Frame::deploy(card.framing);
+        Ok(Predictor { vs, net, card, device, precision: Precision::Fp32, frame, tta: Tta::Off })
     }
 
-    /// Runs the network in evaluation mode on `(B, C, S, S)` inputs.
+    /// Runs the network in evaluation mode on `(B, C, S, S)` inputs (averaged over the
+    /// transforms of [`Predictor::tta`]).
     pub fn forward(&self, x: &Tensor) -> GraspOutput {
         tch::no_grad(|| {
-            with_precision(self.precision, self.device, || {
-                self.net.forward_t(&x.to_device(self.device), false)
-            })
-            .float()
+            let once = |x: &Tensor| {
+                with_precision(self.precision, self.device, || self.net.forward_t(x, false)).float()
+            };
+            forward_tta(&once, &x.to_device(self.device), self.tta)
         })
     }
 
-    /// Frames and normalises one image as the model was trained (its card's framing,
+    /// Frames and normalises one image as the model was trained ([`Predictor::frame`]: its card's framing,
     /// modality and input size), runs the network and detects up to `max_grasps`.
     pub fn predict(
         &self,
@@ -246,7 +254,7 @@ impl Predictor {
         max_grasps: usize,
     ) -> Result<Prediction> {
         let c = &self.card;
-        let view = make_view(sample, c.framing, &Augmentation::NONE, c.input_size)?;
+        let view = make_view(sample, self.frame, &Augmentation::NONE, c.input_size)?;
         let input = view.input(c.modality)?;
         let s = c.input_size as i64;
         let x = Tensor::from_slice(&input).view([1, c.modality.channels() as i64, s, s]);

@@ -26,6 +26,7 @@ pub mod request;
 pub mod run;
 pub mod tensorboard;
 pub mod train;
+pub mod tta;
 
 pub use error::{LearnError, Result};
 

@@ -136,6 +136,7 @@ fn load_fold(cfg: &TrainConfig) -> Result<FoldData> {
         augment: None,
         label_ratio: cfg.data.label_ratio,
         seed: cfg.seed,
+        frame: None,
     };
     let ids: Vec<String> = split.train.iter().chain(&split.val).cloned().collect();
     // Training images with their sparse labels (no augmentation), held-out with all.

@@ -108,6 +108,8 @@ pub struct Detection {
     pub grasps: Vec<DetectedGrasp>,
     /// Width and height of the image as given (before any crop): the frame of the grasps.
     pub image_size: (usize, usize),
+    /// The square the network saw, in the image as given (source pixels).
+    pub window: gtpcl_data::Window,
     /// The network's view, maps and grasps (for pictures).
     pub prediction: Prediction,
     /// The decoded (and cropped) input the grasps of `prediction` refer to.
@@ -335,7 +337,8 @@ pub fn detect(
             }
         })
         .collect();
-    Ok(Detection { grasps, image_size: full, prediction, sample })
+    let window = prediction.view.window.offset(offset.0, offset.1);
+    Ok(Detection { grasps, image_size: full, window, prediction, sample })
 }
 
 #[cfg(test)]

@@ -105,6 +105,9 @@ pub struct GraspResponse {
     pub grasps: Vec<DetectedGrasp>,
     /// Size of the image the grasps are in (before any crop), pixels.
     pub image: ImageSize,
+    /// The square of that image the network saw (the model's framing), pixels.
+    #[serde(default)]
+    pub window: Option<gtpcl_data::Window>,
     /// Milliseconds waiting in the queue and running.
     pub timing_ms: Timing,
 }
@@ -217,6 +220,7 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
                 Ok(GraspResponse {
                     grasps: d.grasps,
                     image: ImageSize { width, height },
+                    window: Some(d.window),
                     timing_ms: Timing {
                         queue: queued.as_secs_f64() * 1e3,
                         inference: t.elapsed().as_secs_f64() * 1e3,

@@ -142,6 +142,7 @@ mod tests {
                 base_approach: None,
             }],
             image: ImageSize { width: 640, height: 480 },
+            window: Some(gtpcl_data::Window { left_px: 208.0, top_px: 128.0, side_px: 224.0 }),
             timing_ms: Timing { queue: 0.1, inference: 20.0 },
         };
         let ok = response_schema(&doc, "post", "/v1/grasps", "200").unwrap();

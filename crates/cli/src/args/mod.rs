@@ -248,6 +248,59 @@ pub struct SynthArgs {
     pub force: bool,
 }
 
+/// Which square of an image the network sees (the model card's framing unless overridden),
+/// and the test-time augmentation of its passes.
+#[derive(Debug, Clone, Args)]
+pub struct FramingArgs {
+    /// Override the model card's framing: a crop (centred on the image unless
+    /// --crop-centre says otherwise) or the image's centred square resized to the input.
+    #[arg(long, value_enum)]
+    pub framing: Option<FramingKind>,
+    /// A crop's side in source pixels, resized to the network's input (default: the
+    /// input's side, one source pixel per input pixel).
+    #[arg(long, value_name = "PX")]
+    pub crop_size: Option<usize>,
+    /// A crop's centre: `image`, `X,Y` in source pixels, or (eval only) `labels`, the
+    /// dataset's protocol (the field's Cornell evaluation crops around the grasps).
+    #[arg(long, value_name = "image|labels|X,Y", allow_hyphen_values = true)]
+    pub crop_centre: Option<gtpcl_data::CropCentre>,
+    /// Test-time augmentation: the maps averaged over the image's mirror (flip, 2 passes),
+    /// its quarter turns (turns, 4) or both (d4, 8), each turned back first.
+    #[arg(long, value_enum, default_value = "off")]
+    pub tta: gtpcl_learn::tta::Tta,
+}
+
+/// `--framing`'s values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FramingKind {
+    /// A crop (Cornell's convention).
+    Crop,
+    /// The centred square of the shorter side resized (Jacquard's).
+    Resize,
+}
+
+impl FramingArgs {
+    /// The frame for a model whose card says `card`; `labels` only where the images have them.
+    pub fn resolve(&self, card: gtpcl_data::Framing, labels: bool) -> anyhow::Result<gtpcl_data::Frame> {
+        use gtpcl_data::{CropCentre, Frame};
+        if !labels && self.crop_centre == Some(CropCentre::Labels) {
+            anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
+        }
+        let framing = self.framing.map(FramingKind::framing);
+        Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| anyhow::anyhow!("--{e}"))
+    }
+}
+
+impl FramingKind {
+    /// The card's value.
+    pub fn framing(self) -> gtpcl_data::Framing {
+        match self {
+            FramingKind::Crop => gtpcl_data::Framing::CropAroundLabels,
+            FramingKind::Resize => gtpcl_data::Framing::Resize,
+        }
+    }
+}
+
 /// `gtpcl eval`
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("what").required(true).args(["predictions", "checkpoint"])))]
@@ -287,6 +340,10 @@ pub struct EvalArgs {
     /// With --checkpoint: write a PNG grid of the worst and best images here.
     #[arg(long)]
     pub cases: Option<PathBuf>,
+    /// With --checkpoint: how images are framed (the card's framing, crops centred on
+    /// the image unless --crop-centre labels asks for the dataset's protocol).
+    #[command(flatten)]
+    pub frame: FramingArgs,
     /// Compute device.
     #[arg(long, value_enum, default_value = "cpu")]
     pub device: DeviceKind,
@@ -318,6 +375,9 @@ pub struct ServeArgs {
     /// The checkpoint.
     #[arg(long)]
     pub checkpoint: PathBuf,
+    /// How images are framed (the card's framing; crops centred on the image).
+    #[command(flatten)]
+    pub frame: FramingArgs,
     /// Address to listen on (port 0 picks a free port; the address is printed).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub addr: String,
@@ -413,6 +473,10 @@ pub struct ImportArgs {
     /// GR-ConvNet, 300 for GG-CNN).
     #[arg(long)]
     pub input_size: Option<usize>,
+    /// How the weights' training images were framed (default: crop, as the authors'
+    /// Cornell models; resize for a model trained on whole resized frames).
+    #[arg(long, value_enum)]
+    pub framing: Option<FramingKind>,
     /// Replace OUT if it exists.
     #[arg(long)]
     pub force: bool,
@@ -451,6 +515,9 @@ pub struct PredictArgs {
     /// The checkpoint.
     #[arg(long)]
     pub checkpoint: PathBuf,
+    /// How the image is framed (the card's framing; crops centred on the image).
+    #[command(flatten)]
+    pub frame: FramingArgs,
     /// RGB image (PNG or JPEG).
     #[arg(long)]
     pub rgb: Option<PathBuf>,

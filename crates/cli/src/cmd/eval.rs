@@ -42,6 +42,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let device = a.device.resolve()?;
             let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
             p.precision = a.precision;
+            p.tta = a.frame.tta;
             super::warn_if_bf16_emulated(a.precision, a.device);
             let pcfg = PipelineConfig {
                 size: p.card.input_size,
@@ -49,7 +50,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 augment: None,
                 label_ratio: 1.0,
                 seed: 0,
+                frame: Some(a.frame.resolve(p.card.framing, true)?),
             };
+            if let Some(f) = &pcfg.frame {
+                println!(
+                    "framing         {} (the model's card; --framing, --crop-centre to change)",
+                    f.describe(pcfg.size)
+                );
+            }
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
             let eval = EvalConfig { metric, ..Default::default() };
             let pb = bar(ids.len(), "predicting", "images");

@@ -9,7 +9,8 @@ pub fn run(a: ImportArgs) -> Result<()> {
         bail!("{} exists; pass --force to replace it", a.out.display());
     }
     super::make_parent(&a.out)?;
-    let opts = ImportOptions { modality: a.modality, input_size: a.input_size };
+    let framing = a.framing.map(|k| k.framing());
+    let opts = ImportOptions { modality: a.modality, input_size: a.input_size, framing };
     let r = import_checkpoint(&a.file, &a.out, &opts)
         .with_context(|| format!("cannot import {}", a.file.display()))?;
     let c = &r.card;

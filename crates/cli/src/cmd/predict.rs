@@ -17,6 +17,10 @@ struct Output<'a> {
     checkpoint: String,
     network: &'a gtpcl_nets::NetworkConfig,
     modality: &'static str,
+    /// The square of the image the network saw, source pixels.
+    window: gtpcl_data::Window,
+    /// How it was chosen, in words.
+    framing: String,
     /// Best first, source pixels; angle in radians (counter-clockwise on screen).
     grasps: &'a [DetectedGrasp],
 }
@@ -25,6 +29,8 @@ pub fn run(a: PredictArgs) -> Result<()> {
     let device = a.device.resolve()?;
     let mut p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
     p.precision = a.precision;
+    p.frame = a.frame.resolve(p.card.framing, false)?;
+    p.tta = a.frame.tta;
     super::warn_if_bf16_emulated(a.precision, a.device);
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
     let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
@@ -69,6 +75,8 @@ pub fn run(a: PredictArgs) -> Result<()> {
         checkpoint: a.checkpoint.display().to_string(),
         network: &p.card.network,
         modality: p.card.modality.name(),
+        window: d.window,
+        framing: p.frame.describe(p.card.input_size),
         grasps: &d.grasps,
     };
     match &a.json {
@@ -78,6 +86,18 @@ pub fn run(a: PredictArgs) -> Result<()> {
         }
         None => println!("{}", serde_json::to_string_pretty(&out)?),
     }
+    let w = d.window;
+    eprintln!(
+        "the network saw {}: columns {:.0}..{:.0}, rows {:.0}..{:.0} of the {}×{} image, as {}²",
+        p.frame.describe(p.card.input_size),
+        w.left_px,
+        w.left_px + w.side_px,
+        w.top_px,
+        w.top_px + w.side_px,
+        d.image_size.0,
+        d.image_size.1,
+        p.card.input_size
+    );
     let post = PostprocessConfig::default();
     if let Some(png) = &a.png {
         let pr = &d.prediction;

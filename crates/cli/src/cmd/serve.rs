@@ -31,6 +31,10 @@ pub fn run(a: ServeArgs) -> Result<()> {
         .map(|_| Predictor::load(&a.checkpoint, device).map(|p| Predictor { precision: a.precision, ..p }))
         .collect::<Result<Vec<_>, _>>()
         .context("cannot load the checkpoint")?;
+    let frame = a.frame.resolve(predictors[0].card.framing, false)?;
+    let predictors: Vec<Predictor> =
+        predictors.into_iter().map(|p| Predictor { frame, tta: a.frame.tta, ..p }).collect();
+    eprintln!("framing: {}", frame.describe(predictors[0].card.input_size));
     let cfg = ServeConfig {
         max_body_bytes: a.max_body_mib << 20,
         max_pixels: (a.max_megapixels * 1e6) as u64,

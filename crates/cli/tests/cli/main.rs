@@ -5,6 +5,7 @@
 mod data;
 mod docs;
 mod experiments;
+mod framing;
 mod service;
 mod training;
 

@@ -137,6 +137,7 @@ impl DataConfig {
             augment: if training { self.augment } else { None },
             label_ratio: if training { self.label_ratio } else { 1.0 },
             seed,
+            frame: None,
         }
     }
 }
