@@ -379,3 +379,41 @@ pub struct ProbeArgs {
     pub force: bool,
 }
 
+/// `gtpcl fit`
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// Your dataset folder, in any supported layout (Cornell, Jacquard, the ivalab crops,
+    /// REGRAD, CBRGD), labelled as sparsely as you like.
+    pub data: PathBuf,
+    /// Output folder: model.safetensors (for predict and serve), report.md, fit.json,
+    /// the runs.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The recipe's arm to fit: GT-PCL[J], GT, GR-ConvNet or GG-CNN with the built-in
+    /// recipe (default: GR-ConvNet, the best object-disjoint mean in results/; with
+    /// --recipe, its first arm unless it has a GR-ConvNet).
+    #[arg(long, value_name = "ARM")]
+    pub network: Option<String>,
+    /// A recipe file instead of the built-in one (recipes/cornell-folders.toml): its
+    /// stages, budgets and arms; its data and folds are replaced by yours.
+    #[arg(long)]
+    pub recipe: Option<PathBuf>,
+    /// Input channels (default: what the images have, RGB-D where there is depth).
+    #[arg(long, value_enum)]
+    pub modality: Option<Modality>,
+    /// Share of each image's rectangles to train on (1: every label you gave).
+    #[arg(long, default_value_t = 1.0)]
+    pub label_ratio: f64,
+    /// A split file (gtpcl dataset split) whose test part is held out and scored once at
+    /// the end (default: every image trains, a validation part is carved from them).
+    #[arg(long)]
+    pub split: Option<PathBuf>,
+    /// Where the synthetic scenes, PCL encoders and synthetic stages are kept, keyed by
+    /// their settings and reused by every later fit (default: $GTPCL_CACHE, else
+    /// $XDG_CACHE_HOME/gtpcl, else ~/.cache/gtpcl).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// libtorch threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}

@@ -9,7 +9,7 @@ use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
 mod learn;
-pub use learn::{ExperimentArgs, LossPixelsArg, PretrainArgs, ProbeArgs, TrainArgs};
+pub use learn::{ExperimentArgs, FitArgs, LossPixelsArg, PretrainArgs, ProbeArgs, TrainArgs};
 
 /// Grasp detection with GT-PCL: datasets, synthetic scenes, training, evaluation,
 /// prediction, benchmarks.
@@ -32,6 +32,9 @@ pub enum Command {
     /// Train a grasp detector (GT, GR-ConvNet, GG-CNN) with the rectangle metric as
     /// validation; checkpoints, metrics and curves go into the run folder.
     Train(Box<TrainArgs>),
+    /// Fit a detector to your own labelled images with the best recipe the project knows
+    /// (synthetic scenes → synthetic stage → your labels; the shared stages cached).
+    Fit(FitArgs),
     /// Pre-train a GT encoder without labels by pixel-wise contrastive learning (PCL).
     Pretrain(PretrainArgs),
     /// Run a recipe file (`--config recipes/<name>.toml`: data, folds, stages, arms) or one

@@ -68,11 +68,11 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
 /// The experiment's bar over its runs, with the current run's own progress (steps,
 /// images/s, its ETA, loss) in the bar's message; off a terminal, a plain line per run
 /// and the run's plain progress lines.
-struct RunBar {
-    bar: ProgressBar,
+pub(super) struct RunBar {
+    pub(super) bar: ProgressBar,
     started: std::time::Instant,
     what: String,
-    run: TrainMeter,
+    pub(super) run: TrainMeter,
     terminal: bool,
 }
 
@@ -165,7 +165,7 @@ fn parse_folds(s: &str) -> Result<Folds> {
     }
 }
 
-fn run_bar() -> RunBar {
+pub(super) fn run_bar() -> RunBar {
     let bar = ProgressBar::new(1);
     bar.set_style(
         ProgressStyle::with_template("runs [{bar:25}] {pos}/{len}  {elapsed} eta {eta}  {msg}")

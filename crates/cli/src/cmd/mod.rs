@@ -6,6 +6,7 @@ mod dataset;
 mod eval;
 mod experiment;
 mod export;
+mod fit;
 mod import;
 mod predict;
 mod serve;
@@ -24,6 +25,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Dataset(DatasetCommand::Split(a)) => dataset::split(a),
         Command::Synth(a) => synth::run(a),
         Command::Train(a) => train::run(*a),
+        Command::Fit(a) => fit::run(a),
         Command::Pretrain(a) => experiment::pretrain(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Probe(a) => experiment::probe(a),

@@ -5,6 +5,7 @@
 mod data;
 mod docs;
 mod experiments;
+mod fit;
 mod framing;
 mod service;
 mod training;

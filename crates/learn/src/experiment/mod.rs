@@ -20,6 +20,7 @@
 //! encoder stays frozen through both stages, so only its decoder learns from either.
 
 mod arms;
+pub mod fit;
 mod maps;
 pub mod plan;
 pub mod recipe;
