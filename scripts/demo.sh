@@ -21,6 +21,18 @@ $BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split \
 first=$(find "$OUT/scenes" -name '*_RGB.png' | sort | tail -1)
 $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" \
   --depth "${first%_RGB.png}_perfect_depth.tiff" --json "$OUT/predict.json" --png "$OUT/predict.png" > /dev/null
+# Zero-shot on real images, where they are here (../shared/data, or GTPCL_REAL_DATA=DIR in
+# any supported layout): no real label was used in training.
+REAL=${GTPCL_REAL_DATA:-${GTPCL_SHARED_DATA:-../shared/data}/jacquard-samples}
+if [ -d "$REAL" ]; then
+  $BIN eval "$REAL" --checkpoint "$OUT/train/best.safetensors" --json "$OUT/real-eval.json" \
+    --cases "$OUT/real-cases.png" | tee "$OUT/real-eval.txt"
+  real=$(find "$REAL" -name '*_RGB.png' | sort | head -1)
+  if [ -n "$real" ]; then
+    $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$real" \
+      --depth "${real%_RGB.png}_perfect_depth.tiff" --png "$OUT/real-predict.png" > /dev/null
+  fi
+fi
 {
   sed 's|(curves.png)|(train/curves.png)|' "$OUT/train/report.md"
   echo
@@ -37,5 +49,19 @@ $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" \
   echo "One scene through \`gtpcl predict\` (grasps, quality, angle, width):"
   echo
   echo "![predict](predict.png)"
+  if [ -f "$OUT/real-eval.txt" ]; then
+    echo
+    echo "## Zero-shot on real images: $REAL (no real label in training)"
+    echo
+    echo '```'
+    cat "$OUT/real-eval.txt"
+    echo '```'
+    echo
+    echo "Worst and best real images, and one through \`gtpcl predict\`:"
+    echo
+    echo "![real cases](real-cases.png)"
+    echo
+    if [ -f "$OUT/real-predict.png" ]; then echo "![real predict](real-predict.png)"; fi
+  fi
 } > "$OUT/REPORT.md"
 echo "wrote $OUT/REPORT.md"

@@ -125,7 +125,8 @@ pub(crate) async fn guard(State(g): State<Arc<Guard>>, req: Request, next: Next)
         next.run(req).await
     };
     let status = resp.status().as_u16();
-    let ms = t.elapsed().as_secs_f64() * 1e3;
+    // Milliseconds to two decimals (10 µs): what a log reader can use, not 0.07037199999999999.
+    let ms = (t.elapsed().as_secs_f64() * 1e5).round() / 100.0;
     let client = client.map_or_else(|| "-".to_string(), |c| c.to_string());
     if status == 401 {
         tracing::warn!(target: "gtpcl::access", %method, path, status, latency_ms = ms, %client, "unauthorised");

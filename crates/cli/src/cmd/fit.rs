@@ -137,9 +137,10 @@ fn report_markdown(r: &FitReport) -> String {
                 b.images.iter().filter(|i| i.1.is_none()).map(|i| i.0.as_str()).take(5).collect();
             let _ = writeln!(s, "- right at top-1 (first 5): {}", hits.join(", "));
             let _ = writeln!(s, "- no match in the top {} (first 5): {}", b.topk.len(), misses.join(", "));
+            let split = r.config.split_file.as_deref().map_or("SPLIT".into(), |p| p.display().to_string());
             let _ = writeln!(
                 s,
-                "  (see them: `gtpcl eval {} --checkpoint {} --split … --cases cases.png`)",
+                "  (see them: `gtpcl eval {} --checkpoint {} --split {split} --cases cases.png`)",
                 r.config.data.display(),
                 r.model.display()
             );

@@ -114,6 +114,15 @@ pub fn run(a: PredictArgs) -> Result<()> {
             "no grasp: no quality peak above {} at least {} px from the border",
             post.threshold, post.min_distance
         );
+    } else if d.grasps.len() < a.grasps {
+        eprintln!(
+            "{} of the {} grasps asked for: the quality map has only {} peaks above {} (at least {} px apart and from the border)",
+            d.grasps.len(),
+            a.grasps,
+            d.grasps.len(),
+            post.threshold,
+            post.min_distance
+        );
     }
     Ok(())
 }

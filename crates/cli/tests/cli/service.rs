@@ -274,6 +274,11 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     assert!(log_text.contains("unauthorised") && log_text.contains("status=401"), "{log_text}");
     assert!(log_text.contains("path=\"/v1/model\"") && log_text.contains("status=429"), "{log_text}");
     assert!(log_text.contains("client=127.0.0.1:") && log_text.contains("latency_ms="), "{log_text}");
+    // Rounded to 0.01 ms: at most two decimals.
+    for l in log_text.lines().filter_map(|l| l.split("latency_ms=").nth(1)) {
+        let v = l.split_whitespace().next().unwrap();
+        assert!(v.split('.').nth(1).is_none_or(|d| d.len() <= 2), "latency_ms={v} in {log_text}");
+    }
 
     // SIGTERM: the request in flight is answered, then the server exits cleanly.
     let srv = Server::start_logged(&ckpt, &[], &log);

@@ -75,6 +75,13 @@ pub(super) fn table_markdown(
         Some(m) => format!("at most {} training steps or {m} minutes per run", e.train_steps),
         None => format!("{} training steps per run", e.train_steps),
     };
+    // The seeds the table holds: a partial collection says how many of those planned.
+    let done: std::collections::BTreeSet<u64> = runs.iter().map(|r| r.seed).collect();
+    let seeds = if (done.len() as u64) < e.seeds {
+        format!("{} (of {} planned; the table holds the finished runs)", done.len(), e.seeds)
+    } else {
+        e.seeds.to_string()
+    };
     let what = match e.folds {
         Some(f) => {
             let n = runs.iter().filter_map(|r| r.fold).max().map_or(0, |m| m + 1);
@@ -88,13 +95,13 @@ pub(super) fn table_markdown(
                     super::Folds::LeaveOneFolderOut => "leave-one-folder-out".to_string(),
                     super::Folds::KFold { folds } => format!("{folds}-fold image-wise"),
                 },
-                e.seeds
+                seeds
             )
         }
         None => format!(
             "Top-1 rectangle-metric accuracy (%) on the validation split (which also chose the checkpoint), mean ± std \
              over {} seed(s); split {}",
-            e.seeds,
+            seeds,
             serde_json::to_string(&b.data.split).expect("serialises")
         ),
     };
