@@ -28,12 +28,13 @@ pub fn run(a: ServeArgs) -> Result<()> {
     let device = a.device.resolve()?;
     super::warn_if_bf16_emulated(a.precision, a.device);
     let predictors = (0..a.workers)
-        .map(|_| Predictor::load(&a.checkpoint, device).map(|p| Predictor { precision: a.precision, ..p }))
+        .map(|_| Predictor::load(&a.checkpoint, device))
         .collect::<Result<Vec<_>, _>>()
         .context("cannot load the checkpoint")?;
     let frame = a.frame.resolve(predictors[0].card.framing, false)?;
+    let (precision, tta) = (a.precision, a.frame.tta);
     let predictors: Vec<Predictor> =
-        predictors.into_iter().map(|p| Predictor { frame, tta: a.frame.tta, ..p }).collect();
+        predictors.into_iter().map(|p| Predictor { precision, frame, tta, ..p }).collect();
     eprintln!("framing: {}", frame.describe(predictors[0].card.input_size));
     let cfg = ServeConfig {
         max_body_bytes: a.max_body_mib << 20,

@@ -18,7 +18,7 @@ use crate::error::{LearnError, Result};
 use crate::run::files;
 use crate::train::TrainReport;
 use gtpcl_data::split::{Split, SplitKind};
-use gtpcl_data::Modality;
+use gtpcl_data::{Dataset, Modality};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -84,8 +84,7 @@ pub struct FitReport {
 }
 
 /// The modality of a dataset's first sample: RGB-D where it has depth and RGB.
-pub fn modality_of(data: &Path) -> Result<Modality> {
-    let ds = crate::train::open_dataset(&TrainConfig::new(data.to_path_buf()))?;
+pub fn modality_of(ds: &Dataset, data: &Path) -> Result<Modality> {
     let s = ds
         .samples
         .first()
@@ -102,9 +101,10 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
     if !(cfg.label_ratio > 0.0 && cfg.label_ratio <= 1.0) {
         return Err(LearnError::config("label_ratio", format!("{} is not in (0, 1]", cfg.label_ratio)));
     }
+    let ds = crate::train::open_dataset(&TrainConfig::new(cfg.data.clone()))?;
     let modality = match cfg.modality {
         Some(m) => m,
-        None => modality_of(&cfg.data)?,
+        None => modality_of(&ds, &cfg.data)?,
     };
     let mut r = cfg.recipe.clone();
     let names: Vec<String> = r.arms.iter().map(|a| a.name.clone()).collect();
@@ -123,14 +123,10 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
     r.data.label_ratio = cfg.label_ratio;
     r.data.first_folds = None;
     std::fs::create_dir_all(out).map_err(|e| LearnError::io(out, e))?;
-    let split_file = match &cfg.split_file {
-        Some(f) => f.clone(),
-        None => write_all_train_split(&cfg.data, &out.join(SPLIT_FILE))?,
+    let (split_file, held_out) = match &cfg.split_file {
+        Some(f) => (f.clone(), !Split::load_for(f, &ds)?.test.is_empty()),
+        None => (write_all_train_split(&ds, &out.join(SPLIT_FILE))?, false),
     };
-    let held_out =
-        !Split::load_for(&split_file, &crate::train::open_dataset(&TrainConfig::new(cfg.data.clone()))?)?
-            .test
-            .is_empty();
     let mut e = r.experiment(&cfg.cache);
     e.folds = None;
     e.base.data.split_file = Some(split_file);
@@ -158,14 +154,8 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
         }
     }
     let run_dir = run_dir.expect("a recipe arm has a training run");
-    let read = |dir: &Path| -> Result<TrainReport> {
-        let path = dir.join(files::REPORT);
-        let text = std::fs::read_to_string(&path).map_err(|e| LearnError::io(&path, e))?;
-        serde_json::from_str(&text)
-            .map_err(|e| LearnError::config("report", format!("{}: {e}", path.display())))
-    };
-    let run = read(&run_dir)?;
-    let zero_shot = zero_dir.as_deref().map(read).transpose()?;
+    let run = super::read_report(&run_dir)?;
+    let zero_shot = zero_dir.as_deref().map(super::read_report).transpose()?;
     let best = run_dir.join(files::BEST);
     let bytes = std::fs::read(&best).map_err(|e| LearnError::io(&best, e))?;
     let model = out.join(MODEL_FILE);
@@ -188,8 +178,7 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
 
 /// A split of `data` in which every image trains (the validation part is carved from
 /// them, by whole objects where the layout names them) and none is held out.
-fn write_all_train_split(data: &Path, path: &Path) -> Result<PathBuf> {
-    let ds = crate::train::open_dataset(&TrainConfig::new(data.to_path_buf()))?;
+fn write_all_train_split(ds: &Dataset, path: &Path) -> Result<PathBuf> {
     let mut train: Vec<String> = ds.split_items().into_iter().map(|(id, _)| id).collect();
     train.sort();
     let split = Split {

@@ -317,6 +317,11 @@ fn train_once(cfg: &TrainConfig, dir: &Path, progress: &mut dyn ExperimentProgre
             if dir.join(files::LAST).is_file() { Start::Resume } else { Start::Fresh { force: true } };
         train(cfg, dir, start, progress)?;
     }
+    read_report(dir)
+}
+
+/// The report (`report.json`) of the finished run in `dir`.
+pub(super) fn read_report(dir: &Path) -> Result<TrainReport> {
     let path = dir.join(files::REPORT);
     let text = std::fs::read_to_string(&path).map_err(|err| LearnError::io(&path, err))?;
     serde_json::from_str(&text).map_err(|err| LearnError::ConfigFile { path, msg: err.to_string() })

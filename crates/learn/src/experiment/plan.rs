@@ -21,7 +21,6 @@ use super::{
 use crate::config::{Strategy, TrainConfig};
 use crate::error::{LearnError, Result};
 use crate::pcl::{pretrain, PclConfig, ENCODER_FILE};
-use crate::train::TrainReport;
 use gtpcl_nets::NetworkConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -374,10 +373,7 @@ pub(super) fn collect_jobs(
             missing += 1;
             continue;
         }
-        let path = p.job.dir.join(files::REPORT);
-        let text = std::fs::read_to_string(&path).map_err(|err| LearnError::io(&path, err))?;
-        let r: TrainReport = serde_json::from_str(&text)
-            .map_err(|err| LearnError::ConfigFile { path, msg: err.to_string() })?;
+        let r = super::read_report(&p.job.dir)?;
         runs.push(result(&arms[ai], seed, fold, &r, p.job.dir.clone()));
     }
     Ok((super::write_tables(e, out, runs)?, missing))
