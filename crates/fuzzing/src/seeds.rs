@@ -434,7 +434,7 @@ mod tests {
         for s in of(Target::ServiceRequest).filter(|s| s.name != "empty.json") {
             let (rgb, depth, opts) = gtpcl_serve::parse_request(&s.bytes, &cfg).unwrap();
             let m = if depth.is_some() { Modality::Rgbd } else { Modality::Rgb };
-            gtpcl_learn::request::decode_inputs(m, rgb.as_deref(), depth.as_deref(), &opts)
+            gtpcl_infer::request::decode_inputs(m, rgb.as_deref(), depth.as_deref(), &opts)
                 .unwrap_or_else(|e| panic!("{}: {e}", s.name));
         }
     }

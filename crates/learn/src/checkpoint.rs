@@ -11,8 +11,7 @@
 
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
-use gtpcl_data::{Format, Framing, Modality};
-use gtpcl_grasp::metric::MetricConfig;
+pub use gtpcl_infer::card::{CardData, CardMetric, CardSource, CARD_KEY, NORMALISATION};
 use gtpcl_nets::NetworkConfig;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -22,97 +21,11 @@ use tch::{Kind, Tensor};
 
 /// Metadata key of the training config.
 pub const CONFIG_KEY: &str = "gtpcl.config";
-/// Metadata key of the model card.
-pub const CARD_KEY: &str = "gtpcl.model_card";
+/// What a user of a checkpoint needs to know, with its network typed (rebuilt from it).
+pub type ModelCard = gtpcl_infer::card::ModelCard<NetworkConfig>;
+
 /// Metadata key of the training state.
 pub const STATE_KEY: &str = "gtpcl.state";
-
-/// The input normalisation of every gtpcl checkpoint (SPEC §3), in words; the GR-ConvNet
-/// and GG-CNN authors' code normalises the same way, so imported weights share it.
-pub const NORMALISATION: &str =
-    "depth in metres minus its mean, clipped to [-1, 1]; RGB x/255 minus the image's mean; \
-     RGB-D stacks D, R, G, B (SPEC §3)";
-
-/// Where imported weights came from: what `gtpcl import` read and how their authors fed
-/// them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CardSource {
-    /// The file as given.
-    pub file: String,
-    /// Its SHA-256, hex.
-    pub sha256: String,
-    /// How it was stored (`torch-legacy`, `torch-zip`, `safetensors`).
-    pub format: String,
-    /// The pickled module's class, for a whole module.
-    pub class: Option<String>,
-    /// The authors' code the names and layers were mapped from.
-    pub code: String,
-    /// The authors' preprocessing the weights expect, in words, and how gtpcl's framing
-    /// and normalisation reproduce it.
-    pub preprocessing: String,
-    /// Tensors of the file that were not kept.
-    pub dropped: Vec<String>,
-}
-
-/// What a user of a checkpoint needs to know to feed it and trust it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelCard {
-    /// gtpcl version that wrote it.
-    pub gtpcl_version: String,
-    /// The network, as built.
-    pub network: NetworkConfig,
-    /// Trainable parameters.
-    pub parameters: i64,
-    /// Training strategy (GT, GT-PCL[J], GT-PCL).
-    pub strategy: String,
-    /// Input channels and their order.
-    pub modality: Modality,
-    /// View side the network saw, pixels.
-    pub input_size: usize,
-    /// How an image becomes the network's input.
-    pub framing: Framing,
-    /// The normalisation, in words (SPEC §3).
-    pub normalisation: String,
-    /// The data it learned from.
-    pub data: CardData,
-    /// How it was scored, and its score.
-    pub metric: CardMetric,
-    /// Where imported weights came from (absent for weights gtpcl trained).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source: Option<CardSource>,
-}
-
-/// Training data of a model card.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CardData {
-    /// Dataset folder as given.
-    pub dir: PathBuf,
-    /// Layout.
-    pub format: Format,
-    /// Training images.
-    pub train_images: usize,
-    /// Validation images.
-    pub val_images: usize,
-    /// Share of rectangles kept per training image.
-    pub label_ratio: f64,
-    /// The split, as JSON.
-    pub split: serde_json::Value,
-}
-
-/// Validation result of a model card.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CardMetric {
-    /// Rectangle-metric settings.
-    pub config: MetricConfig,
-    /// Top-1 validation accuracy of these weights, if validated.
-    pub val_top1: Option<f64>,
-    /// Epochs trained when these weights were saved.
-    pub epoch: u64,
-}
 
 /// Where a run stands: enough to resume it exactly (`default()`: a run not started).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

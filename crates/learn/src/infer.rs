@@ -17,13 +17,13 @@ use crate::loader::{BatchData, Loader};
 use crate::tta::{forward_tta, Tta};
 use gtpcl_data::evaluate::{self, EvalReport, ImageEval, Truth};
 use gtpcl_data::pipeline::PipelineConfig;
-use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
-use gtpcl_data::{Dataset, Frame, Sample};
+use gtpcl_data::transform::View;
+use gtpcl_data::Dataset;
 use gtpcl_grasp::metric::MetricSummary;
-use gtpcl_grasp::postprocess::{
-    decode_maps, detect_grasps, grasps_from_decoded, GraspMaps, PostprocessConfig,
-};
+use gtpcl_grasp::postprocess::{decode_maps, grasps_from_decoded, GraspMaps, PostprocessConfig};
 use gtpcl_grasp::Grasp;
+use gtpcl_infer::Engine;
+pub use gtpcl_infer::{map_grasp, Prediction};
 use gtpcl_nets::precision::{with_precision, Precision};
 use gtpcl_nets::{GraspOutput, Network};
 use serde::Serialize;
@@ -61,13 +61,6 @@ pub fn input_tensor(b: &BatchData, channels: usize, size: usize, device: Device)
     Tensor::from_slice(&b.input)
         .view([b.len as i64, channels as i64, size as i64, size as i64])
         .to_device(device)
-}
-
-/// Maps a grasp through an affine map (centre, angle and lengths alike).
-pub fn map_grasp(g: &Grasp, a: &Affine) -> Grasp {
-    let mut out = g.to_rect().transformed(a.a, a.b).to_grasp();
-    out.quality = g.quality;
-    out
 }
 
 /// One predicted image.
@@ -196,24 +189,11 @@ pub struct Predictor {
     pub device: Device,
     /// fp32 or bf16 autocast (`--precision`).
     pub precision: Precision,
-    /// How [`Predictor::predict`] frames an image: the card's framing, crops centred on
-    /// the image, unless the user overrode it.
-    pub frame: Frame,
-    /// Test-time augmentation of every forward pass (`--tta`).
+    /// Test-time augmentation of [`Predictor::forward`] (`eval --tta`; as an [`Engine`] it
+    /// runs one plain pass, and the [`gtpcl_infer::Detector`] around it averages).
     pub tta: Tta,
-}
-
-/// What [`Predictor::predict`] gives for one image.
-#[derive(Debug, Clone)]
-pub struct Prediction {
-    /// The view the network saw.
-    pub view: View,
-    /// The four maps.
-    pub maps: GraspMaps,
-    /// Grasps in view pixels, best first.
-    pub view_grasps: Vec<Grasp>,
-    /// The same grasps in source pixels.
-    pub grasps: Vec<Grasp>,
+    /// [`Predictor::card`] with its network as JSON, what an [`Engine`] gives.
+    pub untyped_card: gtpcl_infer::ModelCard,
 }
 
 impl Predictor {
@@ -230,59 +210,45 @@ impl Predictor {
             .filter(|(k, _)| !k.starts_with("optimizer."))
             .collect();
         gtpcl_nets::weights::load_map(&mut vs, weights, &path.display().to_string())?;
-        let frame = Frame::deploy(card.framing);
-        Ok(Predictor { vs, net, card, device, precision: Precision::Fp32, frame, tta: Tta::Off })
+        let untyped_card = card.untyped();
+        Ok(Predictor { vs, net, card, device, precision: Precision::Fp32, tta: Tta::Off, untyped_card })
     }
 
     /// Runs the network in evaluation mode on `(B, C, S, S)` inputs (averaged over the
     /// transforms of [`Predictor::tta`]).
     pub fn forward(&self, x: &Tensor) -> GraspOutput {
-        tch::no_grad(|| {
-            let once = |x: &Tensor| {
-                with_precision(self.precision, self.device, || self.net.forward_t(x, false)).float()
-            };
-            forward_tta(&once, &x.to_device(self.device), self.tta)
-        })
+        tch::no_grad(|| forward_tta(&|x: &Tensor| self.forward_once(x), &x.to_device(self.device), self.tta))
     }
 
-    /// Frames and normalises one image as the model was trained ([`Predictor::frame`]: its card's framing,
-    /// modality and input size), runs the network and detects up to `max_grasps`.
-    pub fn predict(
-        &self,
-        sample: &Sample,
-        post: &PostprocessConfig,
-        max_grasps: usize,
-    ) -> Result<Prediction> {
-        let c = &self.card;
-        let view = make_view(sample, self.frame, &Augmentation::NONE, c.input_size)?;
-        let input = view.input(c.modality)?;
-        let s = c.input_size as i64;
-        let x = Tensor::from_slice(&input).view([1, c.modality.channels() as i64, s, s]);
-        let maps = output_maps(&self.forward(&x)).remove(0);
-        let view_grasps = detect_grasps(&maps, post, max_grasps);
-        let inv = view.affine.inverse();
-        let grasps = view_grasps.iter().map(|g| map_grasp(g, &inv)).collect();
-        Ok(Prediction { view, maps, view_grasps, grasps })
+    /// One plain pass in evaluation mode at [`Predictor::precision`], fp32 maps out.
+    fn forward_once(&self, x: &Tensor) -> GraspOutput {
+        tch::no_grad(|| with_precision(self.precision, self.device, || self.net.forward_t(x, false)).float())
+    }
+
+    /// A [`gtpcl_infer::Detector`] over this network (its card's framing, no TTA).
+    pub fn into_detector(self) -> gtpcl_infer::Detector {
+        gtpcl_infer::Detector::new(Box::new(self))
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+impl Engine for Predictor {
+    fn name(&self) -> &'static str {
+        "libtorch"
+    }
 
-    #[test]
-    fn grasps_map_back_through_the_inverse_view() {
-        let a = Affine { a: [[0.5, 0.0], [0.0, 0.5]], b: [10.0, -4.0] };
-        let g = Grasp { quality: 0.7, ..Grasp::new(100.0, 60.0, 0.3, 40.0, 20.0) };
-        let v = map_grasp(&g, &a);
-        assert!((v.x - 60.0).abs() < 1e-9 && (v.y - 26.0).abs() < 1e-9);
-        assert!((v.opening - 20.0).abs() < 1e-9 && (v.jaw - 10.0).abs() < 1e-9);
-        assert!((v.angle - 0.3).abs() < 1e-9 && v.quality == 0.7);
-        let back = map_grasp(&v, &a.inverse());
-        assert!((back.x - 100.0).abs() < 1e-9 && (back.opening - 40.0).abs() < 1e-9);
-        // A 90° turn of the view turns the grasp by 90°.
-        let turn = Affine { a: [[0.0, -1.0], [1.0, 0.0]], b: [0.0, 0.0] };
-        let t = map_grasp(&Grasp::new(0.0, 0.0, 0.0, 10.0, 5.0), &turn);
-        assert!((gtpcl_grasp::angle_difference(t.angle, std::f64::consts::FRAC_PI_2)).abs() < 1e-9);
+    fn card(&self) -> &gtpcl_infer::ModelCard {
+        &self.untyped_card
+    }
+
+    fn forward(&mut self, input: &[f32], batch: usize) -> gtpcl_infer::Result<Vec<GraspMaps>> {
+        let (c, s) = (self.card.modality.channels(), self.card.input_size);
+        if input.len() != batch * c * s * s {
+            return Err(gtpcl_infer::InferError::Engine {
+                engine: "libtorch",
+                msg: format!("{} input values for {batch} × {c} × {s} × {s}", input.len()),
+            });
+        }
+        let x = Tensor::from_slice(input).view([batch as i64, c as i64, s as i64, s as i64]);
+        Ok(output_maps(&self.forward_once(&x.to_device(self.device))))
     }
 }

@@ -22,7 +22,6 @@ pub mod infer;
 pub mod loader;
 pub mod pcl;
 pub mod probe;
-pub mod request;
 pub mod run;
 pub mod tensorboard;
 pub mod train;

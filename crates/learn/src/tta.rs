@@ -7,43 +7,14 @@
 //! angle's `(cos 2θ, sin 2θ)` also turns — `cos 2θ = (−1)^k cos 2θ'` and
 //! `sin 2θ = ∓(−1)^k sin 2θ'`. Averaging `(cos 2θ, sin 2θ)` is averaging the angle as a
 //! vector on the doubled circle, so opposite guesses cancel instead of meeting halfway.
+//!
+//! This is the batched, on-device form that `eval` runs; `gtpcl_infer::tta` is the same
+//! on plain arrays for any engine (what `predict` and the service run), and a test here
+//! holds the two equal.
 
+pub use gtpcl_infer::tta::Tta;
 use gtpcl_nets::GraspOutput;
-use serde::{Deserialize, Serialize};
 use tch::Tensor;
-
-/// Which transforms of the input are averaged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-#[serde(rename_all = "lowercase")]
-pub enum Tta {
-    /// The image as it is (one pass).
-    #[default]
-    Off,
-    /// The image and its left–right mirror (two passes).
-    Flip,
-    /// The four quarter turns (four passes).
-    Turns,
-    /// The four turns of the image and of its mirror (eight passes).
-    D4,
-}
-
-impl Tta {
-    /// The (mirrored, quarter turns) of each pass.
-    pub fn transforms(self) -> Vec<(bool, i64)> {
-        match self {
-            Tta::Off => vec![(false, 0)],
-            Tta::Flip => vec![(false, 0), (true, 0)],
-            Tta::Turns => (0..4).map(|k| (false, k)).collect(),
-            Tta::D4 => (0..8).map(|i| (i >= 4, i % 4)).collect(),
-        }
-    }
-
-    /// Forward passes per image.
-    pub fn passes(self) -> usize {
-        self.transforms().len()
-    }
-}
 
 /// `x` (`(B, C, S, S)`) mirrored left–right if `flip`, then turned `k` quarter turns.
 pub fn transform(x: &Tensor, flip: bool, k: i64) -> Tensor {
@@ -188,5 +159,46 @@ mod tests {
             assert!(close(&oc, &tc) && close(&os, &ts) && close(&o.quality, on), "{tta:?}");
         }
         assert_eq!([Tta::Off, Tta::Flip, Tta::Turns, Tta::D4].map(Tta::passes), [1, 2, 4, 8]);
+    }
+
+    #[test]
+    fn the_tensor_form_equals_the_engine_free_form() {
+        // A forward that is not equivariant (it weighs pixels by position), so that every
+        // transform and its undoing must agree between the two forms pixel for pixel.
+        let s = 8usize;
+        let x: Vec<f32> = (0..2 * s * s).map(|i| ((i * 37) % 23) as f32 / 23.0 - 0.4).collect();
+        let net = |v: &[f32]| -> gtpcl_grasp::postprocess::GraspMaps {
+            let n = s * s;
+            let f =
+                |c: usize, k: f32| (0..n).map(|i| v[c * n + i] * (1.0 + k * i as f32 / n as f32)).collect();
+            gtpcl_grasp::postprocess::GraspMaps::new(s, s, f(0, 0.5), f(1, -0.3), f(0, 0.9), f(1, 0.2))
+                .unwrap()
+        };
+        let tensor_net = |t: &Tensor| -> GraspOutput {
+            let v = Vec::<f32>::try_from(&t.contiguous().view([-1])).unwrap();
+            let m = net(&v);
+            let map = |v: &[f32]| Tensor::from_slice(v).view([1, 1, s as i64, s as i64]);
+            GraspOutput {
+                quality: map(&m.quality),
+                cos: map(&m.cos),
+                sin: map(&m.sin),
+                width: map(&m.opening),
+            }
+        };
+        let xt = Tensor::from_slice(&x).view([1, 2, s as i64, s as i64]);
+        for tta in [Tta::Flip, Tta::Turns, Tta::D4] {
+            let a = forward_tta(&tensor_net, &xt, tta);
+            let b = gtpcl_infer::tta::forward_tta::<()>(&x, s, tta, |v| Ok(net(v))).unwrap();
+            for (t, v, what) in [
+                (&a.quality, &b.quality, "quality"),
+                (&a.cos, &b.cos, "cos"),
+                (&a.sin, &b.sin, "sin"),
+                (&a.width, &b.opening, "width"),
+            ] {
+                let t = Vec::<f32>::try_from(&t.contiguous().view([-1])).unwrap();
+                let d = t.iter().zip(v).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                assert!(d < 1e-6, "{tta:?} {what}: {d}");
+            }
+        }
     }
 }

@@ -2,14 +2,19 @@
 //! feed-forward (cross-token FFL, plain FFN), GR-ConvNet, and GG-CNN in both padding
 //! layouts. Each random-initialised network is saved as a checkpoint, traced, converted
 //! to ONNX and run by ONNX Runtime (the project's .venv, scripts/setup.sh); its four maps
-//! must equal gtpcl's to 1e-4.
+//! must equal gtpcl's to 1e-4, both in the exporter's own check (Python) and through
+//! gtpcl's engines (`gtpcl_infer::onnx::OnnxEngine` beside libtorch's `Predictor`).
 #![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_data::{Format, Modality};
 use gtpcl_grasp::metric::MetricConfig;
+use gtpcl_grasp::postprocess::GraspMaps;
+use gtpcl_infer::onnx::{OnnxEngine, OnnxOptions};
+use gtpcl_infer::Engine;
 use gtpcl_learn::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
 use gtpcl_learn::config::TrainConfig;
 use gtpcl_learn::export::{export, ExportOptions};
+use gtpcl_learn::infer::Predictor;
 use gtpcl_nets::baselines::GgCnnLayout;
 use gtpcl_nets::gt::{Attention, FeedForward, GtConfig};
 use gtpcl_nets::{Network, NetworkConfig};
@@ -50,6 +55,14 @@ fn save(path: &Path, net: NetworkConfig, size: usize) {
     checkpoint::save(path, &config, &card, &TrainState::default(), &tensors).unwrap();
 }
 
+/// The largest difference between two sets of maps, over all four.
+pub fn max_map_diff(a: &GraspMaps, b: &GraspMaps) -> f32 {
+    [(&a.quality, &b.quality), (&a.cos, &b.cos), (&a.sin, &b.sin), (&a.opening, &b.opening)]
+        .iter()
+        .flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs()))
+        .fold(0.0, f32::max)
+}
+
 #[test]
 fn every_network_round_trips_through_onnx_runtime() {
     let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
@@ -83,6 +96,15 @@ fn every_network_round_trips_through_onnx_runtime() {
         let worst = r.max_abs_diff.values().cloned().fold(0.0, f64::max);
         eprintln!("{name}: max |ONNX − gtpcl| {worst:.2e}");
         assert!(worst < 1e-4, "{name}: {worst}");
+        // The same graph through gtpcl's own ONNX Runtime engine, beside libtorch's.
+        let mut torch = Predictor::load(&ckpt, Device::Cpu).unwrap();
+        let mut ort = OnnxEngine::load(&onnx, &OnnxOptions::default()).unwrap();
+        assert_eq!(Engine::card(&ort), Engine::card(&torch), "{name}: the card rides in the graph");
+        let x: Vec<f32> = (0..4 * size * size).map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0).collect();
+        let (a, b) = (Engine::forward(&mut torch, &x, 1).unwrap(), ort.forward(&x, 1).unwrap());
+        let d = max_map_diff(&a[0], &b[0]);
+        eprintln!("{name}: max |OnnxEngine − Predictor| {d:.2e}");
+        assert!(d < 1e-4, "{name}: {d}");
     }
     // A tolerance nothing can meet: an error, and no ONNX file is left behind.
     let ckpt = dir.path().join("grconvnet.safetensors");
@@ -91,4 +113,86 @@ fn every_network_round_trips_through_onnx_runtime() {
     let e = export(&ckpt, &opts).unwrap_err().to_string();
     assert!(e.contains("differ from gtpcl's"), "{e}");
     assert!(!onnx.exists());
+}
+
+/// The published GR-ConvNet (real Cornell weights, `../shared/weights`) exported to ONNX:
+/// through `gtpcl_infer`'s ONNX Runtime engine its maps equal libtorch's and the authors'
+/// PyTorch maps to 1e-4 on both real Cornell frames, and the two engines' top grasps are
+/// the same on those frames and on synthetic scenes.
+#[test]
+fn onnx_runtime_and_libtorch_give_the_same_grasps_with_the_published_weights() {
+    use gtpcl_grasp::postprocess::PostprocessConfig;
+    use gtpcl_infer::request::{decode_inputs, DetectOptions};
+    use gtpcl_infer::Detector;
+    use gtpcl_testing::{shared_data, shared_file};
+    let (Some(w), Some(frames)) = (shared_file("weights"), shared_data("cornell-raw-frames/01")) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = dir.path().join("gr.safetensors");
+    let imported = gtpcl_learn::import::import_checkpoint(
+        &w.join("grconvnet3-cornell-rgbd-ch16.pt"),
+        &ckpt,
+        &gtpcl_learn::import::ImportOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(imported.card.parameters, 479_156);
+    let onnx = dir.path().join("gr.onnx");
+    let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    let opts = ExportOptions { onnx: onnx.clone(), torchscript: None, python, opset: 17, tolerance: 1e-4 };
+    export(&ckpt, &opts).unwrap();
+    let mut torch = Detector::new(Box::new(Predictor::load(&ckpt, Device::Cpu).unwrap()));
+    let mut ort = Detector::new(Box::new(OnnxEngine::load(&onnx, &OnnxOptions::default()).unwrap()));
+    let reference: std::collections::HashMap<String, tch::Tensor> =
+        tch::Tensor::read_safetensors(w.join("grconvnet3-cornell-rgbd-ch16.reference-outputs.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    let post = PostprocessConfig::default();
+    let mut images: Vec<(String, Vec<u8>, Vec<u8>)> = ["pcd0100", "pcd0101"]
+        .iter()
+        .map(|f| {
+            let r = std::fs::read(frames.join(format!("{f}r.png"))).unwrap();
+            (f.to_string(), r, std::fs::read(frames.join(format!("{f}d.tiff"))).unwrap())
+        })
+        .collect();
+    let scenes = dir.path().join("scenes");
+    let cfg = gtpcl_data::synth::SynthConfig { size: 448, ..Default::default() };
+    for i in 0..3 {
+        let s = gtpcl_data::synth::write_scene(&scenes, &cfg, i).unwrap();
+        let name = s.dir.file_name().unwrap().to_string_lossy().to_string();
+        let f = |k: &str| std::fs::read(s.dir.join(format!("0_{name}_{k}"))).unwrap();
+        images.push((name.clone(), f("RGB.png"), f("perfect_depth.tiff")));
+    }
+    for (name, rgb, depth) in &images {
+        let d = decode_inputs(gtpcl_data::Modality::Rgbd, Some(rgb), Some(depth), &DetectOptions::default())
+            .unwrap();
+        let (a, b) = (torch.predict(&d.sample, &post, 5).unwrap(), ort.predict(&d.sample, &post, 5).unwrap());
+        let diff = max_map_diff(&a.maps, &b.maps);
+        eprintln!("{name}: max |ONNX Runtime − libtorch| {diff:.2e}, {} grasps", b.grasps.len());
+        assert!(diff < 1e-4, "{name}: maps differ by {diff}");
+        assert!(!a.grasps.is_empty(), "{name}: no grasp to compare");
+        assert_eq!(a.grasps.len(), b.grasps.len(), "{name}");
+        for (g, h) in a.grasps.iter().zip(&b.grasps) {
+            // The same peak pixel (its source position through the same view's inverse).
+            assert!((g.x - h.x).abs() < 1e-6 && (g.y - h.y).abs() < 1e-6, "{name}: {g:?} vs {h:?}");
+            assert!(
+                (g.angle - h.angle).abs() < 1e-4 && (g.opening - h.opening).abs() < 1e-2,
+                "{name}: {g:?} vs {h:?}"
+            );
+        }
+        if let Some(q) = reference.get(&format!("{name}.quality")) {
+            for (map, key) in [
+                (&b.maps.quality, "quality"),
+                (&b.maps.cos, "cos"),
+                (&b.maps.sin, "sin"),
+                (&b.maps.opening, "width"),
+            ] {
+                let r = Vec::<f32>::try_from(&reference[&format!("{name}.{key}")].view([-1])).unwrap();
+                let d = map.iter().zip(&r).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+                assert!(d < 1e-4, "{name} {key}: ONNX Runtime differs from the authors' PyTorch by {d}");
+            }
+            assert_eq!(q.size(), [1, 1, 224, 224]);
+        }
+    }
 }

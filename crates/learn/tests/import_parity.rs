@@ -5,9 +5,9 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
 use gtpcl_data::transform::{make_view, Augmentation};
+use gtpcl_infer::request::{decode_inputs, DetectOptions};
 use gtpcl_learn::import::{import_checkpoint, ImportOptions};
 use gtpcl_learn::infer::Predictor;
-use gtpcl_learn::request::{decode_inputs, DetectOptions};
 use gtpcl_testing::{shared_data, shared_file};
 use std::path::PathBuf;
 use tch::{Device, Tensor};

@@ -1,5 +1,7 @@
-//! The HTTP grasp service (`gtpcl serve`): a checkpoint loaded once, requests decoded by
-//! the same code path as `gtpcl predict` ([`gtpcl_learn::request::detect`]).
+//! The HTTP grasp service (`gtpcl serve`, and `gtpcl-serve` without libtorch): a model
+//! loaded once behind the [`gtpcl_infer::Engine`] trait (a libtorch checkpoint or an ONNX
+//! graph), requests decoded by the same code path as `gtpcl predict`
+//! ([`gtpcl_infer::request::detect`]).
 //!
 //! - `POST /v1/grasps` — JSON body with base64 images (see `openapi.json`); answers the
 //!   grasps in pixels and, given intrinsics and depth, camera-frame poses.
@@ -17,6 +19,7 @@
 pub mod client;
 mod guard;
 pub mod openapi;
+pub mod start;
 
 pub use guard::Access;
 
@@ -30,9 +33,8 @@ use axum::{Json, Router};
 use base64::Engine;
 use gtpcl_grasp::camera::Intrinsics;
 use gtpcl_grasp::frames::{CameraPose, DEFAULT_APPROACH_M};
-use gtpcl_learn::checkpoint::ModelCard;
-use gtpcl_learn::infer::Predictor;
-use gtpcl_learn::request::{detect, Crop, DetectOptions, DetectedGrasp};
+use gtpcl_infer::request::{detect, Crop, DetectOptions, DetectedGrasp};
+use gtpcl_infer::{Detector, ModelCard};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
@@ -192,7 +194,7 @@ pub fn rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
+fn worker(mut p: Detector, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
     loop {
         let job = {
             let rx = jobs.lock().expect("job queue lock");
@@ -212,7 +214,7 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
         }
         let t = Instant::now();
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            detect(&p, job.rgb.as_deref(), job.depth.as_deref(), &job.opts)
+            detect(&mut p, job.rgb.as_deref(), job.depth.as_deref(), &job.opts)
         }));
         let answer = match result {
             Ok(Ok(d)) => {
@@ -245,14 +247,14 @@ fn worker(p: Predictor, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
     }
 }
 
-/// Builds the router over `predictors` (one inference worker thread each), guarded as
+/// Builds the router over `detectors` (one inference worker thread each), guarded as
 /// `access` says.
-pub fn router(predictors: Vec<Predictor>, cfg: ServeConfig, access: &Access) -> Router {
-    assert!(!predictors.is_empty(), "at least one predictor");
-    let card = predictors[0].card.clone();
+pub fn router(detectors: Vec<Detector>, cfg: ServeConfig, access: &Access) -> Router {
+    assert!(!detectors.is_empty(), "at least one detector");
+    let card = detectors[0].card().clone();
     let (tx, rx) = sync_channel::<Job>(cfg.queue.max(1));
     let rx = Arc::new(Mutex::new(rx));
-    for p in predictors {
+    for p in detectors {
         let rx = rx.clone();
         std::thread::spawn(move || worker(p, rx, cfg.timeout));
     }

@@ -79,7 +79,7 @@ mod tests {
     use crate::{ApiError, GraspRequest, GraspResponse, Health, ImageSize, Timing, ROUTES};
     use gtpcl_grasp::camera::{GraspPose, Intrinsics};
     use gtpcl_grasp::frames::{CameraPose, PositionQuaternion};
-    use gtpcl_learn::request::{Crop, DetectedGrasp};
+    use gtpcl_infer::request::{Crop, DetectedGrasp};
 
     #[test]
     fn the_description_lists_exactly_the_routes() {

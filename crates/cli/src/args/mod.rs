@@ -324,31 +324,14 @@ pub struct BenchMemoryChildArgs {
 /// `gtpcl serve`
 #[derive(Debug, Args)]
 pub struct ServeArgs {
-    /// The checkpoint.
+    /// The model: a checkpoint (libtorch) or an ONNX graph from `gtpcl export --onnx`
+    /// (`.onnx`: ONNX Runtime, CPU, fp32).
     #[arg(long)]
     pub checkpoint: PathBuf,
     /// How images are framed (the card's framing; crops centred on the image).
     #[command(flatten)]
     pub frame: FramingArgs,
-    /// Address to listen on (port 0 picks a free port; the address is printed).
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    pub addr: String,
-    /// Inference workers (each holds a copy of the model).
-    #[arg(long, default_value_t = 1)]
-    pub workers: usize,
-    /// Requests that may wait for a worker; more get 503 at once.
-    #[arg(long, default_value_t = 16)]
-    pub queue: usize,
-    /// Seconds from arrival to answer before 503.
-    #[arg(long, default_value_t = 30.0)]
-    pub timeout_s: f64,
-    /// Largest request body, MiB.
-    #[arg(long, default_value_t = 64)]
-    pub max_body_mib: usize,
-    /// Largest image, megapixels.
-    #[arg(long, default_value_t = 16.8)]
-    pub max_megapixels: f64,
-    /// libtorch threads (default: all cores).
+    /// libtorch threads, or ONNX Runtime's per worker (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Compute device.
@@ -357,19 +340,9 @@ pub struct ServeArgs {
     /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
     #[arg(long, value_enum, default_value = "fp32")]
     pub precision: Precision,
-    /// Bearer token every request but /healthz must carry (`Authorization: Bearer T`);
-    /// required to listen on anything but loopback.
-    #[arg(long, conflicts_with = "token_file")]
-    pub token: Option<String>,
-    /// File whose first line is the token (keeps it out of the process list).
-    #[arg(long)]
-    pub token_file: Option<PathBuf>,
-    /// Requests per second per client address (average); beyond it 429.
-    #[arg(long)]
-    pub rate_limit: Option<f64>,
-    /// Largest burst per client (default: twice --rate-limit).
-    #[arg(long, requires = "rate_limit")]
-    pub burst: Option<f64>,
+    /// The service's address, workers, limits and access rules.
+    #[command(flatten)]
+    pub service: gtpcl_serve::start::ServiceArgs,
 }
 
 /// `gtpcl loadtest`
@@ -464,7 +437,8 @@ pub struct ExportArgs {
 /// `gtpcl predict`
 #[derive(Debug, Args)]
 pub struct PredictArgs {
-    /// The checkpoint.
+    /// The model: a checkpoint (libtorch) or an ONNX graph from `gtpcl export --onnx`
+    /// (`.onnx`: ONNX Runtime, CPU, fp32).
     #[arg(long)]
     pub checkpoint: PathBuf,
     /// How the image is framed (the card's framing; crops centred on the image).

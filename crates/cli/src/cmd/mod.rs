@@ -124,6 +124,41 @@ pub fn warn_if_bf16_emulated(
     }
 }
 
+/// The model at `path` behind its engine: an ONNX graph (`.onnx`, from `gtpcl export
+/// --onnx`) on ONNX Runtime, anything else a checkpoint on libtorch. `threads` are
+/// ONNX Runtime's intra-op threads (None: one per core); libtorch's are set process-wide.
+pub fn load_detector(
+    path: &std::path::Path,
+    device: gtpcl_learn::config::DeviceKind,
+    precision: gtpcl_nets::precision::Precision,
+    threads: Option<usize>,
+) -> Result<gtpcl_infer::Detector> {
+    use gtpcl_learn::config::DeviceKind;
+    use gtpcl_nets::precision::Precision;
+    if is_onnx(path) {
+        if device != DeviceKind::Cpu || precision != Precision::Fp32 {
+            anyhow::bail!(
+                "{}: an ONNX graph runs on ONNX Runtime's CPU engine in fp32 here; drop --device and \
+                 --precision, or give the checkpoint for libtorch",
+                path.display()
+            );
+        }
+        let opts = gtpcl_infer::onnx::OnnxOptions { threads: threads.unwrap_or(0), ..Default::default() };
+        let e = gtpcl_infer::onnx::OnnxEngine::load(path, &opts).context("cannot load the ONNX graph")?;
+        return Ok(gtpcl_infer::Detector::new(Box::new(e)));
+    }
+    let mut p =
+        gtpcl_learn::infer::Predictor::load(path, device.resolve()?).context("cannot load the checkpoint")?;
+    p.precision = precision;
+    warn_if_bf16_emulated(precision, device);
+    Ok(p.into_detector())
+}
+
+/// Whether `path` names an ONNX graph (by its extension).
+pub fn is_onnx(path: &std::path::Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("onnx"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::bf16_warning;

@@ -1,5 +1,6 @@
 //! `gtpcl predict`: one image (RGB and/or depth) → grasps JSON and an overlay PNG, by
-//! the same code path as the HTTP service (`gtpcl_learn::request::detect`).
+//! the same code path as the HTTP service (`gtpcl_infer::request::detect`), on libtorch or
+//! on ONNX Runtime (an `.onnx` model).
 
 use crate::args::PredictArgs;
 use anyhow::{Context, Result};
@@ -7,15 +8,16 @@ use gtpcl_data::io::{read_bytes, save_rgb_png};
 use gtpcl_grasp::camera::Intrinsics;
 use gtpcl_grasp::frames::CameraPose;
 use gtpcl_grasp::postprocess::PostprocessConfig;
-use gtpcl_learn::infer::Predictor;
-use gtpcl_learn::request::{detect, DetectOptions, DetectedGrasp};
+use gtpcl_infer::request::{detect, DetectOptions, DetectedGrasp};
 use gtpcl_picture::sheets::{prediction_sheet, sample_display, source_overlay};
 use serde::Serialize;
 
 #[derive(Serialize)]
 struct Output<'a> {
     checkpoint: String,
-    network: &'a gtpcl_nets::NetworkConfig,
+    /// The engine that ran it (`libtorch`, `onnxruntime`).
+    engine: &'static str,
+    network: &'a serde_json::Value,
     modality: &'static str,
     /// The square of the image the network saw, source pixels.
     window: gtpcl_data::Window,
@@ -26,12 +28,9 @@ struct Output<'a> {
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
-    let device = a.device.resolve()?;
-    let mut p = Predictor::load(&a.checkpoint, device).context("cannot load the checkpoint")?;
-    p.precision = a.precision;
-    p.frame = a.frame.resolve(p.card.framing, false)?;
+    let mut p = super::load_detector(&a.checkpoint, a.device, a.precision, None)?;
+    p.frame = a.frame.resolve(p.card().framing, false)?;
     p.tta = a.frame.tta;
-    super::warn_if_bf16_emulated(a.precision, a.device);
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
     let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
     let intrinsics = match a.intrinsics.as_deref() {
@@ -57,7 +56,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
         depth_scale: a.depth_scale,
         ..Default::default()
     };
-    let d = detect(&p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
+    let d = detect(&mut p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
         let file = match e.field.split('.').next().unwrap_or("") {
             "rgb" => a.rgb.as_ref(),
             "depth" => a.depth.as_ref(),
@@ -73,10 +72,11 @@ pub fn run(a: PredictArgs) -> Result<()> {
     })?;
     let out = Output {
         checkpoint: a.checkpoint.display().to_string(),
-        network: &p.card.network,
-        modality: p.card.modality.name(),
+        engine: p.engine.name(),
+        network: &p.card().network,
+        modality: p.card().modality.name(),
         window: d.window,
-        framing: p.frame.describe(p.card.input_size),
+        framing: p.frame.describe(p.card().input_size),
         grasps: &d.grasps,
     };
     match &a.json {
@@ -89,14 +89,14 @@ pub fn run(a: PredictArgs) -> Result<()> {
     let w = d.window;
     eprintln!(
         "the network saw {}: columns {:.0}..{:.0}, rows {:.0}..{:.0} of the {}×{} image, as {}²",
-        p.frame.describe(p.card.input_size),
+        p.frame.describe(p.card().input_size),
         w.left_px,
         w.left_px + w.side_px,
         w.top_px,
         w.top_px + w.side_px,
         d.image_size.0,
         d.image_size.1,
-        p.card.input_size
+        p.card().input_size
     );
     let post = PostprocessConfig::default();
     if let Some(png) = &a.png {

@@ -4,78 +4,33 @@
 use crate::args::{LoadtestArgs, ServeArgs};
 use anyhow::{bail, Context, Result};
 use base64::Engine;
-use gtpcl_learn::infer::Predictor;
 use gtpcl_serve::client;
-use gtpcl_serve::{router, Access, ServeConfig};
 use serde::Serialize;
 use std::io::Write;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 pub fn run(a: ServeArgs) -> Result<()> {
-    if a.workers == 0
-        || a.queue == 0
-        || !a.timeout_s.is_finite()
-        || a.timeout_s <= 0.0
-        || a.max_body_mib == 0
-        || !a.max_megapixels.is_finite()
-        || a.max_megapixels <= 0.0
-    {
-        bail!("--workers, --queue, --timeout-s, --max-body-mib and --max-megapixels must be positive");
-    }
+    a.service.resolve()?; // the settings are checked before the models load
     gtpcl_learn::run::set_threads(a.threads);
-    let device = a.device.resolve()?;
-    super::warn_if_bf16_emulated(a.precision, a.device);
-    let predictors = (0..a.workers)
-        .map(|_| Predictor::load(&a.checkpoint, device))
-        .collect::<Result<Vec<_>, _>>()
-        .context("cannot load the checkpoint")?;
-    let frame = a.frame.resolve(predictors[0].card.framing, false)?;
-    let (precision, tta) = (a.precision, a.frame.tta);
-    let predictors: Vec<Predictor> =
-        predictors.into_iter().map(|p| Predictor { precision, frame, tta, ..p }).collect();
-    eprintln!("framing: {}", frame.describe(predictors[0].card.input_size));
-    let cfg = ServeConfig {
-        max_body_bytes: a.max_body_mib << 20,
-        max_pixels: (a.max_megapixels * 1e6) as u64,
-        timeout: Duration::from_secs_f64(a.timeout_s),
-        queue: a.queue,
-    };
-    let token = match &a.token_file {
-        Some(f) => Some(
-            gtpcl_data::io::read_text(f)?
-                .lines()
-                .next()
-                .map(|l| l.trim().to_string())
-                .with_context(|| format!("{}: empty token file", f.display()))?,
-        ),
-        None => a.token.clone(),
-    };
-    let access = Access { token, rate_per_s: a.rate_limit, burst: a.burst };
-    access.validate().map_err(|e| anyhow::anyhow!("--token / --rate-limit: {e}"))?;
-    // One access-log line per request on stderr (tracing, target gtpcl::access).
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_max_level(tracing_subscriber::filter::LevelFilter::INFO)
-        .with_ansi(false)
-        .try_init();
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(&a.addr)
-            .await
-            .with_context(|| format!("cannot listen on {}", a.addr))?;
-        let addr = listener.local_addr()?;
-        if !addr.ip().is_loopback() && access.token.is_none() {
-            bail!(
-                "{addr} is reachable from other machines: give --token or --token-file \
-                 (or listen on 127.0.0.1)"
-            );
-        }
+    let mut detectors = (0..a.service.workers)
+        .map(|_| super::load_detector(&a.checkpoint, a.device, a.precision, a.threads))
+        .collect::<Result<Vec<_>>>()?;
+    let frame = a.frame.resolve(detectors[0].card().framing, false)?;
+    for d in &mut detectors {
+        (d.frame, d.tta) = (frame, a.frame.tta);
+    }
+    eprintln!(
+        "engine: {}; framing: {}",
+        detectors[0].engine.name(),
+        frame.describe(detectors[0].card().input_size)
+    );
+    gtpcl_serve::start::run(detectors, &a.service, |addr| {
         println!("listening on http://{addr}");
-        std::io::stdout().flush()?;
-        gtpcl_serve::serve(listener, router(predictors, cfg, &access)).await.context("the server stopped")
-    })
+        let _ = std::io::stdout().flush();
+    })?;
+    Ok(())
 }
 
 #[derive(Serialize)]

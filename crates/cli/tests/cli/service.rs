@@ -387,4 +387,48 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let onnx = t.path().join("grconvnet3.onnx");
     let out = ok(&["export", "--checkpoint", s(&ckpt), "--onnx", s(&onnx)]);
     assert!(out.contains("checked with ONNX Runtime") && onnx.exists(), "{out}");
+    // The graph alone is a model for predict and serve (ONNX Runtime, the card from its
+    // metadata): the same grasps as the checkpoint on libtorch, poses included.
+    let oj = t.path().join("grasps-onnx.json");
+    ok(&[
+        "predict",
+        "--checkpoint",
+        s(&onnx),
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--json",
+        s(&oj),
+        "--intrinsics",
+        k,
+        "--camera-pose",
+        s(&cam),
+    ]);
+    let o: serde_json::Value = serde_json::from_slice(&std::fs::read(&oj).unwrap()).unwrap();
+    assert_eq!((o["engine"].as_str(), p["engine"].as_str()), (Some("onnxruntime"), Some("libtorch")));
+    let og = &o["grasps"][0];
+    assert_eq!(
+        (og["x"].as_f64(), og["y"].as_f64()),
+        (Some(x), Some(y)),
+        "ONNX Runtime and libtorch agree: {og}"
+    );
+    assert!((og["quality"].as_f64().unwrap() - q).abs() < 1e-5 && near(&xyz(og, "base_pose"), &base), "{og}");
+    assert_eq!(o["network"], p["network"]);
+    let e = fails(&[
+        "predict",
+        "--checkpoint",
+        s(&onnx),
+        "--rgb",
+        s(&rgb),
+        "--depth",
+        s(&depth),
+        "--precision",
+        "bf16",
+    ]);
+    assert!(e.contains("grconvnet3.onnx") && e.contains("fp32"), "{e}");
+    let srv = Server::start(&onnx, &[]);
+    let body = serde_json::json!({"rgb": b64(&std::fs::read(&rgb).unwrap()), "depth": b64(&std::fs::read(&depth).unwrap())});
+    let g = post(&srv.addr, &body).json()["grasps"][0].clone();
+    assert_eq!((g["x"].as_f64(), g["y"].as_f64()), (Some(x), Some(y)), "serve on ONNX Runtime: {g}");
 }

@@ -327,7 +327,7 @@ pub fn predict_path(
     use gtpcl_data::io::read_bytes;
     use gtpcl_data::transform::{make_view, Augmentation};
     use gtpcl_grasp::postprocess::{detect_grasps, PostprocessConfig};
-    use gtpcl_learn::request::{decode_inputs, DetectOptions};
+    use gtpcl_infer::request::{decode_inputs, DetectOptions};
     tch::set_num_threads(threads as i32);
     let r = ds.samples.first().context("the dataset is empty")?;
     let (rgb_path, depth_path) = (r.rgb.clone().context("no RGB")?, r.depth.clone().context("no depth")?);

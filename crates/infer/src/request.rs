@@ -4,7 +4,7 @@
 //! intrinsics and depth are given — add each grasp's camera-frame pose and its approach
 //! (pre-grasp) pose, and with a camera pose (extrinsics) both in the robot's base frame.
 
-use crate::infer::{Prediction, Predictor};
+use crate::engine::{Detector, Prediction};
 use gtpcl_data::image::{DepthImage, RgbImage};
 use gtpcl_data::io::{depth_png_from_bytes, depth_tiff_from_bytes, image_header, rgb_from_bytes, ImageKind};
 use gtpcl_data::{Format, Modality, Sample};
@@ -306,13 +306,13 @@ pub fn decode_inputs(
 
 /// Detects grasps in an image given as bytes.
 pub fn detect(
-    p: &Predictor,
+    p: &mut Detector,
     rgb: Option<&[u8]>,
     depth: Option<&[u8]>,
     opts: &DetectOptions,
 ) -> Result<Detection, RequestError> {
     let DecodedInputs { sample, image_size: full, offset, depth_for_pose, extrinsics: base } =
-        decode_inputs(p.card.modality, rgb, depth, opts)?;
+        decode_inputs(p.card().modality, rgb, depth, opts)?;
     let prediction = p
         .predict(&sample, &PostprocessConfig::default(), opts.grasps)
         .map_err(|e| bad("image", e.to_string()))?;

@@ -1,0 +1,127 @@
+//! The model card: what a user of a checkpoint or an ONNX graph needs to know to feed it
+//! and trust it — the network, its input (modality, size, framing, normalisation), the data
+//! it learned from and its validation score. It rides in a checkpoint's safetensors header
+//! and in an exported graph's ONNX metadata, both under [`CARD_KEY`].
+
+use gtpcl_data::{Format, Framing, Modality};
+use gtpcl_grasp::metric::MetricConfig;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// Metadata key of the model card.
+pub const CARD_KEY: &str = "gtpcl.model_card";
+
+/// The input normalisation of every gtpcl checkpoint (SPEC §3), in words; the GR-ConvNet
+/// and GG-CNN authors' code normalises the same way, so imported weights share it.
+pub const NORMALISATION: &str =
+    "depth in metres minus its mean, clipped to [-1, 1]; RGB x/255 minus the image's mean; \
+     RGB-D stacks D, R, G, B (SPEC §3)";
+
+/// Where imported weights came from: what `gtpcl import` read and how their authors fed
+/// them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardSource {
+    /// The file as given.
+    pub file: String,
+    /// Its SHA-256, hex.
+    pub sha256: String,
+    /// How it was stored (`torch-legacy`, `torch-zip`, `safetensors`).
+    pub format: String,
+    /// The pickled module's class, for a whole module.
+    pub class: Option<String>,
+    /// The authors' code the names and layers were mapped from.
+    pub code: String,
+    /// The authors' preprocessing the weights expect, in words, and how gtpcl's framing
+    /// and normalisation reproduce it.
+    pub preprocessing: String,
+    /// Tensors of the file that were not kept.
+    pub dropped: Vec<String>,
+}
+
+/// What a user of a checkpoint needs to know to feed it and trust it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelCard<N = serde_json::Value> {
+    /// gtpcl version that wrote it.
+    pub gtpcl_version: String,
+    /// The network, as built: `gtpcl_nets::NetworkConfig` where a tensor engine rebuilds
+    /// it (`gtpcl_learn`), its JSON here (an ONNX graph already is the network).
+    pub network: N,
+    /// Trainable parameters.
+    pub parameters: i64,
+    /// Training strategy (GT, GT-PCL[J], GT-PCL).
+    pub strategy: String,
+    /// Input channels and their order.
+    pub modality: Modality,
+    /// View side the network saw, pixels.
+    pub input_size: usize,
+    /// How an image becomes the network's input.
+    pub framing: Framing,
+    /// The normalisation, in words (SPEC §3).
+    pub normalisation: String,
+    /// The data it learned from.
+    pub data: CardData,
+    /// How it was scored, and its score.
+    pub metric: CardMetric,
+    /// Where imported weights came from (absent for weights gtpcl trained).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<CardSource>,
+}
+
+/// Training data of a model card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardData {
+    /// Dataset folder as given.
+    pub dir: PathBuf,
+    /// Layout.
+    pub format: Format,
+    /// Training images.
+    pub train_images: usize,
+    /// Validation images.
+    pub val_images: usize,
+    /// Share of rectangles kept per training image.
+    pub label_ratio: f64,
+    /// The split, as JSON.
+    pub split: serde_json::Value,
+}
+
+/// Validation result of a model card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CardMetric {
+    /// Rectangle-metric settings.
+    pub config: MetricConfig,
+    /// Top-1 validation accuracy of these weights, if validated.
+    pub val_top1: Option<f64>,
+    /// Epochs trained when these weights were saved.
+    pub epoch: u64,
+}
+
+impl<N: Serialize> ModelCard<N> {
+    /// The same card with its network as JSON (what inference and the service carry).
+    pub fn untyped(&self) -> ModelCard {
+        let network = serde_json::to_value(&self.network).expect("a network config serialises");
+        ModelCard {
+            gtpcl_version: self.gtpcl_version.clone(),
+            network,
+            parameters: self.parameters,
+            strategy: self.strategy.clone(),
+            modality: self.modality,
+            input_size: self.input_size,
+            framing: self.framing,
+            normalisation: self.normalisation.clone(),
+            data: self.data.clone(),
+            metric: self.metric.clone(),
+            source: self.source.clone(),
+        }
+    }
+}
+
+impl ModelCard {
+    /// The network's name as its card gives it (`gt`, `gr-conv-net`, `gg-cnn`).
+    pub fn network_name(&self) -> &str {
+        self.network.get("network").and_then(|v| v.as_str()).unwrap_or("unknown")
+    }
+}

@@ -1,0 +1,71 @@
+//! `gtpcl-serve`: the grasp service without libtorch. It serves an ONNX graph written by
+//! `gtpcl export --onnx` (the model card rides in its metadata) on ONNX Runtime, whose
+//! library is loaded at start (`$GTPCL_ONNXRUNTIME`, beside the binary, or the project's
+//! `.venv`). Same API, limits and access rules as `gtpcl serve`; a checkpoint needs
+//! `gtpcl serve` (libtorch).
+#![allow(clippy::print_stdout, clippy::print_stderr)]
+
+use clap::Parser;
+use gtpcl_infer::onnx::{GraphOptimisation, OnnxEngine, OnnxOptions};
+use gtpcl_infer::{Detector, Tta};
+use gtpcl_serve::start::{run, ServiceArgs};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// The GT-PCL grasp service on ONNX Runtime (no libtorch): POST /v1/grasps, GET /v1/model,
+/// GET /healthz, described by openapi.json.
+#[derive(Debug, Parser)]
+#[command(name = "gtpcl-serve", version)]
+struct Cli {
+    /// The ONNX graph (`gtpcl export CHECKPOINT --onnx model.onnx`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Test-time augmentation: maps averaged over flips and quarter turns (2, 4 or 8 passes).
+    #[arg(long, value_enum, default_value = "off")]
+    tta: Tta,
+    /// ONNX Runtime's intra-op threads per worker (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// ONNX Runtime's graph optimisation when the model loads.
+    #[arg(long, value_enum, default_value = "all")]
+    graph_optimisation: GraphOptimisation,
+    #[command(flatten)]
+    service: ServiceArgs,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match start(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let opts = OnnxOptions { threads: cli.threads.unwrap_or(0), optimisation: cli.graph_optimisation };
+    let mut detectors = Vec::with_capacity(cli.service.workers);
+    for _ in 0..cli.service.workers.max(1) {
+        let mut d = Detector::new(Box::new(OnnxEngine::load(&cli.model, &opts)?));
+        d.tta = cli.tta;
+        detectors.push(d);
+    }
+    let lib = gtpcl_infer::onnx::load_library()?;
+    let card = detectors[0].card();
+    eprintln!(
+        "engine: onnxruntime ({}); model: {} {} {}²; framing: {}",
+        lib.display(),
+        card.network_name(),
+        card.modality.name(),
+        card.input_size,
+        detectors[0].frame.describe(card.input_size)
+    );
+    run(detectors, &cli.service, |addr| {
+        println!("listening on http://{addr}");
+        let _ = std::io::stdout().flush();
+    })?;
+    Ok(())
+}
