@@ -56,6 +56,25 @@ pub fn output_maps(out: &GraspOutput) -> Vec<GraspMaps> {
         .collect()
 }
 
+/// Runs any [`Engine`] on a `(B, C, S, S)` tensor: the maps as [`GraspOutput`] tensors on the
+/// CPU (how `eval` scores an ONNX graph through the batched validation path).
+pub fn engine_forward(engine: &mut dyn Engine, x: &Tensor) -> gtpcl_infer::Result<GraspOutput> {
+    let (b, _, h, w) = x.size4().expect("(B, C, S, S)");
+    let v = Vec::<f32>::try_from(&x.to_device(Device::Cpu).to_kind(Kind::Float).contiguous().view([-1]))
+        .expect("float tensor");
+    let maps = engine.forward(&v, b as usize)?;
+    let stack = |f: fn(&GraspMaps) -> &Vec<f32>| {
+        let all: Vec<f32> = maps.iter().flat_map(|m| f(m).iter().copied()).collect();
+        Tensor::from_slice(&all).view([b, 1, h, w])
+    };
+    Ok(GraspOutput {
+        quality: stack(|m| &m.quality),
+        cos: stack(|m| &m.cos),
+        sin: stack(|m| &m.sin),
+        width: stack(|m| &m.opening),
+    })
+}
+
 /// A batch's inputs as a `(B, C, S, S)` tensor on `device`.
 pub fn input_tensor(b: &BatchData, channels: usize, size: usize, device: Device) -> Tensor {
     Tensor::from_slice(&b.input)

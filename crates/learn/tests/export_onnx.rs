@@ -6,53 +6,20 @@
 //! gtpcl's engines (`gtpcl_infer::onnx::OnnxEngine` beside libtorch's `Predictor`).
 #![allow(clippy::print_stdout, clippy::print_stderr)] // tests report figures to whoever runs them
 
-use gtpcl_data::{Format, Modality};
-use gtpcl_grasp::metric::MetricConfig;
 use gtpcl_grasp::postprocess::GraspMaps;
 use gtpcl_infer::onnx::{OnnxEngine, OnnxOptions};
 use gtpcl_infer::Engine;
-use gtpcl_learn::checkpoint::{self, CardData, CardMetric, ModelCard, TrainState};
-use gtpcl_learn::config::TrainConfig;
+use gtpcl_learn::checkpoint;
 use gtpcl_learn::export::{export, ExportOptions};
 use gtpcl_learn::infer::Predictor;
 use gtpcl_nets::baselines::GgCnnLayout;
 use gtpcl_nets::gt::{Attention, FeedForward, GtConfig};
-use gtpcl_nets::{Network, NetworkConfig};
+use gtpcl_nets::NetworkConfig;
 use std::path::{Path, PathBuf};
-use tch::{nn, Device};
+use tch::Device;
 
 fn save(path: &Path, net: NetworkConfig, size: usize) {
-    let mut config = TrainConfig::new(PathBuf::from("runs/synth"));
-    config.network = net.clone();
-    config.data.size = size;
-    config.data.modality = Modality::Rgbd;
-    config.validate().unwrap();
-    tch::manual_seed(3);
-    let vs = nn::VarStore::new(Device::Cpu);
-    Network::new(&vs.root(), &net).unwrap();
-    let mut tensors: Vec<(String, tch::Tensor)> = vs.variables().into_iter().collect();
-    tensors.sort_by(|a, b| a.0.cmp(&b.0));
-    let card = ModelCard {
-        gtpcl_version: "test".into(),
-        network: net,
-        parameters: 0,
-        strategy: "GT".into(),
-        modality: Modality::Rgbd,
-        input_size: size,
-        framing: Format::Jacquard.framing(),
-        normalisation: checkpoint::NORMALISATION.into(),
-        data: CardData {
-            dir: "runs/synth".into(),
-            format: Format::Jacquard,
-            train_images: 0,
-            val_images: 0,
-            label_ratio: 1.0,
-            split: serde_json::Value::Null,
-        },
-        metric: CardMetric { config: MetricConfig::default(), val_top1: None, epoch: 0 },
-        source: None,
-    };
-    checkpoint::save(path, &config, &card, &TrainState::default(), &tensors).unwrap();
+    checkpoint::save_untrained(path, &net, size, 3).unwrap();
 }
 
 /// The largest difference between two sets of maps, over all four.
@@ -88,6 +55,7 @@ fn every_network_round_trips_through_onnx_runtime() {
             python: python.clone(),
             opset: 17,
             tolerance: 1e-4,
+            int8: None,
         };
         let r = export(&ckpt, &opts).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(onnx.exists() && dir.path().join(format!("{name}.pt")).exists(), "{name}");
@@ -109,7 +77,14 @@ fn every_network_round_trips_through_onnx_runtime() {
     // A tolerance nothing can meet: an error, and no ONNX file is left behind.
     let ckpt = dir.path().join("grconvnet.safetensors");
     let onnx = dir.path().join("strict.onnx");
-    let opts = ExportOptions { onnx: onnx.clone(), torchscript: None, python, opset: 17, tolerance: -1.0 };
+    let opts = ExportOptions {
+        onnx: onnx.clone(),
+        torchscript: None,
+        python,
+        opset: 17,
+        tolerance: -1.0,
+        int8: None,
+    };
     let e = export(&ckpt, &opts).unwrap_err().to_string();
     assert!(e.contains("differ from gtpcl's"), "{e}");
     assert!(!onnx.exists());
@@ -139,8 +114,20 @@ fn onnx_runtime_and_libtorch_give_the_same_grasps_with_the_published_weights() {
     assert_eq!(imported.card.parameters, 479_156);
     let onnx = dir.path().join("gr.onnx");
     let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    let opts = ExportOptions { onnx: onnx.clone(), torchscript: None, python, opset: 17, tolerance: 1e-4 };
-    export(&ckpt, &opts).unwrap();
+    let int8 = dir.path().join("gr.int8.onnx");
+    let opts = ExportOptions {
+        onnx: onnx.clone(),
+        torchscript: None,
+        python,
+        opset: 17,
+        tolerance: 1e-4,
+        int8: Some((int8.clone(), 4)),
+    };
+    let q = export(&ckpt, &opts).unwrap().int8.expect("an int8 report");
+    assert_eq!(q.calibration_images, 4);
+    assert!(q.nodes.get("QuantizeLinear").is_some_and(|&n| n > 10), "{:?}", q.nodes);
+    eprintln!("int8 mean |int8 − fp32| on the calibration views: {:?}", q.mean_abs_diff);
+    let mut int8 = Detector::new(Box::new(OnnxEngine::load(&int8, &OnnxOptions::default()).unwrap()));
     let mut torch = Detector::new(Box::new(Predictor::load(&ckpt, Device::Cpu).unwrap()));
     let mut ort = Detector::new(Box::new(OnnxEngine::load(&onnx, &OnnxOptions::default()).unwrap()));
     let reference: std::collections::HashMap<String, tch::Tensor> =
@@ -181,6 +168,12 @@ fn onnx_runtime_and_libtorch_give_the_same_grasps_with_the_published_weights() {
                 "{name}: {g:?} vs {h:?}"
             );
         }
+        // int8 stays near fp32 on real and synthetic images (its accuracy: results/).
+        let c = int8.predict(&d.sample, &post, 5).unwrap();
+        let mean = c.maps.quality.iter().zip(&b.maps.quality).map(|(p, q)| (p - q).abs()).sum::<f32>()
+            / c.maps.quality.len() as f32;
+        eprintln!("{name}: mean |int8 − fp32| quality {mean:.3}");
+        assert!(mean < 0.05, "{name}: int8 quality off by {mean} on average");
         if let Some(q) = reference.get(&format!("{name}.quality")) {
             for (map, key) in [
                 (&b.maps.quality, "quality"),

@@ -429,7 +429,14 @@ pub struct ExportArgs {
     /// Largest allowed |ONNX Runtime − gtpcl| over the maps.
     #[arg(long, default_value_t = 1e-4)]
     pub tolerance: f64,
-    /// Replace the ONNX file if it exists.
+    /// Also write an int8 graph (ONNX Runtime's static quantisation, calibrated on
+    /// synthetic scenes framed as the model card says); its accuracy: `eval --checkpoint` it.
+    #[arg(long)]
+    pub int8: Option<PathBuf>,
+    /// Synthetic scenes (1024², seed 0) the int8 ranges are calibrated on.
+    #[arg(long, default_value_t = 32, requires = "int8")]
+    pub calibration_scenes: usize,
+    /// Replace the ONNX file(s) if they exist.
     #[arg(long)]
     pub force: bool,
 }
@@ -492,7 +499,7 @@ pub struct BenchArgs {
     /// Repetitions per figure (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub reps: usize,
-    /// Only these benchmarks (data, iou, postprocess, synth, trial, predict, nets).
+    /// Only these benchmarks (data, iou, postprocess, synth, trial, predict, nets, engines).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Also run `shared/bench/torch_reference.py` for each network in this session and

@@ -39,18 +39,34 @@ pub fn run(a: EvalArgs) -> Result<()> {
     // it (once); a predictions file is scored by loading the labels. One scorer either way.
     let (preds, r): (HashMap<String, Vec<Grasp>>, EvalReport) = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {
-            let device = a.device.resolve()?;
-            let mut p = Predictor::load(c, device).context("cannot load the checkpoint")?;
-            p.precision = a.precision;
-            p.tta = a.frame.tta;
-            super::warn_if_bf16_emulated(a.precision, a.device);
+            // A checkpoint runs on libtorch (batched tensors); an ONNX graph through its
+            // engine, image by image, the same TTA around either.
+            let (p, engine) = if super::is_onnx(c) {
+                (
+                    None,
+                    Some(std::cell::RefCell::new(
+                        super::load_detector(c, a.device, a.precision, None)?.engine,
+                    )),
+                )
+            } else {
+                let mut p = Predictor::load(c, a.device.resolve()?).context("cannot load the checkpoint")?;
+                (p.precision, p.tta) = (a.precision, a.frame.tta);
+                super::warn_if_bf16_emulated(a.precision, a.device);
+                (Some(p), None)
+            };
+            let card = match (&p, &engine) {
+                (Some(p), _) => p.untyped_card.clone(),
+                (None, Some(e)) => e.borrow().card().clone(),
+                (None, None) => unreachable!("one engine is loaded"),
+            };
+            let device = p.as_ref().map_or(tch::Device::Cpu, |p| p.device);
             let pcfg = PipelineConfig {
-                size: p.card.input_size,
-                modality: p.card.modality,
+                size: card.input_size,
+                modality: card.modality,
                 augment: None,
                 label_ratio: 1.0,
                 seed: 0,
-                frame: Some(a.frame.resolve(p.card.framing, true)?),
+                frame: Some(a.frame.resolve(card.framing, true)?),
             };
             if let Some(f) = &pcfg.frame {
                 println!(
@@ -61,7 +77,18 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
             let eval = EvalConfig { metric, ..Default::default() };
             let pb = bar(ids.len(), "predicting", "images");
-            let forward = |x: &tch::Tensor| p.forward(x);
+            let forward = |x: &tch::Tensor| match (&p, &engine) {
+                (Some(p), _) => p.forward(x),
+                (None, Some(e)) => gtpcl_learn::tta::forward_tta(
+                    &|x: &tch::Tensor| {
+                        gtpcl_learn::infer::engine_forward(&mut **e.borrow_mut(), x)
+                            .unwrap_or_else(|err| panic!("{}: {err}", c.display()))
+                    },
+                    x,
+                    a.frame.tta,
+                ),
+                (None, None) => unreachable!("one engine is loaded"),
+            };
             let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, true, device, 2, &mut |n| {
                 pb.set_position(n as u64)
             })?;

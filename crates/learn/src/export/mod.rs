@@ -11,6 +11,12 @@
 //! size — and outputs `quality`, `cos`, `sin`, `width`, each `(1, 1, S, S)`, raw (as
 //! `forward`); the model card travels in the ONNX metadata (`gtpcl.model_card`), so a
 //! deployer finds the channel order and normalisation beside the weights.
+//!
+//! With [`ExportOptions::int8`], the fp32 graph is also quantised by ONNX Runtime's static
+//! quantisation (`onnx_int8.py`: QDQ, int8 weights per channel, uint8 activations), its
+//! ranges calibrated on the views of synthetic scenes framed as the card says; its maps'
+//! difference from the fp32 graph's on those views is reported, not bounded (what int8
+//! costs in accuracy is measured by `eval` of the graph, not by a tolerance).
 
 use crate::error::{LearnError, Result};
 use crate::infer::Predictor;
@@ -21,6 +27,8 @@ use tch::{CModule, Device, Kind, Tensor};
 
 /// The Python half, written to a temporary file when run.
 const SCRIPT: &str = include_str!("onnx_export.py");
+/// The quantiser's Python half.
+const INT8_SCRIPT: &str = include_str!("onnx_int8.py");
 
 /// Export settings.
 #[derive(Debug, Clone)]
@@ -35,6 +43,21 @@ pub struct ExportOptions {
     pub opset: u32,
     /// Largest allowed |ONNX − gtpcl| over every map value.
     pub tolerance: f64,
+    /// Also write an int8 graph here, calibrated on this many synthetic scenes.
+    pub int8: Option<(PathBuf, usize)>,
+}
+
+/// What the int8 quantisation wrote and measured.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Int8Report {
+    /// Largest |int8 − fp32| per map over the calibration views (both on ONNX Runtime).
+    pub max_abs_diff: BTreeMap<String, f64>,
+    /// Mean |int8 − fp32| per map over the calibration views.
+    pub mean_abs_diff: BTreeMap<String, f64>,
+    /// Views the ranges were calibrated on.
+    pub calibration_images: usize,
+    /// The int8 graph's nodes by operator.
+    pub nodes: BTreeMap<String, usize>,
 }
 
 /// What the export wrote and measured.
@@ -50,6 +73,9 @@ pub struct ExportReport {
     pub outputs: Vec<(String, Vec<serde_json::Value>)>,
     /// ONNX Runtime's version.
     pub onnxruntime: String,
+    /// The int8 graph, when asked for.
+    #[serde(skip)]
+    pub int8: Option<Int8Report>,
 }
 
 /// The Python to use: `GTPCL_PYTHON`, else `.venv/bin/python` under the working folder
@@ -149,13 +175,71 @@ pub fn export(ckpt: &Path, opts: &ExportOptions) -> Result<ExportReport> {
         if let Some(keep) = &opts.torchscript {
             gtpcl_data::io::write_atomic(keep, &std::fs::read(&ts).map_err(|e| LearnError::io(&ts, e))?)?;
         }
+        let mut report = report;
+        if let Some((int8, scenes)) = &opts.int8 {
+            report.int8 = Some(quantise(&p, opts, &work, int8, *scenes)?);
+        }
         Ok(report)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&opts.onnx);
+        if let Some((int8, _)) = &opts.int8 {
+            let _ = std::fs::remove_file(int8);
+        }
     }
     let _ = std::fs::remove_dir_all(&work);
     result
+}
+
+/// The views of `scenes` synthetic scenes (1024², seed 0) as the card frames and normalises
+/// an image, `(N, C, S, S)`: the calibration set of the int8 quantisation.
+fn calibration_views(p: &Predictor, work: &Path, scenes: usize) -> Result<Tensor> {
+    use gtpcl_data::synth::{write_scenes, SynthConfig};
+    use gtpcl_data::transform::{make_view, Augmentation};
+    let dir = work.join("calibration-scenes");
+    write_scenes(&dir, &SynthConfig::default(), scenes, 2, || {})?;
+    let ds = gtpcl_data::Dataset::open(&dir, gtpcl_data::ScanOptions::default())?;
+    let (c, s) = (p.card.modality.channels() as i64, p.card.input_size);
+    let frame = gtpcl_data::Frame::deploy(p.card.framing);
+    let mut all = Vec::with_capacity(scenes * (c as usize) * s * s);
+    for i in 0..ds.samples.len() {
+        let sample = ds.load(i, &Default::default())?;
+        all.extend(make_view(&sample, frame, &Augmentation::NONE, s)?.input(p.card.modality)?);
+    }
+    Ok(Tensor::from_slice(&all).view([ds.samples.len() as i64, c, s as i64, s as i64]))
+}
+
+/// Quantises the fp32 graph `opts.onnx` into `out` (`onnx_int8.py`).
+fn quantise(
+    p: &Predictor,
+    opts: &ExportOptions,
+    work: &Path,
+    out: &Path,
+    scenes: usize,
+) -> Result<Int8Report> {
+    if scenes == 0 {
+        return Err(LearnError::Export("--calibration-scenes must be at least 1".into()));
+    }
+    let calib = work.join("calibration.safetensors");
+    Tensor::write_safetensors(&[("calibration", calibration_views(p, work, scenes)?)], &calib)?;
+    let script = work.join("onnx_int8.py");
+    std::fs::write(&script, INT8_SCRIPT).map_err(|e| LearnError::io(&script, e))?;
+    let run = std::process::Command::new(&opts.python)
+        .arg(&script)
+        .args([opts.onnx.as_os_str(), calib.as_os_str(), out.as_os_str()])
+        .output()
+        .map_err(|e| LearnError::Export(format!("cannot run {}: {e}", opts.python.display())))?;
+    if !run.status.success() {
+        let err = String::from_utf8_lossy(&run.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(6).collect();
+        return Err(LearnError::Export(format!(
+            "the int8 quantisation failed: {}",
+            tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+        )));
+    }
+    let line = String::from_utf8_lossy(&run.stdout);
+    serde_json::from_str(line.trim().lines().last().unwrap_or(""))
+        .map_err(|e| LearnError::Export(format!("unexpected output of the quantiser ({e}): {line}")))
 }
 
 /// A fresh working folder beside `out` (same filesystem, so the script's rename is atomic).

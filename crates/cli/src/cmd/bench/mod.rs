@@ -1,6 +1,7 @@
 //! `gtpcl bench`: speed figures as medians over repetitions, printed as a table and
 //! optionally written as JSON. Targets live here, never in timed tests.
 
+pub mod engines;
 pub mod nets;
 
 use crate::args::BenchArgs;
@@ -63,7 +64,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     let reps = a.reps.max(1);
     let mut figs = Vec::new();
-    let groups = ["data", "iou", "postprocess", "extra", "predict", "nets"];
+    let groups = ["data", "iou", "postprocess", "extra", "predict", "nets", "engines"];
     let meter = crate::progress::Meter::items(
         groups.iter().filter(|g| **g == "extra" || want(g)).count(),
         "bench",
@@ -120,6 +121,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let (t, runs) = (threads(a.threads), a.net_runs.max(3));
         table = Some(nets::run(&mut figs, t, runs, &a.network, reference.as_ref(), device, a.precision)?);
     }
+    let mut engine_table = None;
+    if want("engines") {
+        next("engines");
+        let dir = a.dataset.clone().unwrap_or_else(|| PathBuf::from("../shared/data/jacquard-samples"));
+        let ds = Dataset::open(&dir, ScanOptions::default())
+            .with_context(|| format!("the engines benchmark needs a Jacquard folder: {}", dir.display()))?;
+        let r = ds.samples.first().context("the dataset is empty")?;
+        let (rgb, depth) = (r.rgb.clone().context("no RGB")?, r.depth.clone().context("no depth")?);
+        let script =
+            a.torch_reference.clone().unwrap_or_else(|| PathBuf::from("../shared/bench/torch_reference.py"));
+        let setup = engines::Setup {
+            python: a.python.clone().unwrap_or_else(gtpcl_learn::export::default_python),
+            reference: a.compare_torch.then_some(script.as_path()),
+            threads: threads(a.threads),
+            runs: a.net_runs.max(3),
+        };
+        tch::set_num_threads(setup.threads as i32);
+        engine_table = Some(engines::run(&mut figs, &setup, (&rgb, &depth))?);
+        meter.inc(1);
+    }
     meter.finish();
     println!("{:<48} {:>12} {:>12} {:>12}  {:<10} aim", "benchmark", "median", "min", "max", "unit");
     for f in &figs {
@@ -133,12 +154,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
             f.aim.as_deref().unwrap_or("")
         );
     }
-    if let Some(t) = &table {
+    let tables: Vec<&String> = table.iter().chain(&engine_table).collect();
+    for t in &tables {
         println!("\n{t}");
-        if let Some(p) = &a.markdown {
-            gtpcl_data::io::write_atomic(p, t.as_bytes())
-                .with_context(|| format!("cannot write {}", p.display()))?;
-        }
+    }
+    if let (Some(p), false) = (&a.markdown, tables.is_empty()) {
+        let all: Vec<&str> = tables.iter().map(|t| t.as_str()).collect();
+        gtpcl_data::io::write_atomic(p, all.join("\n").as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if let Some(p) = &a.json {
         super::write_json(p, &figs)?;

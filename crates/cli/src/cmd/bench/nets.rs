@@ -160,7 +160,8 @@ pub struct Reference {
 }
 
 /// Measures every network, ours in `precision` and (when `reference` is given)
-/// PyTorch's in fp32 and in bf16 autocast, in this session; figures are appended to
+/// PyTorch's in fp32 and in bf16 autocast (fp32 only where the CPU has no bf16 units), in
+/// this session; figures are appended to
 /// `figs`, and the ratio table (ours against PyTorch's faster mode) is returned as
 /// markdown.
 pub fn run(
@@ -192,21 +193,30 @@ pub fn run(
                 .args(["bench-memory-child", "--network", model, "--runs", &runs.to_string()])
                 .args(["--threads", &threads.to_string(), "--precision", p]),
         )?; // host memory of a CPU run (the PyTorch reference is CPU-only)
+            // A reference that fails costs its own cells (named on stderr), not the table; where
+            // the CPU has no bf16 units PyTorch's bf16 is emulated (minutes a network) and is not run.
+        let no_bf16 = CpuBf16::detect() == Some(CpuBf16::Emulated);
+        let measure = |r: &Reference, prec: Precision| {
+            reference(&r.python, &r.script, model, threads, runs, prec)
+                .map_err(|e| eprintln!("bench: PyTorch {} {model}: {e:#}", prec.name()))
+                .ok()
+        };
         let (pt32, pt16) = match reference_of {
-            Some(r) => (
-                Some(reference(&r.python, &r.script, model, threads, runs, Precision::Fp32)?),
-                Some(reference(&r.python, &r.script, model, threads, runs, Precision::Bf16)?),
-            ),
+            Some(r) => {
+                (measure(r, Precision::Fp32), if no_bf16 { None } else { measure(r, Precision::Bf16) })
+            }
             None => (None, None),
         };
         let faster = |pick: fn(&(f64, f64, u64)) -> f64| match (pt32, pt16) {
             (Some(a), Some(b)) => Some(pick(&a).min(pick(&b))),
-            _ => None,
+            (Some(a), None) | (None, Some(a)) => Some(pick(&a)),
+            (None, None) => None,
         };
         let (fwd_best, step_best) = (faster(|r| r.0), faster(|r| r.1));
         let mem_best = match (pt32, pt16) {
             (Some(a), Some(b)) => Some(if b.1 < a.1 { b.2 } else { a.2 }),
-            _ => None,
+            (Some(a), None) | (None, Some(a)) => Some(a.2),
+            (None, None) => None,
         };
         let fig = |what: &str, (median, min, max): (f64, f64, f64), unit: &str, aim: Option<String>| Figure {
             name: format!(
@@ -220,10 +230,16 @@ pub fn run(
             aim,
         };
         let vs = |t: Option<f64>, ours: f64, digits: usize| {
-            t.zip(pt32.zip(pt16)).map(|(best, (a, b))| {
-                let (a, b) = if digits == 1 { (a.0, b.0) } else { (a.1, b.1) };
+            let pick = |r: (f64, f64, u64)| if digits == 1 { r.0 } else { r.1 };
+            let show = |r: Option<(f64, f64, u64)>, why: &str| {
+                r.map_or(why.to_string(), |r| format!("{:.digits$}", pick(r)))
+            };
+            let bf = if no_bf16 { "not run (no bf16 units)" } else { "failed" };
+            t.map(|best| {
                 format!(
-                    "PyTorch fp32 {a:.digits$} / bf16 {b:.digits$} ms, ratio to the faster {:.2}",
+                    "PyTorch fp32 {} / bf16 {} ms, ratio to the faster {:.2}",
+                    show(pt32, "failed"),
+                    show(pt16, bf),
                     ours / best
                 )
             })
@@ -252,16 +268,20 @@ pub fn run(
         let gs = 3.0 * 16.0 * gflop / (st.0 / 1e3);
         figs.push(fig("train step b16 achieved (≈3× forward)", (gs, gs, gs), "GFLOP/s", of_peak(gs)));
         let cell = |v: Option<f64>, p: usize| v.map_or("–".to_string(), |v| format!("{v:.p$}"));
+        let bf_cell = |v: Option<f64>, p: usize| match (v, no_bf16 && reference_of.is_some()) {
+            (None, true) => "not run (no bf16 units)".to_string(),
+            (v, _) => cell(v, p),
+        };
         md.push_str(&format!(
             "| {name} | {:.1} | {} | {} | {} | {:.1} | {:.0} | {} | {} | {} | {ours_mib:.0} | {} | {} |\n",
             f.0,
             cell(pt32.map(|r| r.0), 1),
-            cell(pt16.map(|r| r.0), 1),
+            bf_cell(pt16.map(|r| r.0), 1),
             cell(fwd_best.map(|t| f.0 / t), 2),
             f8.0,
             st.0,
             cell(pt32.map(|r| r.1), 0),
-            cell(pt16.map(|r| r.1), 0),
+            bf_cell(pt16.map(|r| r.1), 0),
             cell(step_best.map(|t| st.0 / t), 2),
             cell(mem_best.map(mib), 0),
             cell(mem_best.map(|m| ours_mib / mib(m)), 2),
