@@ -58,7 +58,13 @@ pub fn library_candidates() -> Vec<PathBuf> {
         }
     }
     let mut folders = Vec::new();
-    if let Some(exe_dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+    // The executable's path: /proc/self/exe, else argv[0] (a chroot without /proc).
+    let exe = std::env::current_exe().ok().or_else(|| {
+        let a = PathBuf::from(std::env::args_os().next()?);
+        a.parent().filter(|p| !p.as_os_str().is_empty())?;
+        Some(a)
+    });
+    if let Some(exe_dir) = exe.and_then(|e| e.parent().map(Path::to_path_buf)) {
         folders.push(exe_dir.clone());
         folders.push(exe_dir.join("lib"));
         if let Some(up) = exe_dir.parent() {
