@@ -317,7 +317,7 @@ pub const FUZZ_MAX_PIXELS: u64 = 1 << 20;
 
 fn service_request(data: &[u8]) {
     let cfg = ServeConfig { max_pixels: FUZZ_MAX_PIXELS, ..ServeConfig::default() };
-    let (rgb, depth, opts) = match parse_request(data, &cfg) {
+    let gtpcl_serve::Inputs { rgb, depth, opts, .. } = match parse_request(data, &cfg) {
         Ok(x) => x,
         Err(e) => {
             assert!((400..500).contains(&e.status) && !e.error.is_empty(), "{e:?}");

@@ -432,7 +432,8 @@ mod tests {
         assert_eq!(regrad::parse_camera(Path::new("c"), REGRAD_CAMERA).unwrap().fx(), 1791.38);
         let cfg = gtpcl_serve::ServeConfig::default();
         for s in of(Target::ServiceRequest).filter(|s| s.name != "empty.json") {
-            let (rgb, depth, opts) = gtpcl_serve::parse_request(&s.bytes, &cfg).unwrap();
+            let gtpcl_serve::Inputs { rgb, depth, opts, .. } =
+                gtpcl_serve::parse_request(&s.bytes, &cfg).unwrap();
             let m = if depth.is_some() { Modality::Rgbd } else { Modality::Rgb };
             gtpcl_infer::request::decode_inputs(m, rgb.as_deref(), depth.as_deref(), &opts)
                 .unwrap_or_else(|e| panic!("{}: {e}", s.name));

@@ -293,11 +293,12 @@ fn load(kind: &str, root: &Path) -> Result<(), Report> {
         "request" => {
             let body = std::fs::read(root.join(REQUEST)).unwrap();
             let cfg = ServeConfig { max_pixels: 1 << 20, ..ServeConfig::default() };
-            let (rgb, depth, opts) = parse_request(&body, &cfg).map_err(|e| Report {
-                variant: "Http400",
-                names: e.field.clone().unwrap_or_else(|| "body".into()),
-                msg: e.error.clone(),
-            })?;
+            let gtpcl_serve::Inputs { rgb, depth, opts, .. } =
+                parse_request(&body, &cfg).map_err(|e| Report {
+                    variant: "Http400",
+                    names: e.field.clone().unwrap_or_else(|| "body".into()),
+                    msg: e.error.clone(),
+                })?;
             decode_inputs(Modality::Rgbd, rgb.as_deref(), depth.as_deref(), &opts).map(|_| ()).map_err(|e| {
                 Report {
                     variant: if e.too_large { "TooLarge" } else { "Request" },

@@ -26,6 +26,28 @@ pub fn diverging(t: f32) -> [u8; 3] {
     lerp_stops(&STOPS, (t + 1.0) / 2.0)
 }
 
+/// A cyclic colour of an angle `θ` in radians, period π (a grasp at θ and at θ ± π is the
+/// same grasp): a hue wheel over 2θ, so −90° and +90° — the same vertical grasp — share a
+/// colour and near-vertical grasps on either side look alike. 0° red, ±45° yellow-green /
+/// violet, ±90° cyan.
+pub fn cyclic(theta: f32) -> [u8; 3] {
+    if !theta.is_finite() {
+        return [0, 0, 0];
+    }
+    let h = (2.0 * theta).rem_euclid(std::f32::consts::TAU) / std::f32::consts::TAU * 6.0;
+    let x = 1.0 - ((h % 2.0) - 1.0).abs();
+    let (r, g, b) = match h as u32 {
+        0 => (1.0, x, 0.0),
+        1 => (x, 1.0, 0.0),
+        2 => (0.0, 1.0, x),
+        3 => (0.0, x, 1.0),
+        4 => (x, 0.0, 1.0),
+        _ => (1.0, 0.0, x),
+    };
+    let c = |v: f32| (40.0 + 200.0 * v).round() as u8;
+    [c(r), c(g), c(b)]
+}
+
 fn lerp_stops(stops: &[[f32; 3]], t: f32) -> [u8; 3] {
     let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
     let f = t * (stops.len() - 1) as f32;
@@ -127,5 +149,14 @@ mod tests {
         assert_eq!(diverging(0.0), [245, 245, 245]);
         let s = hstack(&[RgbImage::new(3, 2), RgbImage::new(4, 5)], 1);
         assert_eq!((s.width, s.height), (8, 5));
+    }
+
+    #[test]
+    fn the_angle_colours_wrap_at_a_half_turn() {
+        use std::f32::consts::{FRAC_PI_2, PI};
+        assert_eq!(cyclic(FRAC_PI_2 - 1e-4), cyclic(-FRAC_PI_2 + 1e-4), "two near-vertical grasps");
+        assert_eq!(cyclic(0.3), cyclic(0.3 + PI));
+        assert_eq!(cyclic(0.0), [240, 40, 40]);
+        assert_ne!(cyclic(0.0), cyclic(FRAC_PI_2));
     }
 }

@@ -4,7 +4,7 @@
 //! sheet, and the grid of worst and best cases that `eval` writes.
 
 use crate::draw::{
-    colour_map, diverging, draw_line, draw_rect, hstack, viridis, vstack, JAW_COLOUR, OPENING_COLOUR,
+    colour_map, cyclic, diverging, draw_line, draw_rect, hstack, viridis, vstack, JAW_COLOUR, OPENING_COLOUR,
 };
 use crate::font::draw_text;
 use gtpcl_data::image::{depth_to_gray, RgbImage};
@@ -23,6 +23,20 @@ pub const TRUTH: [u8; 3] = [150, 150, 150];
 /// Colour of a wrong top-1 grasp.
 pub const WRONG: [u8; 3] = [230, 40, 40];
 
+/// The decoded maps of a view as pictures, each `view.size`²: quality (viridis 0…1),
+/// angle (the cyclic [`cyclic`] wheel, period 180°) and opening (viridis 0 … 150 px), with
+/// their titles. `predict`'s sheets and the service's page draw these.
+pub fn map_pictures(maps: &GraspMaps, post: &PostprocessConfig) -> [(&'static str, RgbImage); 3] {
+    let d = decode_maps(maps, post);
+    let width: Vec<f32> = d.opening.iter().map(|w| w / WIDTH_SCALE).collect();
+    let s = maps.width;
+    [
+        ("quality 0–1", colour_map(&d.quality, s, viridis)),
+        ("angle, cyclic over 180°", colour_map(&d.angle, s, cyclic)),
+        ("opening 0–150 px", colour_map(&width, s, viridis)),
+    ]
+}
+
 fn draw_grasps(img: &mut RgbImage, grasps: &[Grasp], best: [u8; 3]) {
     for (i, g) in grasps.iter().enumerate().rev() {
         let c = if i == 0 { best } else { OTHER };
@@ -31,28 +45,20 @@ fn draw_grasps(img: &mut RgbImage, grasps: &[Grasp], best: [u8; 3]) {
 }
 
 /// The view with `grasps` (view pixels, best first; the best in green) beside the
-/// smoothed quality (viridis 0…1), angle (blue −90° … red +90°) and opening
-/// (viridis 0 … 150 px) maps, each panel titled.
+/// [`map_pictures`], each panel titled.
 pub fn prediction_sheet(
     view: &View,
     maps: &GraspMaps,
     grasps: &[Grasp],
     post: &PostprocessConfig,
 ) -> RgbImage {
-    let s = view.size;
     let mut img = view.display_rgb();
     draw_grasps(&mut img, grasps, BEST);
-    let d = decode_maps(maps, post);
-    let angle: Vec<f32> = d.angle.iter().map(|a| a / std::f32::consts::FRAC_PI_2).collect();
-    let width: Vec<f32> = d.opening.iter().map(|w| w / WIDTH_SCALE).collect();
-    let mut panels = vec![
-        img,
-        colour_map(&d.quality, s, viridis),
-        colour_map(&angle, s, diverging),
-        colour_map(&width, s, viridis),
-    ];
-    for (p, t) in panels.iter_mut().zip(["grasps", "quality", "angle", "width"]) {
-        draw_text(p, 4, 4, t, [255, 255, 255], 1);
+    draw_text(&mut img, 4, 4, "grasps", [255, 255, 255], 1);
+    let mut panels = vec![img];
+    for (t, mut p) in map_pictures(maps, post) {
+        draw_text(&mut p, 4, 4, t.split(' ').next().unwrap_or(t), [255, 255, 255], 1);
+        panels.push(p);
     }
     hstack(&panels, 4)
 }
@@ -117,8 +123,7 @@ pub fn sample_display(sample: &gtpcl_data::Sample) -> Option<RgbImage> {
 /// The picture `predict` writes: on top the source image (enlarged to at least
 /// [`MIN_PANEL`] px on its shorter side when smaller) with the window the network saw
 /// (white) and every grasp (source pixels, best first) drawn thick and labelled with its
-/// rank and quality; below it the smoothed quality (viridis 0…1), angle (blue −90° …
-/// red +90°) and opening (viridis 0 … 150 px) maps of the view, each enlarged to at
+/// rank and quality; below it the [`map_pictures`] of the view, each enlarged to at
 /// least [`MIN_PANEL`] px and titled.
 pub fn source_overlay(
     source: &RgbImage,
@@ -163,19 +168,13 @@ pub fn source_overlay(
     );
     draw_text(&mut top, 9, 9, &title, [0, 0, 0], text_scale);
     draw_text(&mut top, 8, 8, &title, [255, 255, 255], text_scale);
-    let s = view.size;
-    let d = decode_maps(maps, post);
-    let angle: Vec<f32> = d.angle.iter().map(|a| a / std::f32::consts::FRAC_PI_2).collect();
-    let width: Vec<f32> = d.opening.iter().map(|w| w / WIDTH_SCALE).collect();
-    let km = MIN_PANEL.div_ceil(s.max(1));
-    let mut panels = vec![
-        upscale(&colour_map(&d.quality, s, viridis), km),
-        upscale(&colour_map(&angle, s, diverging), km),
-        upscale(&colour_map(&width, s, viridis), km),
-    ];
-    for (p, t) in panels.iter_mut().zip(["quality 0–1", "angle −90° … +90°", "opening 0–150 px"]) {
-        draw_text(p, 9, 9, t, [0, 0, 0], 2);
-        draw_text(p, 8, 8, t, [255, 255, 255], 2);
+    let km = MIN_PANEL.div_ceil(view.size.max(1));
+    let mut panels = Vec::with_capacity(3);
+    for (t, p) in map_pictures(maps, post) {
+        let mut p = upscale(&p, km);
+        draw_text(&mut p, 9, 9, t, [0, 0, 0], 2);
+        draw_text(&mut p, 8, 8, t, [255, 255, 255], 2);
+        panels.push(p);
     }
     vstack(&[top, hstack(&panels, 4)], 4)
 }

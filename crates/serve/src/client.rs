@@ -59,8 +59,26 @@ pub fn request_with(
     s.write_all(head.as_bytes())?;
     // A server may answer (e.g. 413) and close before reading the whole body.
     let _ = s.write_all(body);
+    // Read to the end of the body: the connection's close, or the Content-Length once the
+    // head is in (a server that keeps the connection open despite `Connection: close`).
     let mut raw = Vec::new();
-    s.read_to_end(&mut raw)?;
+    let mut buf = [0u8; 64 * 1024];
+    loop {
+        let n = s.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        raw.extend_from_slice(&buf[..n]);
+        if let Some(end) = raw.windows(4).position(|w| w == b"\r\n\r\n") {
+            let head = String::from_utf8_lossy(&raw[..end]).to_ascii_lowercase();
+            let len =
+                head.lines().find_map(|l| l.strip_prefix("content-length:")?.trim().parse::<usize>().ok());
+            if len.is_some_and(|len| raw.len() >= end + 4 + len) {
+                raw.truncate(end + 4 + len.unwrap_or(0));
+                break;
+            }
+        }
+    }
     parse(&raw).ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidData, "not an HTTP response"))
 }
 

@@ -42,7 +42,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// The service's routes (method, path); `openapi.json` must describe exactly these.
-pub const ROUTES: [(&str, &str); 3] = [("post", "/v1/grasps"), ("get", "/v1/model"), ("get", "/healthz")];
+pub const ROUTES: [(&str, &str); 4] =
+    [("get", "/"), ("post", "/v1/grasps"), ("get", "/v1/model"), ("get", "/healthz")];
 
 /// Limits and sizes of the service.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,6 +99,9 @@ pub struct GraspRequest {
     /// Metres from a grasp back along its approach axis to the pre-grasp pose (0.1).
     #[serde(default)]
     pub approach_distance: Option<f64>,
+    /// Also answer the view's decoded maps as PNG pictures (false).
+    #[serde(default)]
+    pub maps: bool,
 }
 
 /// The answer of `POST /v1/grasps`.
@@ -112,6 +116,9 @@ pub struct GraspResponse {
     pub window: Option<gtpcl_data::Window>,
     /// Milliseconds waiting in the queue and running.
     pub timing_ms: Timing,
+    /// The view's decoded maps as base64 PNGs (`quality`, `angle`, `opening`), when asked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maps: Option<std::collections::BTreeMap<String, String>>,
 }
 
 /// An image size.
@@ -174,6 +181,7 @@ struct Job {
     rgb: Option<Vec<u8>>,
     depth: Option<Vec<u8>>,
     opts: DetectOptions,
+    maps: bool,
     arrived: Instant,
     reply: tokio::sync::oneshot::Sender<Result<GraspResponse, ApiError>>,
 }
@@ -219,7 +227,9 @@ fn worker(mut p: Detector, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
         let answer = match result {
             Ok(Ok(d)) => {
                 let (width, height) = d.image_size;
+                let maps = job.maps.then(|| map_pngs(&d.prediction.maps));
                 Ok(GraspResponse {
+                    maps,
                     grasps: d.grasps,
                     image: ImageSize { width, height },
                     window: Some(d.window),
@@ -247,6 +257,27 @@ fn worker(mut p: Detector, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
     }
 }
 
+/// The decoded maps as base64 PNGs (`gtpcl_picture::sheets::map_pictures`).
+fn map_pngs(maps: &gtpcl_grasp::postprocess::GraspMaps) -> std::collections::BTreeMap<String, String> {
+    let post = gtpcl_grasp::postprocess::PostprocessConfig::default();
+    gtpcl_picture::sheets::map_pictures(maps, &post)
+        .into_iter()
+        .zip(["quality", "angle", "opening"])
+        .filter_map(|((_, img), name)| {
+            let png = gtpcl_data::io::encode_rgb_png(&img).ok()?;
+            Some((name.to_string(), base64::engine::general_purpose::STANDARD.encode(png)))
+        })
+        .collect()
+}
+
+/// The page (`GET /`): drop an image, see the grasps drawn on it with their quality, the
+/// maps and the model card; it calls the two routes above from the browser.
+pub const PAGE: &str = include_str!("page.html");
+
+async fn page() -> axum::response::Html<&'static str> {
+    axum::response::Html(PAGE)
+}
+
 /// Builds the router over `detectors` (one inference worker thread each), guarded as
 /// `access` says.
 pub fn router(detectors: Vec<Detector>, cfg: ServeConfig, access: &Access) -> Router {
@@ -261,6 +292,7 @@ pub fn router(detectors: Vec<Detector>, cfg: ServeConfig, access: &Access) -> Ro
     let state =
         Arc::new(AppState { jobs: tx, card, cfg, in_flight: AtomicUsize::new(0), served: AtomicU64::new(0) });
     Router::new()
+        .route("/", get(page))
         .route("/v1/grasps", post(grasps))
         .route("/v1/model", get(model))
         .route("/healthz", get(health))
@@ -301,8 +333,18 @@ fn decode_b64(field: &str, s: &Option<String>) -> Result<Option<Vec<u8>>, ApiErr
     }
 }
 
-/// Decoded request inputs: RGB bytes, depth bytes, options.
-pub type Inputs = (Option<Vec<u8>>, Option<Vec<u8>>, DetectOptions);
+/// Decoded request inputs.
+#[derive(Debug, Clone)]
+pub struct Inputs {
+    /// RGB bytes.
+    pub rgb: Option<Vec<u8>>,
+    /// Depth bytes.
+    pub depth: Option<Vec<u8>>,
+    /// Detection options.
+    pub opts: DetectOptions,
+    /// Whether the maps are answered as pictures.
+    pub maps: bool,
+}
 
 /// Turns the JSON body into detection inputs.
 pub fn parse_request(body: &[u8], cfg: &ServeConfig) -> Result<Inputs, ApiError> {
@@ -327,7 +369,7 @@ pub fn parse_request(body: &[u8], cfg: &ServeConfig) -> Result<Inputs, ApiError>
         crop: req.crop,
         max_pixels: cfg.max_pixels,
     };
-    Ok((rgb, depth, opts))
+    Ok(Inputs { rgb, depth, opts, maps: req.maps })
 }
 
 struct InFlight<'a>(&'a AtomicUsize);
@@ -351,11 +393,11 @@ async fn grasps(
         };
         ApiError::new(status, None, msg)
     })?;
-    let (rgb, depth, opts) = parse_request(&body, &s.cfg)?;
+    let Inputs { rgb, depth, opts, maps } = parse_request(&body, &s.cfg)?;
     s.in_flight.fetch_add(1, Ordering::Relaxed);
     let _guard = InFlight(&s.in_flight);
     let (reply, answer) = tokio::sync::oneshot::channel();
-    match s.jobs.try_send(Job { rgb, depth, opts, arrived, reply }) {
+    match s.jobs.try_send(Job { rgb, depth, opts, maps, arrived, reply }) {
         Ok(()) => {}
         Err(TrySendError::Full(_)) => {
             return Err(ApiError::new(

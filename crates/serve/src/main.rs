@@ -18,9 +18,13 @@ use std::process::ExitCode;
 #[derive(Debug, Parser)]
 #[command(name = "gtpcl-serve", version)]
 struct Cli {
-    /// The ONNX graph (`gtpcl export CHECKPOINT --onnx model.onnx`).
-    #[arg(long)]
-    model: PathBuf,
+    /// The ONNX graph (`gtpcl export --checkpoint C --onnx model.onnx`).
+    #[arg(long, required_unless_present = "healthcheck")]
+    model: Option<PathBuf>,
+    /// Ask the service at HOST:PORT for /healthz and exit 0 if it answers 200, else 1 (a
+    /// container's HEALTHCHECK: the image needs no curl).
+    #[arg(long, value_name = "HOST:PORT", conflicts_with = "model")]
+    healthcheck: Option<String>,
     /// Test-time augmentation: maps averaged over flips and quarter turns (2, 4 or 8 passes).
     #[arg(long, value_enum, default_value = "off")]
     tta: Tta,
@@ -36,6 +40,19 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(addr) = &cli.healthcheck {
+        return match gtpcl_serve::client::get(addr, "/healthz") {
+            Ok(r) if r.status == 200 => ExitCode::SUCCESS,
+            Ok(r) => {
+                eprintln!("{addr}/healthz answered {}", r.status);
+                ExitCode::FAILURE
+            }
+            Err(e) => {
+                eprintln!("{addr}/healthz: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     match start(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -46,10 +63,11 @@ fn main() -> ExitCode {
 }
 
 fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
+    let model = cli.model.as_ref().expect("clap requires --model");
     let opts = OnnxOptions { threads: cli.threads.unwrap_or(0), optimisation: cli.graph_optimisation };
     let mut detectors = Vec::with_capacity(cli.service.workers);
     for _ in 0..cli.service.workers.max(1) {
-        let mut d = Detector::new(Box::new(OnnxEngine::load(&cli.model, &opts)?));
+        let mut d = Detector::new(Box::new(OnnxEngine::load(model, &opts)?));
         d.tta = cli.tta;
         detectors.push(d);
     }

@@ -112,6 +112,7 @@ mod tests {
                 quaternion: [1.0, 0.0, 0.0, 0.0],
             })),
             approach_distance: Some(0.1),
+            maps: true,
         };
         let schema =
             &doc["paths"]["/v1/grasps"]["post"]["requestBody"]["content"]["application/json"]["schema"];
@@ -144,6 +145,11 @@ mod tests {
             image: ImageSize { width: 640, height: 480 },
             window: Some(gtpcl_data::Window { left_px: 208.0, top_px: 128.0, side_px: 224.0 }),
             timing_ms: Timing { queue: 0.1, inference: 20.0 },
+            maps: Some(
+                [("quality", "iVBO"), ("angle", "iVBO"), ("opening", "iVBO")]
+                    .map(|(k, v)| (k.into(), v.into()))
+                    .into(),
+            ),
         };
         let ok = response_schema(&doc, "post", "/v1/grasps", "200").unwrap();
         validate(&doc, &ok, &serde_json::to_value(&resp).unwrap(), "response").unwrap();
