@@ -451,6 +451,11 @@ pub struct PredictArgs {
     /// How the image is framed (the card's framing; crops centred on the image).
     #[command(flatten)]
     pub frame: FramingArgs,
+    /// Every image of a dataset folder (any supported layout) instead of one image: the
+    /// grasps of each are written to --json as `{id: [grasps]}`, which `eval DIR
+    /// --predictions` scores.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["rgb", "depth", "png", "camera_pose", "intrinsics"])]
+    pub dataset: Option<PathBuf>,
     /// RGB image (PNG or JPEG).
     #[arg(long)]
     pub rgb: Option<PathBuf>,

@@ -23,14 +23,33 @@ struct Output<'a> {
     window: gtpcl_data::Window,
     /// How it was chosen, in words.
     framing: String,
+    /// What each number of a grasp is measured in.
+    units: serde_json::Value,
     /// Best first, source pixels; angle in radians (counter-clockwise on screen).
     grasps: &'a [DetectedGrasp],
+}
+
+/// The units of a grasp's fields, written into predict's JSON beside them.
+fn units() -> serde_json::Value {
+    serde_json::json!({
+        "x": "pixels of the source image, column (right)",
+        "y": "pixels of the source image, row (down)",
+        "angle": "radians, counter-clockwise on screen, in [-pi/2, pi/2)",
+        "opening": "pixels (gripper opening along the angle)",
+        "jaw": "pixels (jaw size across it)",
+        "quality": "network quality in [0, 1], after smoothing",
+        "pose": "metres and a unit quaternion [x, y, z, w] in the camera frame (with --intrinsics and depth)",
+        "base_pose": "the same in the robot's base frame (with --camera-pose)",
+    })
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
     let mut p = super::load_detector(&a.checkpoint, a.device, a.precision, None)?;
     p.frame = a.frame.resolve(p.card().framing, false)?;
     p.tta = a.frame.tta;
+    if let Some(dir) = &a.dataset {
+        return predict_folder(&mut p, dir, &a);
+    }
     let rgb = a.rgb.as_ref().map(|f| read_bytes(f)).transpose()?;
     let depth = a.depth.as_ref().map(|f| read_bytes(f)).transpose()?;
     let intrinsics = match a.intrinsics.as_deref() {
@@ -77,6 +96,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
         modality: p.card().modality.name(),
         window: d.window,
         framing: p.frame.describe(p.card().input_size),
+        units: units(),
         grasps: &d.grasps,
     };
     match &a.json {
@@ -122,6 +142,54 @@ pub fn run(a: PredictArgs) -> Result<()> {
             d.grasps.len(),
             post.threshold,
             post.min_distance
+        );
+    }
+    Ok(())
+}
+
+/// `predict --dataset DIR`: every image of the folder through the same detector, the grasps
+/// (source pixels, best first) written as `{id: [grasps]}` — `eval`'s predictions format.
+fn predict_folder(p: &mut gtpcl_infer::Detector, dir: &std::path::Path, a: &PredictArgs) -> Result<()> {
+    use gtpcl_data::{Dataset, ScanOptions};
+    let Some(out) = &a.json else {
+        anyhow::bail!(
+            "--dataset needs --json FILE for the predictions (`eval DIR --predictions FILE` scores them)"
+        );
+    };
+    let ds = Dataset::open(dir, ScanOptions::default())
+        .with_context(|| format!("cannot open dataset {}", dir.display()))?;
+    // Labels are not needed (an unlabelled folder is fine) and do not move the window: the
+    // network sees what it would see of the image alone.
+    let opts = gtpcl_data::LoadOptions::for_modality(p.card().modality, gtpcl_data::Labels::Optional);
+    let post = PostprocessConfig::default();
+    eprintln!("{} images; the network sees {}", ds.samples.len(), p.frame.describe(p.card().input_size));
+    let pb = crate::progress::bar(ds.samples.len(), "predicting", "images");
+    let mut all = std::collections::BTreeMap::new();
+    let (mut empty, mut labelled) = (0, 0);
+    for i in 0..ds.samples.len() {
+        let sample = ds.load(i, &opts)?;
+        labelled += usize::from(!sample.rects.is_empty());
+        let pr = p
+            .predict(&sample, &post, a.grasps)
+            .with_context(|| format!("{}: image {}", dir.display(), sample.id))?;
+        empty += usize::from(pr.grasps.is_empty());
+        all.insert(sample.id.clone(), pr.grasps);
+        pb.inc(1);
+    }
+    pb.finish();
+    super::make_parent(out)?;
+    super::write_json(out, &all)?;
+    eprintln!(
+        "wrote {} ({} images, {empty} without a grasp above {})",
+        out.display(),
+        all.len(),
+        post.threshold
+    );
+    if labelled > 0 {
+        eprintln!(
+            "{labelled} of them labelled: `gtpcl eval {} --predictions {}` scores them",
+            dir.display(),
+            out.display()
         );
     }
     Ok(())

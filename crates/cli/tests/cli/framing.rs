@@ -65,6 +65,25 @@ fn through_all_three(
     let saved: serde_json::Value = serde_json::from_slice(&std::fs::read(&saved).unwrap()).unwrap();
     let from_eval = grasps(saved.as_object().unwrap().values().next().unwrap());
 
+    // predict over the folder writes eval's predictions format, with the same grasps, and
+    // eval of that file gives eval's report.
+    let folder = t.join("predict-folder.json");
+    let mut a = vec!["predict", "--checkpoint", s(ckpt), "--dataset", s(data), "--json", s(&folder)];
+    a.extend(flags);
+    ok(&a);
+    let f: serde_json::Value = serde_json::from_slice(&std::fs::read(&folder).unwrap()).unwrap();
+    same(
+        &grasps(f.as_object().unwrap().values().next().unwrap()),
+        &from_eval,
+        "predict --dataset against eval",
+    );
+    let top1 = |r: &str| r.lines().find(|l| l.starts_with("top-1")).map(str::to_string);
+    assert_eq!(
+        top1(&ok(&["eval", s(data), "--predictions", s(&folder)])),
+        top1(&report),
+        "eval of predict's file"
+    );
+
     let json = t.join("predict.json");
     let mut a = vec!["predict", "--checkpoint", s(ckpt), "--rgb", s(rgb), "--depth", s(depth)];
     a.extend(["--json", s(&json), "--grasps", "5"]);
