@@ -260,9 +260,14 @@ pub struct EvalArgs {
     /// The dataset.
     #[command(flatten)]
     pub dataset: DatasetArgs,
-    /// A checkpoint (`best.safetensors` of a run): its network predicts every image.
+    /// A checkpoint (`best.safetensors` of a run) or an ONNX graph: its network predicts
+    /// every image.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// With --checkpoint: also these models (repeat the flag), their maps averaged with its
+    /// own before grasps are detected (an ensemble; same modality, input size and framing).
+    #[arg(long, value_name = "CHECKPOINT", requires = "checkpoint")]
+    pub ensemble: Vec<PathBuf>,
     /// Predicted grasps instead: a JSON object mapping image id → list of grasps
     /// ({x, y, angle, opening, jaw, quality}, source pixels, best first).
     #[arg(long)]
@@ -270,7 +275,8 @@ pub struct EvalArgs {
     /// Split file: score only its test images.
     #[arg(long, conflicts_with = "run_split")]
     pub split: Option<PathBuf>,
-    /// With --checkpoint: score the validation images of the checkpoint's own run.
+    /// With --checkpoint: score the test (held-out) images of the checkpoint's own run, as
+    /// its `split.json` beside it names them.
     #[arg(long)]
     pub run_split: bool,
     /// IoU computation.

@@ -39,27 +39,30 @@ pub fn run(a: EvalArgs) -> Result<()> {
     // it (once); a predictions file is scored by loading the labels. One scorer either way.
     let (preds, r): (HashMap<String, Vec<Grasp>>, EvalReport) = match (&a.checkpoint, &a.predictions) {
         (Some(c), _) => {
-            // A checkpoint runs on libtorch (batched tensors); an ONNX graph through its
-            // engine, image by image, the same TTA around either.
-            let (p, engine) = if super::is_onnx(c) {
-                (
-                    None,
-                    Some(std::cell::RefCell::new(
-                        super::load_detector(c, a.device, a.precision, None)?.engine,
-                    )),
-                )
-            } else {
-                let mut p = Predictor::load(c, a.device.resolve()?).context("cannot load the checkpoint")?;
-                (p.precision, p.tta) = (a.precision, a.frame.tta);
-                super::warn_if_bf16_emulated(a.precision, a.device);
-                (Some(p), None)
-            };
-            let card = match (&p, &engine) {
-                (Some(p), _) => p.untyped_card.clone(),
-                (None, Some(e)) => e.borrow().card().clone(),
-                (None, None) => unreachable!("one engine is loaded"),
-            };
-            let device = p.as_ref().map_or(tch::Device::Cpu, |p| p.device);
+            let models = std::iter::once(c)
+                .chain(&a.ensemble)
+                .map(|m| Model::load(m, &a))
+                .collect::<Result<Vec<_>>>()?;
+            let card = models[0].card();
+            for (m, path) in models.iter().zip(std::iter::once(c).chain(&a.ensemble)).skip(1) {
+                let k = m.card();
+                if (k.modality, k.input_size, k.framing) != (card.modality, card.input_size, card.framing) {
+                    bail!(
+                        "--ensemble {}: its card takes {} at {}² ({:?}); --checkpoint's takes {} at {}² ({:?})",
+                        path.display(),
+                        k.modality.name(),
+                        k.input_size,
+                        k.framing,
+                        card.modality.name(),
+                        card.input_size,
+                        card.framing
+                    );
+                }
+            }
+            let device = models[0].device();
+            if !a.ensemble.is_empty() {
+                println!("ensemble        the mean of {} models' maps", models.len());
+            }
             let pcfg = PipelineConfig {
                 size: card.input_size,
                 modality: card.modality,
@@ -77,17 +80,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
             let eval = EvalConfig { metric, ..Default::default() };
             let pb = bar(ids.len(), "predicting", "images");
-            let forward = |x: &tch::Tensor| match (&p, &engine) {
-                (Some(p), _) => p.forward(x),
-                (None, Some(e)) => gtpcl_learn::tta::forward_tta(
-                    &|x: &tch::Tensor| {
-                        gtpcl_learn::infer::engine_forward(&mut **e.borrow_mut(), x)
-                            .unwrap_or_else(|err| panic!("{}: {err}", c.display()))
-                    },
-                    x,
-                    a.frame.tta,
-                ),
-                (None, None) => unreachable!("one engine is loaded"),
+            let forward = |x: &tch::Tensor| {
+                let outs: Vec<_> = models.iter().map(|m| m.forward(x, a.frame.tta)).collect();
+                mean_output(outs)
             };
             let v = validate(&forward, &ds, &positions, &pcfg, &eval, None, true, device, 2, &mut |n| {
                 pb.set_position(n as u64)
@@ -189,4 +184,76 @@ fn write_cases(
     gtpcl_data::io::save_rgb_png(png, &case_grid(&cases, 4))?;
     println!("wrote {} (top row: worst, bottom row: best)", png.display());
     Ok(())
+}
+
+/// A model `eval` scores: a checkpoint on libtorch (batched tensors) or an ONNX graph on
+/// ONNX Runtime (image by image through its engine).
+enum Model {
+    Torch(Box<Predictor>),
+    Onnx(std::cell::RefCell<Box<dyn gtpcl_infer::Engine>>, std::path::PathBuf),
+}
+
+impl Model {
+    fn load(path: &Path, a: &EvalArgs) -> Result<Model> {
+        if super::is_onnx(path) {
+            let e = super::load_detector(path, a.device, a.precision, None)?.engine;
+            return Ok(Model::Onnx(std::cell::RefCell::new(e), path.to_path_buf()));
+        }
+        let mut p = Predictor::load(path, a.device.resolve()?)
+            .with_context(|| format!("cannot load the checkpoint {}", path.display()))?;
+        (p.precision, p.tta) = (a.precision, a.frame.tta);
+        super::warn_if_bf16_emulated(a.precision, a.device);
+        Ok(Model::Torch(Box::new(p)))
+    }
+
+    fn card(&self) -> gtpcl_infer::ModelCard {
+        match self {
+            Model::Torch(p) => p.untyped_card.clone(),
+            Model::Onnx(e, _) => e.borrow().card().clone(),
+        }
+    }
+
+    fn device(&self) -> tch::Device {
+        match self {
+            Model::Torch(p) => p.device,
+            Model::Onnx(..) => tch::Device::Cpu,
+        }
+    }
+
+    /// The maps of a `(B, C, S, S)` batch, averaged over `tta`'s transforms.
+    fn forward(&self, x: &tch::Tensor, tta: gtpcl_learn::tta::Tta) -> gtpcl_nets::GraspOutput {
+        match self {
+            Model::Torch(p) => p.forward(x),
+            Model::Onnx(e, path) => gtpcl_learn::tta::forward_tta(
+                &|x: &tch::Tensor| {
+                    gtpcl_learn::infer::engine_forward(&mut **e.borrow_mut(), x)
+                        .unwrap_or_else(|err| panic!("{}: {err}", path.display()))
+                },
+                x,
+                tta,
+            ),
+        }
+    }
+}
+
+/// The mean of models' maps (an ensemble; one model's maps as they are).
+fn mean_output(mut outs: Vec<gtpcl_nets::GraspOutput>) -> gtpcl_nets::GraspOutput {
+    if outs.len() == 1 {
+        return outs.remove(0);
+    }
+    let n = outs.len() as f64;
+    let first = outs.remove(0);
+    let d = first.quality.device(); // an ONNX graph's maps come on the CPU
+    let sum = outs.into_iter().fold(first, |s, o| gtpcl_nets::GraspOutput {
+        quality: s.quality + o.quality.to_device(d),
+        cos: s.cos + o.cos.to_device(d),
+        sin: s.sin + o.sin.to_device(d),
+        width: s.width + o.width.to_device(d),
+    });
+    gtpcl_nets::GraspOutput {
+        quality: sum.quality / n,
+        cos: sum.cos / n,
+        sin: sum.sin / n,
+        width: sum.width / n,
+    }
 }

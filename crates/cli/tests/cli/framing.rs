@@ -149,6 +149,14 @@ fn eval_predict_and_serve_frame_an_image_alike_for_a_crop_model_and_a_resize_mod
         "{w}"
     );
 
+    // An ensemble of a model with itself is the model; models framed differently are refused.
+    let top1 = |out: &str| out.lines().find(|l| l.starts_with("top-1")).unwrap_or("").to_string();
+    let one = ok(&["eval", s(&jacquard), "--checkpoint", s(&crop_model)]);
+    let two = ok(&["eval", s(&jacquard), "--checkpoint", s(&crop_model), "--ensemble", s(&crop_model)]);
+    assert!(two.contains("the mean of 2 models' maps") && top1(&one) == top1(&two), "{one}\n{two}");
+    let e = fails(&["eval", s(&jacquard), "--checkpoint", s(&crop_model), "--ensemble", s(&resize_model)]);
+    assert!(e.contains("--ensemble") && e.contains("resize.safetensors") && e.contains("Resize"), "{e}");
+
     // The dataset's protocol is eval's to ask for; predict has no labels to centre on, and
     // a resize has no crop to size.
     let out = ok(&["eval", s(&cornell), "--checkpoint", s(&crop_model), "--crop-centre", "labels"]);
