@@ -8,8 +8,10 @@ use gtpcl_learn::config::{DeviceKind, Preset};
 use gtpcl_nets::precision::Precision;
 use std::path::PathBuf;
 
+mod compute;
 mod frame;
 mod learn;
+pub use compute::ComputeArgs;
 pub use frame::{FramingArgs, FramingKind};
 pub use learn::{ExperimentArgs, FitArgs, LossPixelsArg, PretrainArgs, ProbeArgs, TrainArgs};
 
@@ -302,12 +304,9 @@ pub struct EvalArgs {
     /// the image unless --crop-centre labels asks for the dataset's protocol).
     #[command(flatten)]
     pub frame: FramingArgs,
-    /// Compute device.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceKind,
-    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
-    #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: Precision,
+    /// The device and precision.
+    #[command(flatten)]
+    pub compute: ComputeArgs,
 }
 
 /// `gtpcl bench-memory-child` (internal).
@@ -340,12 +339,9 @@ pub struct ServeArgs {
     /// libtorch threads, or ONNX Runtime's per worker (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Compute device.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceKind,
-    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
-    #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: Precision,
+    /// The device and precision.
+    #[command(flatten)]
+    pub compute: ComputeArgs,
     /// The service's address, workers, limits and access rules.
     #[command(flatten)]
     pub service: gtpcl_serve::start::ServiceArgs,
@@ -490,12 +486,9 @@ pub struct PredictArgs {
     /// Output PNG: the image with the grasps, and the quality, angle and width maps.
     #[arg(long)]
     pub png: Option<PathBuf>,
-    /// Compute device.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub device: DeviceKind,
-    /// Forward passes in fp32 or bf16 autocast (AVX-512-BF16 / AMX on this CPU).
-    #[arg(long, value_enum, default_value = "fp32")]
-    pub precision: Precision,
+    /// The device and precision.
+    #[command(flatten)]
+    pub compute: ComputeArgs,
 }
 
 /// `gtpcl bench`

@@ -196,13 +196,13 @@ enum Model {
 impl Model {
     fn load(path: &Path, a: &EvalArgs) -> Result<Model> {
         if super::is_onnx(path) {
-            let e = super::load_detector(path, a.device, a.precision, None)?.engine;
+            let e = super::load_detector(path, &a.compute, None)?.engine;
             return Ok(Model::Onnx(std::cell::RefCell::new(e), path.to_path_buf()));
         }
-        let mut p = Predictor::load(path, a.device.resolve()?)
+        let mut p = Predictor::load(path, a.compute.device.resolve()?)
             .with_context(|| format!("cannot load the checkpoint {}", path.display()))?;
-        (p.precision, p.tta) = (a.precision, a.frame.tta);
-        super::warn_if_bf16_emulated(a.precision, a.device);
+        (p.precision, p.tta) = (a.compute.precision, a.frame.tta);
+        super::warn_if_bf16_emulated(a.compute.precision, a.compute.device);
         Ok(Model::Torch(Box::new(p)))
     }
 

@@ -129,10 +129,10 @@ pub fn warn_if_bf16_emulated(
 /// ONNX Runtime's intra-op threads (None: one per core); libtorch's are set process-wide.
 pub fn load_detector(
     path: &std::path::Path,
-    device: gtpcl_learn::config::DeviceKind,
-    precision: gtpcl_nets::precision::Precision,
+    compute: &crate::args::ComputeArgs,
     threads: Option<usize>,
 ) -> Result<gtpcl_infer::Detector> {
+    let (device, precision) = (compute.device, compute.precision);
     use gtpcl_learn::config::DeviceKind;
     use gtpcl_nets::precision::Precision;
     if is_onnx(path) {

@@ -44,7 +44,7 @@ fn units() -> serde_json::Value {
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
-    let mut p = super::load_detector(&a.checkpoint, a.device, a.precision, None)?;
+    let mut p = super::load_detector(&a.checkpoint, &a.compute, None)?;
     p.frame = a.frame.resolve(p.card().framing, false)?;
     p.tta = a.frame.tta;
     if let Some(dir) = &a.dataset {

@@ -15,7 +15,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
     a.service.resolve()?; // the settings are checked before the models load
     gtpcl_learn::run::set_threads(a.threads);
     let mut detectors = (0..a.service.workers)
-        .map(|_| super::load_detector(&a.checkpoint, a.device, a.precision, a.threads))
+        .map(|_| super::load_detector(&a.checkpoint, &a.compute, a.threads))
         .collect::<Result<Vec<_>>>()?;
     let frame = a.frame.resolve(detectors[0].card().framing, false)?;
     for d in &mut detectors {
