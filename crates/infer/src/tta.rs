@@ -40,6 +40,11 @@ impl Tta {
         }
     }
 
+    /// No augmentation.
+    pub fn is_off(&self) -> bool {
+        *self == Tta::Off
+    }
+
     /// Forward passes per image.
     pub fn passes(self) -> usize {
         self.transforms().len()

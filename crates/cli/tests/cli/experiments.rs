@@ -386,6 +386,15 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
         ];
         let table = ok(&args);
         assert!(table.contains(&format!("# Recipe `{name}`")), "{table}");
+        // A recipe's test-time augmentation scores the folds a second time, in a section of its own.
+        if let Some(tta) = recipe.get("tta").and_then(|v| v.as_str()) {
+            let at = table
+                .find(&format!("with test-time augmentation (`{tta}`"))
+                .unwrap_or_else(|| panic!("{name}: no TTA section:\n{table}"));
+            for arm in recipe["arms"].as_array().unwrap() {
+                assert!(table[at..].contains(&format!("| {} |", arm["name"].as_str().unwrap())), "{name}");
+            }
+        }
         for arm in recipe["arms"].as_array().unwrap() {
             let arm = arm["name"].as_str().unwrap();
             assert!(table.contains(&format!("| {arm} |")), "{name}: no row {arm}:\n{table}");

@@ -182,6 +182,11 @@ pub struct EvalConfig {
     /// its first step, so `best` can be the start when no epoch beats it on validation
     /// (true).
     pub validate_start: bool,
+    /// The held-out part is also scored with these test-time transforms averaged (the chosen
+    /// checkpoint; validation, which chooses it, stays one plain pass). Off: not written, so
+    /// configs without it keep their form and hashes.
+    #[serde(default, skip_serializing_if = "crate::tta::Tta::is_off")]
+    pub tta: crate::tta::Tta,
 }
 
 impl Default for EvalConfig {
@@ -192,6 +197,7 @@ impl Default for EvalConfig {
             every: 1,
             batch_size: 8,
             validate_start: true,
+            tta: crate::tta::Tta::Off,
         }
     }
 }

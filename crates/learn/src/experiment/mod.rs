@@ -193,6 +193,9 @@ pub struct RunResult {
     /// Held-out top-1 of the last weights (folds only).
     #[serde(default)]
     pub last_top1: Option<f64>,
+    /// Held-out top-1 of the chosen checkpoint with the recipe's test-time augmentation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tta_top1: Option<f64>,
     /// Per held-out image: its id and whether the chosen checkpoint's top grasp matched
     /// (folds only; read from the run's report for the image-by-image comparisons, not
     /// written to `runs.json`).
@@ -242,6 +245,8 @@ fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> P
 /// starts from its PCL encoder.
 fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig {
     let mut c = arm.clone();
+    // Scored on the real folds, not here: the stage (and its key) does not depend on it.
+    c.eval.tta = crate::tta::Tta::Off;
     c.data = crate::config::DataConfig {
         modality: arm.data.modality,
         size: arm.data.size,
@@ -445,6 +450,7 @@ fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf
         }
         None => (r.best.map_or(0.0, |b| b.0), None, None, Default::default()),
     };
+    let tta_top1 = r.test.as_ref().and_then(|t| t.tta.as_ref()).map(|s| s.top1());
     RunResult {
         row: a.row.clone(),
         column: a.column.clone(),
@@ -453,6 +459,7 @@ fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf
         top1,
         no_grasp,
         last_top1,
+        tta_top1,
         hits,
         steps: r.steps,
         seconds: r.train_seconds,
@@ -462,6 +469,25 @@ fn result(a: &Arm, seed: u64, fold: Option<usize>, r: &TrainReport, dir: PathBuf
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_recipes_test_time_augmentation_reaches_the_runs_but_not_the_shared_stages() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../recipes/cornell-folders.toml"
+        ))
+        .unwrap();
+        let plain: super::recipe::Recipe = toml::from_str(&text).unwrap();
+        let with: super::recipe::Recipe = toml::from_str(&format!("tta = \"d4\"\n{text}")).unwrap();
+        let (a, b) = (plain.experiment(Path::new("s")), with.experiment(Path::new("s")));
+        assert_eq!((a.base.eval.tta, b.base.eval.tta), (crate::tta::Tta::Off, crate::tta::Tta::D4));
+        // Off is not written: configs made before the option keep their form and hashes.
+        assert!(!serde_json::to_string(&a.base).unwrap().contains("tta"));
+        // The synthetic stage, shared by every run and keyed by its settings, is the same job.
+        let s = a.synth.as_ref().unwrap();
+        assert_eq!(hash_of(&synth_config(s, &a.base, 0)), hash_of(&synth_config(s, &b.base, 0)));
+    }
+
     use super::*;
     use crate::pcl::DEFAULT_ETA;
     use gtpcl_data::Modality;

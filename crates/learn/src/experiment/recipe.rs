@@ -58,6 +58,10 @@ pub struct Recipe {
     /// Learning-rate schedule and initialisation of every supervised run (`paper`).
     #[serde(default)]
     pub schedule: Option<LrSchedule>,
+    /// Also score every run's held-out part with these test-time transforms averaged
+    /// (`off`, `flip`, `turns`, `d4`); the table gets a section for it.
+    #[serde(default)]
+    pub tta: crate::tta::Tta,
 }
 
 fn three() -> u64 {
@@ -339,6 +343,7 @@ impl Recipe {
         let first = self.synthetic.map_or((self.finetune.lr, self.finetune.loss), |s| (s.lr, s.loss));
         (base.optim.lr, base.optim.loss_pixels) = first;
         base.runtime.precision = self.precision;
+        base.eval.tta = self.tta;
         let scenes = self.scenes.map(|s| scenes_dir(shared, &s));
         let pcl_dir = self.pcl.as_ref().and_then(|p| match &p.images {
             PclImages::Scenes => scenes.clone(),

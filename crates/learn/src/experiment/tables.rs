@@ -135,6 +135,13 @@ pub(super) fn table_markdown(
         s.push_str("\nHeld-out top-1 (%) of the last weights instead of the chosen checkpoint:\n");
         grid(&mut s, runs, rows, cols, &|r| r.last_top1.map(|v| 100.0 * v), 1);
     }
+    if runs.iter().any(|r| r.tta_top1.is_some()) {
+        s.push_str(&format!(
+            "\nHeld-out top-1 (%) of the chosen checkpoint with test-time augmentation (`{}`: its maps averaged over the transforms; the checkpoint was chosen without):\n",
+            serde_json::to_value(b.eval.tta).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+        ));
+        grid(&mut s, runs, rows, cols, &|r| r.tta_top1.map(|v| 100.0 * v), 1);
+    }
     s.push_str("\nTraining steps done (the wall-clock budget makes them differ by arm):\n");
     grid(&mut s, runs, rows, cols, &|r| Some(r.steps as f64), 0);
     if let Some(recipe) = &e.recipe {
@@ -294,6 +301,7 @@ mod tests {
             top1,
             no_grasp: Some(0.0),
             last_top1: Some(top1 / 2.0),
+            tta_top1: None,
             hits: h,
             steps: 1,
             seconds: 1.0,

@@ -25,6 +25,10 @@ pub struct TestReport {
     pub best: Option<TestScore>,
     /// The weights at the end of training.
     pub last: TestScore,
+    /// The chosen checkpoint (`best`, else the last weights) with the test-time transforms of
+    /// `eval.tta` averaged, when it asks for them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tta: Option<TestScore>,
 }
 
 /// Accuracy on the held-out images.
@@ -71,10 +75,22 @@ pub(super) fn score(
     idx: &[usize],
     progress: &mut dyn Progress,
 ) -> Result<ValReport> {
+    score_with(run, net, idx, crate::tta::Tta::Off, progress)
+}
+
+/// [`score`] with the maps averaged over `tta`'s transforms.
+fn score_with(
+    run: &Run,
+    net: &Network,
+    idx: &[usize],
+    tta: crate::tta::Tta,
+    progress: &mut dyn Progress,
+) -> Result<ValReport> {
     let total = idx.len();
     let (p, device) = (run.cfg.runtime.precision, run.device);
-    let forward =
+    let once =
         |x: &Tensor| gtpcl_nets::precision::with_precision(p, device, || net.forward_t(x, false).float());
+    let forward = |x: &Tensor| crate::tta::forward_tta(&once, x, tta);
     let o = &run.cfg.optim;
     validate(
         &forward,
@@ -125,7 +141,8 @@ pub fn score_checkpoint(cfg: &TrainConfig, checkpoint: &Path) -> Result<TestRepo
     };
     let v = score(&run, &p.net, &run.test_idx, &mut Quiet)?;
     let s = TestScore::of(&v, 0, cfg.eval.metric.top_k);
-    Ok(TestReport { images: run.test_idx.len(), best: Some(s.clone()), last: s })
+    let tta = with_tta(&run, &p.net, 0, &mut Quiet)?;
+    Ok(TestReport { images: run.test_idx.len(), best: Some(s.clone()), last: s, tta })
 }
 
 /// Scores the held-out images with `best.safetensors` and with the final weights.
@@ -138,13 +155,23 @@ pub(super) fn score_test(
     let k = run.cfg.eval.metric.top_k;
     let last_epoch = state.epoch.saturating_sub(1);
     let last = TestScore::of(&score(run, &model.net, &run.test_idx, progress)?, last_epoch, k);
-    let best = match state.best {
+    let (best, tta) = match state.best {
         Some((_, epoch)) => {
             let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
             let s = TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k);
-            Some(TestScore { start: state.best_is_start, ..s })
+            (Some(TestScore { start: state.best_is_start, ..s }), with_tta(run, &p.net, epoch, progress)?)
         }
-        None => None,
+        None => (None, with_tta(run, &model.net, last_epoch, progress)?),
     };
-    Ok(TestReport { images: run.test_idx.len(), best, last })
+    Ok(TestReport { images: run.test_idx.len(), best, last, tta })
+}
+
+/// The held-out score of `net` with `eval.tta`'s transforms, when the config asks for them.
+fn with_tta(run: &Run, net: &Network, epoch: u64, progress: &mut dyn Progress) -> Result<Option<TestScore>> {
+    let tta = run.cfg.eval.tta;
+    if tta.is_off() {
+        return Ok(None);
+    }
+    let v = score_with(run, net, &run.test_idx, tta, progress)?;
+    Ok(Some(TestScore::of(&v, epoch, run.cfg.eval.metric.top_k)))
 }
