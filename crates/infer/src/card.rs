@@ -99,6 +99,33 @@ pub struct CardMetric {
     pub epoch: u64,
 }
 
+impl<N> ModelCard<N> {
+    /// The card of weights that learned nothing — an untrained network fed RGB-D at
+    /// `input_size`² with Jacquard's framing, for benchmarks and test fixtures.
+    pub fn untrained(network: N, parameters: i64, input_size: usize, dir: &str) -> Self {
+        ModelCard {
+            gtpcl_version: env!("CARGO_PKG_VERSION").into(),
+            network,
+            parameters,
+            strategy: "untrained".into(),
+            modality: Modality::Rgbd,
+            input_size,
+            framing: Format::Jacquard.framing(),
+            normalisation: NORMALISATION.into(),
+            data: CardData {
+                dir: dir.into(),
+                format: Format::Jacquard,
+                train_images: 0,
+                val_images: 0,
+                label_ratio: 1.0,
+                split: serde_json::Value::Null,
+            },
+            metric: CardMetric { config: Default::default(), val_top1: None, epoch: 0 },
+            source: None,
+        }
+    }
+}
+
 impl<N: Serialize> ModelCard<N> {
     /// The same card with its network as JSON (what inference and the service carry).
     pub fn untyped(&self) -> ModelCard {

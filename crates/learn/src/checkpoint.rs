@@ -126,7 +126,7 @@ pub fn to_bytes(tensors: &[(String, Tensor)], metadata: HashMap<String, String>)
 /// fed RGB-D at `size`² (Jacquard's framing): the untrained models that benchmarks and the
 /// export tests run.
 pub fn save_untrained(path: &Path, net: &NetworkConfig, size: usize, seed: i64) -> Result<()> {
-    use gtpcl_data::{Format, Modality};
+    use gtpcl_data::Modality;
     let mut config = TrainConfig::new(PathBuf::from("untrained"));
     config.network = net.clone();
     config.data.size = size;
@@ -137,26 +137,8 @@ pub fn save_untrained(path: &Path, net: &NetworkConfig, size: usize, seed: i64) 
     gtpcl_nets::Network::new(&vs.root(), net)?;
     let mut tensors: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
-    let card = ModelCard {
-        gtpcl_version: env!("CARGO_PKG_VERSION").into(),
-        network: net.clone(),
-        parameters: tensors.iter().filter(|(_, t)| t.requires_grad()).map(|(_, t)| t.numel() as i64).sum(),
-        strategy: "untrained".into(),
-        modality: Modality::Rgbd,
-        input_size: size,
-        framing: Format::Jacquard.framing(),
-        normalisation: NORMALISATION.into(),
-        data: CardData {
-            dir: "untrained".into(),
-            format: Format::Jacquard,
-            train_images: 0,
-            val_images: 0,
-            label_ratio: 1.0,
-            split: serde_json::Value::Null,
-        },
-        metric: CardMetric { config: Default::default(), val_top1: None, epoch: 0 },
-        source: None,
-    };
+    let parameters = tensors.iter().filter(|(_, t)| t.requires_grad()).map(|(_, t)| t.numel() as i64).sum();
+    let card = ModelCard::untrained(net.clone(), parameters, size, "untrained");
     save(path, &config, &card, &TrainState::default(), &tensors)
 }
 

@@ -390,21 +390,16 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     // The graph alone is a model for predict and serve (ONNX Runtime, the card from its
     // metadata): the same grasps as the checkpoint on libtorch, poses included.
     let oj = t.path().join("grasps-onnx.json");
-    ok(&[
-        "predict",
-        "--checkpoint",
-        s(&onnx),
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--json",
-        s(&oj),
-        "--intrinsics",
-        k,
-        "--camera-pose",
-        s(&cam),
-    ]);
+    let on_onnx = |extra: &[&str], succeeds: bool| {
+        let mut a = vec!["predict", "--checkpoint", s(&onnx), "--rgb", s(&rgb), "--depth", s(&depth)];
+        a.extend(extra);
+        if succeeds {
+            ok(&a)
+        } else {
+            fails(&a)
+        }
+    };
+    on_onnx(&["--json", s(&oj), "--intrinsics", k, "--camera-pose", s(&cam)], true);
     let o: serde_json::Value = serde_json::from_slice(&std::fs::read(&oj).unwrap()).unwrap();
     assert_eq!((o["engine"].as_str(), p["engine"].as_str()), (Some("onnxruntime"), Some("libtorch")));
     let og = &o["grasps"][0];
@@ -415,17 +410,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     );
     assert!((og["quality"].as_f64().unwrap() - q).abs() < 1e-5 && near(&xyz(og, "base_pose"), &base), "{og}");
     assert_eq!(o["network"], p["network"]);
-    let e = fails(&[
-        "predict",
-        "--checkpoint",
-        s(&onnx),
-        "--rgb",
-        s(&rgb),
-        "--depth",
-        s(&depth),
-        "--precision",
-        "bf16",
-    ]);
+    let e = on_onnx(&["--precision", "bf16"], false);
     assert!(e.contains("grconvnet3.onnx") && e.contains("fp32"), "{e}");
     let srv = Server::start(&onnx, &[]);
     let body = serde_json::json!({"rgb": b64(&std::fs::read(&rgb).unwrap()), "depth": b64(&std::fs::read(&depth).unwrap())});

@@ -11,8 +11,7 @@ mod page;
 
 use gtpcl_data::image::{DepthImage, RgbImage};
 use gtpcl_data::io::{encode_depth_tiff, encode_rgb_png, DepthCompression};
-use gtpcl_data::{Format, Modality};
-use gtpcl_infer::card::{CardData, CardMetric, ModelCard, CARD_KEY, NORMALISATION};
+use gtpcl_infer::card::{ModelCard, CARD_KEY};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -45,26 +44,8 @@ onnx.save(m, out)
 "#;
 
 pub fn card(size: usize) -> ModelCard {
-    ModelCard {
-        gtpcl_version: "test".into(),
-        network: serde_json::json!({"network": "gr-conv-net", "in_channels": 4, "channels": 16}),
-        parameters: 0,
-        strategy: "GT".into(),
-        modality: Modality::Rgbd,
-        input_size: size,
-        framing: Format::Jacquard.framing(),
-        normalisation: NORMALISATION.into(),
-        data: CardData {
-            dir: "fixture".into(),
-            format: Format::Jacquard,
-            train_images: 0,
-            val_images: 0,
-            label_ratio: 1.0,
-            split: serde_json::Value::Null,
-        },
-        metric: CardMetric { config: Default::default(), val_top1: None, epoch: 0 },
-        source: None,
-    }
+    let net = serde_json::json!({"network": "gr-conv-net", "in_channels": 4, "channels": 16});
+    ModelCard::untrained(net, 0, size, "fixture")
 }
 
 /// Writes the bump graph for a `size`² view with the bump at view pixel (`bx`, `by`).
