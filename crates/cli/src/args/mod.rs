@@ -52,7 +52,8 @@ pub enum Command {
     /// Score a checkpoint (or a predictions file) on a dataset: rectangle metric (and
     /// simulated grasp trials on synthetic scenes).
     Eval(EvalArgs),
-    /// Detect grasps in one image with a checkpoint: JSON and an overlay PNG.
+    /// Detect grasps in one image (JSON and an overlay PNG) or in every image of a folder
+    /// (`--dataset`), with a checkpoint or an ONNX graph.
     Predict(PredictArgs),
     /// Import a published GR-ConvNet or GG-CNN checkpoint (a pickled whole module or a
     /// state dict: .pt, .pth, safetensors) as a gtpcl checkpoint; nothing in the file is
@@ -61,7 +62,8 @@ pub enum Command {
     /// Export a checkpoint as ONNX (and TorchScript), checked by ONNX Runtime against
     /// gtpcl's maps; for ONNX Runtime, TensorRT or a Jetson.
     Export(ExportArgs),
-    /// Serve a checkpoint over HTTP: POST /v1/grasps, GET /v1/model, GET /healthz.
+    /// Serve a checkpoint or an ONNX graph over HTTP: a page at /, POST /v1/grasps, GET
+    /// /v1/model, GET /healthz (without libtorch: the `gtpcl-serve` binary).
     Serve(ServeArgs),
     /// (Internal) the child process of `bench`'s memory figure.
     #[command(hide = true)]
@@ -69,8 +71,9 @@ pub enum Command {
     /// Load-test a running `gtpcl serve`: N requests, C at a time; throughput, p50/p99
     /// latency, errors and the server's memory before and after.
     Loadtest(LoadtestArgs),
-    /// Print speed figures (medians) of the data pipeline, IoU, post-processing and
-    /// scene synthesis.
+    /// Print speed figures (medians) of the data pipeline, IoU, post-processing, scene
+    /// synthesis, the predict path, the networks and the engines (libtorch, ONNX Runtime
+    /// fp32 and int8, PyTorch).
     Bench(BenchArgs),
 }
 
