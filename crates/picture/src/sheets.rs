@@ -94,6 +94,30 @@ pub fn render_view(view: &View, targets: &Targets, max_rects: usize) -> RgbImage
 /// Smallest side of each panel of [`source_overlay`], pixels.
 pub const MIN_PANEL: usize = 512;
 
+/// `img` (square) resized to `side`² by nearest neighbour (map pixels stay visible as pixels).
+fn resize_square(img: &RgbImage, side: usize) -> RgbImage {
+    let mut data = Vec::with_capacity(side * side * 3);
+    for y in 0..side {
+        for x in 0..side {
+            let i = 3 * ((y * img.height / side) * img.width + x * img.width / side);
+            data.extend_from_slice(&img.data[i..i + 3]);
+        }
+    }
+    RgbImage::from_raw(side, side, data)
+}
+
+/// Where a label of `w × h` px may go near `at` without covering one already placed:
+/// above-right, below-right, above-left, below-left, then further down the right side.
+fn free_spot(at: [f64; 2], w: i64, h: i64, placed: &[[i64; 4]], bounds: (i64, i64)) -> (i64, i64) {
+    let (x, y) = (at[0] as i64, at[1] as i64);
+    let mut tries = vec![(x + 8, y - 8 - h), (x + 8, y + 8), (x - 8 - w, y - 8 - h), (x - 8 - w, y + 8)];
+    tries.extend((1..12).map(|k| (x + 8, y + 8 + k * (h + 2))));
+    let clamp = |(a, b): (i64, i64)| (a.clamp(0, (bounds.0 - w).max(0)), b.clamp(0, (bounds.1 - h).max(0)));
+    let free =
+        |(a, b): (i64, i64)| placed.iter().all(|r| a + w <= r[0] || r[2] <= a || b + h <= r[1] || r[3] <= b);
+    tries.iter().map(|&t| clamp(t)).find(|&t| free(t)).unwrap_or_else(|| clamp(tries[0]))
+}
+
 /// `img` enlarged `k` times (nearest neighbour: map pixels stay visible as pixels).
 fn upscale(img: &RgbImage, k: usize) -> RgbImage {
     if k <= 1 {
@@ -123,8 +147,8 @@ pub fn sample_display(sample: &gtpcl_data::Sample) -> Option<RgbImage> {
 /// The picture `predict` writes: on top the source image (enlarged to at least
 /// [`MIN_PANEL`] px on its shorter side when smaller) with the window the network saw
 /// (white) and every grasp (source pixels, best first) drawn thick and labelled with its
-/// rank and quality; below it the [`map_pictures`] of the view, each enlarged to at
-/// least [`MIN_PANEL`] px and titled.
+/// rank and quality (each label where no other is), the jaws as thick bars; beside it the
+/// [`map_pictures`] of the view in a column, each a third of the picture's height, titled.
 pub fn source_overlay(
     source: &RgbImage,
     view: &View,
@@ -144,18 +168,30 @@ pub fn source_overlay(
         draw_line(&mut top, win[i], win[(i + 1) % 4], [255, 255, 255], 1);
     }
     let text_scale = if top.width >= 1000 { 3 } else { 2 };
+    // Rectangles first (the best on top), labels after, each where no other label is.
     for (i, g) in grasps.iter().enumerate().rev() {
         let c = if i == 0 { BEST } else { OTHER };
-        let r = g.to_rect();
-        let cs = r.corners.map(scaled);
+        let cs = g.to_rect().corners.map(scaled);
         for j in 0..4 {
-            // Jaw edges (1→2, 3→0) thick, opening edges thinner.
-            let thick = if j % 2 == 1 { 3 } else { 2 };
-            draw_line(&mut top, cs[j], cs[(j + 1) % 4], c, thick);
+            if j % 2 == 1 {
+                // A jaw (1→2, 3→0): a thick bar with a dark rim, so the fingers read as such.
+                draw_line(&mut top, cs[j], cs[(j + 1) % 4], [0, 0, 0], 7);
+                draw_line(&mut top, cs[j], cs[(j + 1) % 4], c, 4);
+            } else {
+                draw_line(&mut top, cs[j], cs[(j + 1) % 4], c, 1);
+            }
         }
         let at = scaled([g.x, g.y]);
+        draw_line(&mut top, [at[0] - 3.0, at[1]], [at[0] + 3.0, at[1]], c, 3);
+    }
+    let mut placed: Vec<[i64; 4]> = Vec::new();
+    let bounds = (top.width as i64, top.height as i64);
+    for (i, g) in grasps.iter().enumerate() {
+        let c = if i == 0 { BEST } else { OTHER };
         let label = format!("{} {:.2}", i + 1, g.quality);
-        let (lx, ly) = (at[0] as i64 + 6, at[1] as i64 - 6 - 7 * text_scale as i64);
+        let (w, h) = (crate::font::text_width(&label, text_scale) as i64 + 2, 8 * text_scale as i64 + 2);
+        let (lx, ly) = free_spot(scaled([g.x, g.y]), w, h, &placed, bounds);
+        placed.push([lx, ly, lx + w, ly + h]);
         draw_text(&mut top, lx + 1, ly + 1, &label, [0, 0, 0], text_scale);
         draw_text(&mut top, lx, ly, &label, c, text_scale);
     }
@@ -168,15 +204,18 @@ pub fn source_overlay(
     );
     draw_text(&mut top, 9, 9, &title, [0, 0, 0], text_scale);
     draw_text(&mut top, 8, 8, &title, [255, 255, 255], text_scale);
-    let km = MIN_PANEL.div_ceil(view.size.max(1));
+    // The three maps in a column beside the picture, each a third of its height (at
+    // least 128 px): no empty panel, whatever the image's shape.
+    let side = ((top.height.saturating_sub(8)) / 3).max(128);
+    let map_scale = if side >= 400 { 2 } else { 1 };
     let mut panels = Vec::with_capacity(3);
     for (t, p) in map_pictures(maps, post) {
-        let mut p = upscale(&p, km);
-        draw_text(&mut p, 9, 9, t, [0, 0, 0], 2);
-        draw_text(&mut p, 8, 8, t, [255, 255, 255], 2);
+        let mut p = resize_square(&p, side);
+        draw_text(&mut p, 5, 5, t, [0, 0, 0], map_scale);
+        draw_text(&mut p, 4, 4, t, [255, 255, 255], map_scale);
         panels.push(p);
     }
-    vstack(&[top, hstack(&panels, 4)], 4)
+    hstack(&[top, vstack(&panels, 4)], 4)
 }
 
 /// One case of an evaluation grid.
@@ -212,4 +251,53 @@ pub fn case_grid(cases: &[Case], per_row: usize) -> RgbImage {
         return RgbImage::new(1, 1);
     }
     vstack(&rows, 4)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_of_grasps_at_one_place_do_not_cover_each_other() {
+        let mut placed: Vec<[i64; 4]> = Vec::new();
+        for _ in 0..6 {
+            let (x, y) = free_spot([100.0, 100.0], 40, 12, &placed, (400, 400));
+            let r = [x, y, x + 40, y + 12];
+            for p in &placed {
+                assert!(r[2] <= p[0] || p[2] <= r[0] || r[3] <= p[1] || p[3] <= r[1], "{r:?} covers {p:?}");
+            }
+            placed.push(r);
+        }
+        // Near the border a label stays inside the picture.
+        let (x, y) = free_spot([398.0, 2.0], 40, 12, &[], (400, 400));
+        assert!((0..=360).contains(&x) && (0..=388).contains(&y), "({x}, {y})");
+    }
+
+    #[test]
+    fn the_overlay_has_no_empty_panel_for_wide_or_square_images() {
+        use gtpcl_data::transform::{make_view, Augmentation};
+        for (w, h) in [(640, 480), (1024, 1024), (300, 900)] {
+            let sample = gtpcl_data::Sample {
+                id: "t".into(),
+                object_id: None,
+                format: gtpcl_data::Format::Jacquard,
+                rgb: Some(RgbImage::new(w, h)),
+                depth: None,
+                mask: None,
+                rects: Vec::new(),
+                dropped: Vec::new(),
+            };
+            let view = make_view(&sample, gtpcl_data::Framing::Resize, &Augmentation::NONE, 64).unwrap();
+            let n = 64 * 64;
+            let maps =
+                GraspMaps::new(64, 64, vec![0.5; n], vec![1.0; n], vec![0.0; n], vec![0.2; n]).unwrap();
+            let g = Grasp { quality: 0.9, ..Grasp::new(w as f64 / 2.0, h as f64 / 2.0, 0.3, 60.0, 20.0) };
+            let src = RgbImage::new(w, h);
+            let img = source_overlay(&src, &view, &maps, &[g, g], &PostprocessConfig::default());
+            let k = MIN_PANEL.div_ceil(w.min(h));
+            let side = ((h * k - 8) / 3).max(128);
+            // The picture and a column of three maps: the column fills the picture's height.
+            assert_eq!((img.width, img.height), (w * k + 4 + side, (h * k).max(3 * side + 8)), "{w}×{h}");
+        }
+    }
 }

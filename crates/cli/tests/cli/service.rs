@@ -356,7 +356,8 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
         (best["x"].as_f64().unwrap(), best["y"].as_f64().unwrap(), best["quality"].as_f64().unwrap());
     assert!((250.0..350.0).contains(&x) && (230.0..330.0).contains(&y) && q > 0.5, "{best}");
     let (w, h) = png_size(&png);
-    assert!(w >= 1280 && h >= 960 + 512, "the overlay is {w}×{h}");
+    // The 640×480 frame at 2×, the three maps in a column beside it (no empty panel).
+    assert!((w, h) == (1280 + 4 + 317, 960), "the overlay is {w}×{h}");
 
     // bf16 autocast on the same frame finds the same grasp (within a few pixels).
     let bf = t.path().join("grasps-bf16.json");
