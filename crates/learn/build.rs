@@ -1,7 +1,5 @@
-//! Puts libtorch's folder into the rpath of this crate's test binaries, so they run
-//! without LD_LIBRARY_PATH. torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB.
+//! Puts libtorch's folder into the rpath of this crate's test binaries
+//! (`gtpcl_build_libtorch`).
 fn main() {
-    if let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
-    }
+    gtpcl_build_libtorch::rpath();
 }

@@ -1,13 +1,11 @@
-//! Puts libtorch's folder into the rpath of this crate's test binaries, so they run
-//! without LD_LIBRARY_PATH (torch-sys reports the folder as DEP_TCH_LIBTORCH_LIB), and
-//! compiles `csrc/autocast.cpp`, the CPU-autocast switch tch does not expose, against
+//! Puts libtorch's folder into the rpath of this crate's test binaries
+//! (`gtpcl_build_libtorch`), and compiles `csrc/autocast.cpp`, the CPU-autocast switch tch does not expose, against
 //! libtorch's headers beside that folder.
 fn main() {
     println!("cargo:rerun-if-changed=csrc/autocast.cpp");
-    let Ok(dir) = std::env::var("DEP_TCH_LIBTORCH_LIB") else {
+    let Some(dir) = gtpcl_build_libtorch::rpath() else {
         panic!("torch-sys did not report libtorch's folder (DEP_TCH_LIBTORCH_LIB); run scripts/setup.sh")
     };
-    println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
     let include = std::path::Path::new(&dir).parent().expect("libtorch/lib has a parent").join("include");
     cc::Build::new()
         .cpp(true)
