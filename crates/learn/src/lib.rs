@@ -35,10 +35,8 @@ pub(crate) mod testing {
     /// libtorch's generator is one per process and the test harness runs tests on
     /// threads: every test that seeds it (a training or PCL run: `tch::manual_seed`, then
     /// the draws of weight initialisation and dropout) holds this turn for its whole run,
-    /// so that no other test's seed lands between its seed and its draws. (`tests/train_parity.rs`
-    /// keeps its own such lock: an integration test cannot reach this one.)
+    /// so that no other test's seed lands between its seed and its draws.
     pub(crate) fn libtorch_turn() -> std::sync::MutexGuard<'static, ()> {
-        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+        gtpcl_testing::turn()
     }
 }

@@ -15,15 +15,14 @@ use tch::{Device, Kind, Tensor};
 const STEPS: usize = 50;
 const BATCHES: usize = 3;
 
-/// One parity run at a time. Each run draws its batches (`manual_seed(7)`, then `randn`) and
-/// its initial weights from libtorch's one global generator; side by side in the test
-/// harness's threads, the draws interleave and each run trains on other numbers every time
-/// (both sides still see the same ones, through the file). On some draws GR-ConvNet's early
-/// loss jump amplifies the kernels' last-bit differences past the 3% bound (its step 15 6%
-/// off PyTorch's in one of three runs of this binary; a clean-clone CI failed at step 25 by
-/// 3.13%). One at a time, each test sees the same draws on every run. The crate's unit tests
-/// take the same turn through `testing::libtorch_turn`, which an integration test cannot reach.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+// One parity run at a time. Each run draws its batches (`manual_seed(7)`, then `randn`) and
+// its initial weights from libtorch's one global generator; side by side in the test
+// harness's threads, the draws interleave and each run trains on other numbers every time
+// (both sides still see the same ones, through the file). On some draws GR-ConvNet's early
+// loss jump amplifies the kernels' last-bit differences past the 3% bound (its step 15 6%
+// off PyTorch's in one of three runs of this binary; a clean-clone CI failed at step 25 by
+// 3.13%). One at a time (`gtpcl_testing::turn`, as the crate's seeded unit tests take it),
+// each test sees the same draws on every run.
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -55,7 +54,7 @@ fn batches(channels: i64, size: i64, batch: i64) -> Vec<(Tensor, [Tensor; 4])> {
 fn parity(preset: Preset, model: &str, size: i64, batch: i64) {
     let Some(reference) = reference() else { return };
     // A test that failed still held it: the next one runs all the same.
-    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _alone = gtpcl_testing::turn();
     tch::set_num_threads(2);
     let py = root().join(".venv/bin/python");
     assert!(py.is_file(), "{} is missing: run scripts/setup.sh", py.display());

@@ -12,6 +12,17 @@ use std::ffi::OsStr;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// This test's turn: one test of the test binary at a time holds it. For tests that must not
+/// run beside each other's — libtorch's generator is one per process, so a seeded run's draws
+/// would interleave with another's (the training-parity tests, the crate's seeded unit
+/// tests), or commands that would only contend for the cores (the CLI's). A panicking holder
+/// does not poison it for the others. (Under `cargo nextest` every test is a process of its
+/// own and the turn is always free.)
+pub fn turn() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The variable naming the shared data folder (default: `../shared/data` beside the
 /// repository); the weights and the PyTorch reference are found beside it.
 pub const SHARED_DATA: &str = "GTPCL_SHARED_DATA";

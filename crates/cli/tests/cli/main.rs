@@ -27,8 +27,7 @@ fn gtpcl(args: &[&str]) -> Output {
 
 /// This test's turn to run a command (see [`gtpcl`]).
 fn gtpcl_turn() -> std::sync::MutexGuard<'static, ()> {
-    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+    gtpcl_testing::turn()
 }
 
 fn spawn_gtpcl(args: &[&str]) -> Output {
