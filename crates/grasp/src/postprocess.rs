@@ -94,6 +94,15 @@ pub struct PostprocessConfig {
     pub min_distance: usize,
     /// Peaks must have quality above this (0.2).
     pub threshold: f32,
+    /// Each grasp's opening is the decoded width times this (1; the jaw size stays the
+    /// unscaled width's): more clearance for the fingers than the network predicts, which
+    /// the rectangle metric does not ask for and a real closing does. Not written when 1.
+    #[serde(skip_serializing_if = "is_one")]
+    pub opening_scale: f32,
+}
+
+fn is_one(v: &f32) -> bool {
+    *v == 1.0
 }
 
 impl Default for PostprocessConfig {
@@ -105,6 +114,7 @@ impl Default for PostprocessConfig {
             angle_smoothing: AngleSmoothing::Angle,
             min_distance: 20,
             threshold: 0.2,
+            opening_scale: 1.0,
         }
     }
 }
@@ -128,6 +138,9 @@ impl PostprocessConfig {
         }
         if !(0.0..1.0).contains(&self.threshold) {
             return Err(E::new("threshold", format!("{} is not in [0, 1)", self.threshold)));
+        }
+        if !(self.opening_scale > 0.0 && self.opening_scale <= 4.0) {
+            return Err(E::new("opening_scale", format!("{} is not in (0, 4]", self.opening_scale)));
         }
         if self.min_distance > 100_000 {
             return Err(E::new("min_distance", format!("{} px is more than any image", self.min_distance)));
@@ -188,9 +201,10 @@ pub fn grasps_from_decoded(d: &DecodedMaps, cfg: &PostprocessConfig, max_grasps:
         .map(|(x, y)| {
             let i = y * d.width + x;
             let opening = d.opening[i] as f64;
+            let (open, jaw) = (opening * cfg.opening_scale as f64, opening * PREDICTED_JAW_RATIO);
             Grasp {
                 quality: d.quality[i] as f64,
-                ..Grasp::new(x as f64, y as f64, d.angle[i] as f64, opening, opening * PREDICTED_JAW_RATIO)
+                ..Grasp::new(x as f64, y as f64, d.angle[i] as f64, open, jaw)
             }
         })
         .collect()
@@ -357,6 +371,14 @@ mod tests {
         assert!((g.angle - 0.4).abs() < 0.02, "{}", g.angle);
         assert!((g.opening - 45.0).abs() < 0.5);
         assert!((g.jaw - g.opening / 2.0).abs() < 1e-9);
+        // A wider opening, the same jaws and place; the default is not written.
+        let wide = PostprocessConfig { opening_scale: 1.25, ..Default::default() };
+        let w = detect_grasps(&m, &wide, 5)[0];
+        assert!(
+            (w.opening - 1.25 * g.opening).abs() < 1e-9 && w.jaw == g.jaw && (w.x, w.angle) == (g.x, g.angle)
+        );
+        assert!(!serde_json::to_string(&PostprocessConfig::default()).unwrap().contains("opening_scale"));
+        assert!(PostprocessConfig { opening_scale: 0.0, ..wide }.validate().is_err());
     }
 
     #[test]

@@ -290,6 +290,10 @@ pub struct EvalArgs {
     /// Report top-k accuracy up to this k.
     #[arg(long, default_value_t = 5)]
     pub top_k: usize,
+    /// With --checkpoint: every predicted opening times this (the jaw size kept), for
+    /// finger clearance the rectangle metric does not ask for and the trial does.
+    #[arg(long, default_value_t = 1.0)]
+    pub opening_scale: f32,
     /// Write per-image results and the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -78,7 +78,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 );
             }
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
-            let eval = EvalConfig { metric, ..Default::default() };
+            let postprocess = gtpcl_grasp::postprocess::PostprocessConfig {
+                opening_scale: a.opening_scale,
+                ..Default::default()
+            };
+            postprocess
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
+            let eval = EvalConfig { metric, postprocess, ..Default::default() };
             let pb = bar(ids.len(), "predicting", "images");
             let forward = |x: &tch::Tensor| {
                 let outs: Vec<_> = models.iter().map(|m| m.forward(x, a.frame.tta)).collect();
