@@ -94,6 +94,9 @@ pub fn render_view(view: &View, targets: &Targets, max_rects: usize) -> RgbImage
 /// Smallest side of each panel of [`source_overlay`], pixels.
 pub const MIN_PANEL: usize = 512;
 
+/// Smallest side of a map beside the overlay's picture, px.
+pub const MIN_MAP_PANEL: usize = 256;
+
 /// `img` (square) resized to `side`² by nearest neighbour (map pixels stay visible as pixels).
 fn resize_square(img: &RgbImage, side: usize) -> RgbImage {
     let mut data = Vec::with_capacity(side * side * 3);
@@ -156,7 +159,11 @@ pub fn source_overlay(
     grasps: &[Grasp],
     post: &PostprocessConfig,
 ) -> RgbImage {
-    let k = MIN_PANEL.div_ceil(source.width.min(source.height).max(1));
+    // Enlarged until the picture is ≥ MIN_PANEL on its shorter side and tall enough for a
+    // column of three maps of ≥ MIN_MAP_PANEL beside it.
+    let k = MIN_PANEL
+        .div_ceil(source.width.min(source.height).max(1))
+        .max((3 * MIN_MAP_PANEL + 8).div_ceil(source.height.max(1)));
     let kf = k as f64;
     let mut top = upscale(source, k);
     let scaled = |p: [f64; 2]| [p[0] * kf + (kf - 1.0) / 2.0, p[1] * kf + (kf - 1.0) / 2.0];
@@ -204,9 +211,9 @@ pub fn source_overlay(
     );
     draw_text(&mut top, 9, 9, &title, [0, 0, 0], text_scale);
     draw_text(&mut top, 8, 8, &title, [255, 255, 255], text_scale);
-    // The three maps in a column beside the picture, each a third of its height (at
-    // least 128 px): no empty panel, whatever the image's shape.
-    let side = ((top.height.saturating_sub(8)) / 3).max(128);
+    // The three maps in a column beside the picture, each a third of its height (≥
+    // MIN_MAP_PANEL by the enlargement above): no empty panel, whatever the image's shape.
+    let side = (top.height.saturating_sub(8)) / 3;
     let map_scale = if side >= 400 { 2 } else { 1 };
     let mut panels = Vec::with_capacity(3);
     for (t, p) in map_pictures(maps, post) {
@@ -276,7 +283,7 @@ mod tests {
     #[test]
     fn the_overlay_has_no_empty_panel_for_wide_or_square_images() {
         use gtpcl_data::transform::{make_view, Augmentation};
-        for (w, h) in [(640, 480), (1024, 1024), (300, 900)] {
+        for (w, h) in [(640, 480), (1024, 1024), (300, 900), (192, 192), (900, 120)] {
             let sample = gtpcl_data::Sample {
                 id: "t".into(),
                 object_id: None,
@@ -294,10 +301,12 @@ mod tests {
             let g = Grasp { quality: 0.9, ..Grasp::new(w as f64 / 2.0, h as f64 / 2.0, 0.3, 60.0, 20.0) };
             let src = RgbImage::new(w, h);
             let img = source_overlay(&src, &view, &maps, &[g, g], &PostprocessConfig::default());
-            let k = MIN_PANEL.div_ceil(w.min(h));
-            let side = ((h * k - 8) / 3).max(128);
-            // The picture and a column of three maps: the column fills the picture's height.
-            assert_eq!((img.width, img.height), (w * k + 4 + side, (h * k).max(3 * side + 8)), "{w}×{h}");
+            let k = MIN_PANEL.div_ceil(w.min(h)).max((3 * MIN_MAP_PANEL + 8).div_ceil(h));
+            let side = (h * k - 8) / 3;
+            // The picture and a column of three maps as tall as it: nothing empty, and the
+            // maps readable.
+            assert!(side >= MIN_MAP_PANEL && w.min(h) * k >= MIN_PANEL, "{w}×{h}");
+            assert_eq!((img.width, img.height), (w * k + 4 + side, h * k), "{w}×{h}");
         }
     }
 }

@@ -172,9 +172,9 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     ]);
     let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&pj).unwrap()).unwrap();
     assert!(p["grasps"].is_array());
-    // The 192² source enlarged to ≥ 512 px above three ≥ 512 px maps: readable.
+    // The 192² source enlarged (5×, to 960 px) beside a column of three 317 px maps: readable.
     let (w, h) = png_size(&pp);
-    assert!(w >= 3 * 512 && h >= 2 * 512, "overlay {w}×{h}");
+    assert_eq!((w, h), (960 + 4 + 317, 960), "overlay {w}×{h}");
     let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
     assert!(e.contains("give --depth"), "{e}");
 }
