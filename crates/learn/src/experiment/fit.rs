@@ -24,11 +24,11 @@ use std::path::{Path, PathBuf};
 
 /// The recipe `fit` runs unless told otherwise.
 pub const DEFAULT_RECIPE: &str = include_str!("../../../../recipes/cornell-folders.toml");
-/// Its default arm: GR-ConvNet, ahead of GT-PCL[J] on the held-out Cornell folders the
-/// project never sees (67.7 against 65.6, two seeds). The rule is the arm with the best
-/// object-disjoint mean in `results/`; `results/cornell-folders.md` has one seed of three so
-/// far (GT 69.3, GT-PCL[J] 68.5, GR-ConvNet 61.8), and the full table decides.
-pub const DEFAULT_ARM: &str = "GR-ConvNet";
+/// Its default arm, by the rule "the best object-disjoint mean in `results/`":
+/// `results/cornell-folders.md`, 6 held-out folders × 3 seeds, gives GT-PCL[J] 70.5, GT 69.8,
+/// GR-ConvNet 67.9, GG-CNN 66.0 (GT-PCL[J] − GR-ConvNet +2.6 ± 2.0 over seeds; − GT +0.8 ± 2.2,
+/// inside the spread).
+pub const DEFAULT_ARM: &str = "GT-PCL[J]";
 /// [`DEFAULT_RECIPE`], parsed.
 pub fn default_recipe() -> Recipe {
     toml::from_str(DEFAULT_RECIPE).expect("the built-in recipe parses (a unit test checks it)")
