@@ -131,9 +131,15 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
     e.folds = None;
     e.base.data.split_file = Some(split_file);
     e.base.runtime.threads = cfg.threads;
+    // Numbered as they run here (the plan's numbers count the scoring passes left out).
     let jobs: Vec<_> = plan::plan_jobs(&e, out)?
         .into_iter()
         .filter(|p| held_out || p.job.kind != JobKind::ZeroShot)
+        .enumerate()
+        .map(|(i, mut p)| {
+            p.job.index = i;
+            p
+        })
         .collect();
     plan::claim(&e, out)?;
     let (mut ran, mut reused) = (Vec::new(), Vec::new());
