@@ -66,7 +66,33 @@ pub fn run(a: FitArgs) -> Result<()> {
     p.run.finish();
     p.bar.finish_and_clear();
     let r = r.with_context(|| format!("fit into {} failed", a.out.display()))?;
-    let md = report_markdown(&r);
+    // With a held-out part: its worst and best images drawn, by `eval`'s own path.
+    let cases = a.out.join("cases.png");
+    let drawn = match (&r.config.split_file, r.run.test.is_some()) {
+        (Some(split), true) => {
+            let argv = [
+                "gtpcl".as_ref(),
+                "eval".as_ref(),
+                r.config.data.as_os_str(),
+                "--checkpoint".as_ref(),
+                r.model.as_os_str(),
+                "--split".as_ref(),
+                split.as_os_str(),
+                "--cases".as_ref(),
+                cases.as_os_str(),
+            ];
+            match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {
+                crate::args::Command::Eval(e) => super::eval::run(e)?,
+                _ => unreachable!("an eval command line"),
+            }
+            true
+        }
+        _ => false,
+    };
+    let mut md = report_markdown(&r);
+    if drawn {
+        md.push_str("\nThe held-out images' worst (top row) and best (bottom row), scored as above:\n\n![worst and best held-out images](cases.png)\n");
+    }
     let path = a.out.join("report.md");
     gtpcl_data::io::write_atomic(&path, md.as_bytes())?;
     print!("{md}");
@@ -140,7 +166,7 @@ fn report_markdown(r: &FitReport) -> String {
             let split = r.config.split_file.as_deref().map_or("SPLIT".into(), |p| p.display().to_string());
             let _ = writeln!(
                 s,
-                "  (see them: `gtpcl eval {} --checkpoint {} --split {split} --cases cases.png`)",
+                "  (all of them: `gtpcl eval {} --checkpoint {} --split {split} --json eval.json`)",
                 r.config.data.display(),
                 r.model.display()
             );

@@ -77,6 +77,9 @@ fn fit_makes_a_model_for_predict_reuses_its_cache_and_scores_a_held_out_split() 
     let reused = out.lines().find(|l| l.starts_with("- reused")).unwrap_or_else(|| panic!("{out}"));
     assert!(reused.contains("synthetic scenes") && !reused.contains("PCL"), "{out}");
     assert!(out.contains("held-out top-1") && out.contains("the synthetic stage alone"), "{out}");
+    // The held-out part's worst and best images are drawn, and the report shows them.
+    let (w, h) = png_size(&second.join("cases.png"));
+    assert!(w > 0 && h > 0 && out.contains("![worst and best held-out images](cases.png)"), "{out}");
     // Run again: everything is finished and reused.
     let out = fit(&second, &["--split", s(&split), "--network", "GG-CNN"]);
     assert!(out.contains("ran: nothing"), "{out}");
