@@ -327,9 +327,9 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let cam = t.path().join("camera.json");
     std::fs::write(&cam, "[[1, 0, 0, 0.4], [0, -1, 0, 0], [0, 0, -1, 0.9], [0, 0, 0, 1]]").unwrap();
     let k = "585,585,320,240";
-    // Every predict of this frame: the same checkpoint and images, then its own flags.
-    let run = |extra: &[&str], succeeds: bool| {
-        let mut a = vec!["predict", "--checkpoint", s(&ckpt), "--rgb", s(&rgb), "--depth", s(&depth)];
+    // Every predict of this frame: a model and the same images, then its own flags.
+    let predict_with = |model: &Path, extra: &[&str], succeeds: bool| {
+        let mut a = vec!["predict", "--checkpoint", s(model), "--rgb", s(&rgb), "--depth", s(&depth)];
         a.extend(extra);
         if succeeds {
             ok(&a)
@@ -337,6 +337,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
             fails(&a)
         }
     };
+    let run = |extra: &[&str], succeeds: bool| predict_with(&ckpt, extra, succeeds);
     run(&["--png", s(&png), "--json", s(&json), "--intrinsics", k, "--camera-pose", s(&cam)], true);
     let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let best = &p["grasps"][0];
@@ -391,15 +392,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     // The graph alone is a model for predict and serve (ONNX Runtime, the card from its
     // metadata): the same grasps as the checkpoint on libtorch, poses included.
     let oj = t.path().join("grasps-onnx.json");
-    let on_onnx = |extra: &[&str], succeeds: bool| {
-        let mut a = vec!["predict", "--checkpoint", s(&onnx), "--rgb", s(&rgb), "--depth", s(&depth)];
-        a.extend(extra);
-        if succeeds {
-            ok(&a)
-        } else {
-            fails(&a)
-        }
-    };
+    let on_onnx = |extra: &[&str], succeeds: bool| predict_with(&onnx, extra, succeeds);
     on_onnx(&["--json", s(&oj), "--intrinsics", k, "--camera-pose", s(&cam)], true);
     let o: serde_json::Value = serde_json::from_slice(&std::fs::read(&oj).unwrap()).unwrap();
     assert_eq!((o["engine"].as_str(), p["engine"].as_str()), (Some("onnxruntime"), Some("libtorch")));
