@@ -390,8 +390,9 @@ pub struct FitArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// The recipe's arm to fit: GT-PCL[J], GT, GR-ConvNet or GG-CNN with the built-in
-    /// recipe (default: GT-PCL[J], the best mean of results/cornell-folders.md's 6 held-out
-    /// folders × 3 seeds; with --recipe, its first arm unless it has a GT-PCL[J]).
+    /// recipe (default: GR-ConvNet, the best mean on results/tta.md's 6 held-out folders × 3
+    /// seeds with the test-time augmentation validation chose; with --recipe, its first arm
+    /// unless it has a GR-ConvNet).
     #[arg(long, value_name = "ARM")]
     pub network: Option<String>,
     /// A recipe file instead of the built-in one (recipes/cornell-folders.toml): its

@@ -90,6 +90,19 @@ pub fn run(a: FitArgs) -> Result<()> {
         _ => false,
     };
     let mut md = report_markdown(&r);
+    if let Some((off, d4)) = choose_tta(&r, &a.out)? {
+        let _ = writeln!(
+            md,
+            "- test-time augmentation, measured on the validation part: off {}, d4 {} → {}",
+            pct(off),
+            pct(d4),
+            if d4 - off >= TTA_GAIN {
+                "use `--tta d4` with predict and serve (it gains ≥ 2 points here)"
+            } else {
+                "not worth its 8 passes here (< 2 points)"
+            }
+        );
+    }
     if drawn {
         md.push_str("\nThe held-out images' worst (top row) and best (bottom row), scored as above:\n\n![worst and best held-out images](cases.png)\n");
     }
@@ -98,6 +111,48 @@ pub fn run(a: FitArgs) -> Result<()> {
     print!("{md}");
     println!("wrote {}, {} and {}", r.model.display(), path.display(), a.out.join(FIT_FILE).display());
     Ok(())
+}
+
+/// The validation gain that makes `d4` worth its eight passes (the rule of results/tta.md).
+const TTA_GAIN: f64 = 0.02;
+
+/// The chosen checkpoint's validation top-1 without and with `d4` (by `eval`'s own path), when
+/// the run has a validation part.
+fn choose_tta(r: &FitReport, out: &std::path::Path) -> Result<Option<(f64, f64)>> {
+    use gtpcl_data::split::Split;
+    let path = r.run.dir.join("split.json");
+    let text = gtpcl_data::io::read_text(&path)?;
+    let split: Split = serde_json::from_str(&text).with_context(|| format!("{}: not a split", path.display()))?;
+    if split.val.is_empty() {
+        return Ok(None);
+    }
+    let val = out.join("validation-split.json");
+    let as_test = Split { test: split.val.clone(), val: Vec::new(), ..split };
+    super::write_json(&val, &as_test)?;
+    let mut top1 = Vec::new();
+    for tta in ["off", "d4"] {
+        let json = out.join(format!("validation-tta-{tta}.json"));
+        let argv = [
+            "gtpcl".as_ref(),
+            "eval".as_ref(),
+            r.config.data.as_os_str(),
+            "--checkpoint".as_ref(),
+            r.model.as_os_str(),
+            "--split".as_ref(),
+            val.as_os_str(),
+            "--tta".as_ref(),
+            tta.as_ref(),
+            "--json".as_ref(),
+            json.as_os_str(),
+        ];
+        match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {
+            crate::args::Command::Eval(e) => super::eval::run(e)?,
+            _ => unreachable!("an eval command line"),
+        }
+        let v: serde_json::Value = serde_json::from_str(&gtpcl_data::io::read_text(&json)?)?;
+        top1.push(v["top1_accuracy"].as_f64().with_context(|| format!("{}: no top1_accuracy", json.display()))?);
+    }
+    Ok(Some((top1[0], top1[1])))
 }
 
 fn pct(x: f64) -> String {

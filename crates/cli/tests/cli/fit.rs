@@ -77,6 +77,8 @@ fn fit_makes_a_model_for_predict_reuses_its_cache_and_scores_a_held_out_split() 
     let reused = out.lines().find(|l| l.starts_with("- reused")).unwrap_or_else(|| panic!("{out}"));
     assert!(reused.contains("synthetic scenes") && !reused.contains("PCL"), "{out}");
     assert!(out.contains("held-out top-1") && out.contains("the synthetic stage alone"), "{out}");
+    // Test-time augmentation is measured on the validation part, and the report says whether to use it.
+    assert!(out.contains("test-time augmentation, measured on the validation part: off "), "{out}");
     // The held-out part's worst and best images are drawn, and the report shows them.
     let (w, h) = png_size(&second.join("cases.png"));
     assert!(w > 0 && h > 0 && out.contains("![worst and best held-out images](cases.png)"), "{out}");

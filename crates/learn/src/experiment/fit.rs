@@ -24,11 +24,13 @@ use std::path::{Path, PathBuf};
 
 /// The recipe `fit` runs unless told otherwise.
 pub const DEFAULT_RECIPE: &str = include_str!("../../../../recipes/cornell-folders.toml");
-/// Its default arm, by the rule "the best object-disjoint mean in `results/`":
-/// `results/cornell-folders.md`, 6 held-out folders × 3 seeds, gives GT-PCL[J] 70.5, GT 69.8,
-/// GR-ConvNet 67.9, GG-CNN 66.0 (GT-PCL[J] − GR-ConvNet +2.6 ± 2.0 over seeds; − GT +0.8 ± 2.2,
-/// inside the spread).
-pub const DEFAULT_ARM: &str = "GT-PCL[J]";
+/// Its default arm, by the rule "the best object-disjoint mean in `results/`" with the
+/// test-time augmentation each arm's validation parts choose (`results/tta.md`, 6 held-out
+/// folders × 3 seeds): GR-ConvNet with `d4` 75.5 (validation +6.0, held-out +7.6 ± 0.7 over
+/// seeds); the transformers' validation parts do not keep `d4`, leaving GT-PCL[J] 70.5 and GT
+/// 69.8 (`results/cornell-folders.md`). `gtpcl fit` measures `d4` on its own validation part and
+/// says whether to use it.
+pub const DEFAULT_ARM: &str = "GR-ConvNet";
 /// [`DEFAULT_RECIPE`], parsed.
 pub fn default_recipe() -> Recipe {
     toml::from_str(DEFAULT_RECIPE).expect("the built-in recipe parses (a unit test checks it)")
