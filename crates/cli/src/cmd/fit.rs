@@ -122,7 +122,8 @@ fn choose_tta(r: &FitReport, out: &std::path::Path) -> Result<Option<(f64, f64)>
     use gtpcl_data::split::Split;
     let path = r.run.dir.join("split.json");
     let text = gtpcl_data::io::read_text(&path)?;
-    let split: Split = serde_json::from_str(&text).with_context(|| format!("{}: not a split", path.display()))?;
+    let split: Split =
+        serde_json::from_str(&text).with_context(|| format!("{}: not a split", path.display()))?;
     if split.val.is_empty() {
         return Ok(None);
     }
@@ -150,7 +151,9 @@ fn choose_tta(r: &FitReport, out: &std::path::Path) -> Result<Option<(f64, f64)>
             _ => unreachable!("an eval command line"),
         }
         let v: serde_json::Value = serde_json::from_str(&gtpcl_data::io::read_text(&json)?)?;
-        top1.push(v["top1_accuracy"].as_f64().with_context(|| format!("{}: no top1_accuracy", json.display()))?);
+        top1.push(
+            v["top1_accuracy"].as_f64().with_context(|| format!("{}: no top1_accuracy", json.display()))?,
+        );
     }
     Ok(Some((top1[0], top1[1])))
 }
