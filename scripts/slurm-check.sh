@@ -25,6 +25,7 @@ done
 host=$(hostname -s)
 cpus=$(nproc)
 cat >"$w/slurm.conf" <<CONF
+AuthInfo=socket=$w/munge/socket
 ClusterName=gtpcl-check
 SlurmctldHost=$host(127.0.0.1)
 SlurmctldPort=16817
@@ -51,7 +52,7 @@ NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus State=UNKNOWN
 PartitionName=check Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
 export SLURM_CONF=$w/slurm.conf
-# munge: a key of its own, a socket of its own.
+# munge: a key of its own, a socket of its own (the conf's AuthInfo names it for slurmctld and slurmd).
 mkdir -p "$w/munge"
 dd if=/dev/urandom of="$w/munge/key" bs=1024 count=1 status=none
 chmod 700 "$w/munge"; chmod 400 "$w/munge/key"
@@ -66,9 +67,6 @@ cleanup() {
   done
 }
 trap cleanup EXIT
-# slurmctld and slurmd find munge through the socket given in the conf's AuthInfo.
-sed -i "1i AuthInfo=socket=$w/munge/socket" "$w/slurm.conf"
-sed -i "1i CredType=cred/munge" "$w/slurm.conf"
 slurmctld -f "$w/slurm.conf" >"$w/log/slurmctld.out" 2>&1 || no_slurm slurmctld "$w/log/slurmctld.out"
 slurmd -f "$w/slurm.conf" >"$w/log/slurmd.out" 2>&1 || no_slurm slurmd "$w/log/slurmd.out"
 for _ in $(seq 60); do

@@ -25,6 +25,22 @@ pub trait Engine: Send {
     fn forward(&mut self, input: &[f32], batch: usize) -> Result<Vec<GraspMaps>>;
 }
 
+/// The `(C, S)` of `card`'s input, once `input` is checked to hold `batch` of them: every
+/// engine's first check of [`Engine::forward`].
+pub fn input_shape(
+    engine: &'static str,
+    card: &ModelCard,
+    input: &[f32],
+    batch: usize,
+) -> Result<(usize, usize)> {
+    let (c, s) = (card.modality.channels(), card.input_size);
+    if input.len() != batch * c * s * s {
+        let msg = format!("{} input values for {batch} × {c} × {s} × {s}", input.len());
+        return Err(crate::error::InferError::Engine { engine, msg });
+    }
+    Ok((c, s))
+}
+
 /// Maps a grasp through an affine map (centre, angle and lengths alike).
 pub fn map_grasp(g: &Grasp, a: &Affine) -> Grasp {
     let mut out = g.to_rect().transformed(a.a, a.b).to_grasp();

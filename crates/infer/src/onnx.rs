@@ -153,8 +153,6 @@ fn show(paths: &[PathBuf]) -> String {
 pub struct OnnxEngine {
     session: Session,
     card: ModelCard,
-    channels: usize,
-    size: usize,
 }
 
 impl std::fmt::Debug for OnnxEngine {
@@ -196,7 +194,6 @@ impl OnnxEngine {
         })?;
         let card: ModelCard = serde_json::from_str(&card_json)
             .map_err(|e| bad(format!("`{CARD_KEY}` in its metadata: {e}")))?;
-        let (channels, size) = (card.modality.channels(), card.input_size);
         let inputs: Vec<String> = session.inputs().iter().map(|i| i.name().to_string()).collect();
         let outputs: Vec<String> = session.outputs().iter().map(|o| o.name().to_string()).collect();
         if inputs != ["input"] || outputs != OUTPUTS {
@@ -205,7 +202,7 @@ impl OnnxEngine {
                  the outputs {OUTPUTS:?}"
             )));
         }
-        Ok(OnnxEngine { session, card, channels, size })
+        Ok(OnnxEngine { session, card })
     }
 }
 
@@ -219,12 +216,9 @@ impl Engine for OnnxEngine {
     }
 
     fn forward(&mut self, input: &[f32], batch: usize) -> Result<Vec<GraspMaps>> {
-        let (c, s) = (self.channels, self.size);
+        let (c, s) = crate::engine::input_shape("onnxruntime", &self.card, input, batch)?;
         let per = c * s * s;
         let fail = |m: String| InferError::Engine { engine: "onnxruntime", msg: m };
-        if input.len() != batch * per {
-            return Err(fail(format!("{} input values for {batch} × {c} × {s} × {s}", input.len())));
-        }
         // The exported graph has a batch of one: the batch runs image by image.
         let mut out = Vec::with_capacity(batch);
         for x in input.chunks_exact(per) {

@@ -260,13 +260,7 @@ impl Engine for Predictor {
     }
 
     fn forward(&mut self, input: &[f32], batch: usize) -> gtpcl_infer::Result<Vec<GraspMaps>> {
-        let (c, s) = (self.card.modality.channels(), self.card.input_size);
-        if input.len() != batch * c * s * s {
-            return Err(gtpcl_infer::InferError::Engine {
-                engine: "libtorch",
-                msg: format!("{} input values for {batch} × {c} × {s} × {s}", input.len()),
-            });
-        }
+        let (c, s) = gtpcl_infer::engine::input_shape("libtorch", &self.untyped_card, input, batch)?;
         let x = Tensor::from_slice(input).view([batch as i64, c as i64, s as i64, s as i64]);
         Ok(output_maps(&self.forward_once(&x.to_device(self.device))))
     }

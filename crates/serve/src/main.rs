@@ -64,6 +64,7 @@ fn main() -> ExitCode {
 
 fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
     let model = cli.model.as_ref().expect("clap requires --model");
+    let settings = cli.service.resolve()?; // checked before the models load
     let opts = OnnxOptions { threads: cli.threads.unwrap_or(0), optimisation: cli.graph_optimisation };
     let mut detectors = Vec::with_capacity(cli.service.workers);
     for _ in 0..cli.service.workers.max(1) {
@@ -81,7 +82,7 @@ fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
         card.input_size,
         detectors[0].frame.describe(card.input_size)
     );
-    run(detectors, &cli.service, |addr| {
+    run(detectors, &cli.service.addr, settings, |addr| {
         println!("listening on http://{addr}");
         let _ = std::io::stdout().flush();
     })?;

@@ -113,15 +113,16 @@ impl ServiceArgs {
     }
 }
 
-/// Listens on `args.addr` and serves `detectors` (one worker each) until SIGTERM or
-/// Ctrl-C, with one access-log line per request on stderr (target `gtpcl::access`).
-/// `on_listening` gets the bound address before the first request is taken.
+/// Listens on `addr` and serves `detectors` (one worker each) with the limits and access rules
+/// [`ServiceArgs::resolve`] gave, until SIGTERM or Ctrl-C, with one access-log line per
+/// request on stderr (target `gtpcl::access`). `on_listening` gets the bound address before
+/// the first request is taken.
 pub fn run(
     detectors: Vec<Detector>,
-    args: &ServiceArgs,
+    addr: &str,
+    (cfg, access): (ServeConfig, Access),
     on_listening: impl FnOnce(SocketAddr),
 ) -> Result<(), StartError> {
-    let (cfg, access) = args.resolve()?;
     if detectors.is_empty() {
         return Err(StartError::Settings("no model to serve".into()));
     }
@@ -132,9 +133,9 @@ pub fn run(
         .try_init();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(&args.addr)
+        let listener = tokio::net::TcpListener::bind(addr)
             .await
-            .map_err(|source| StartError::Bind { addr: args.addr.clone(), source })?;
+            .map_err(|source| StartError::Bind { addr: addr.to_string(), source })?;
         let addr = listener.local_addr()?;
         if !addr.ip().is_loopback() && access.token.is_none() {
             return Err(StartError::Exposed(addr));

@@ -70,21 +70,7 @@ pub fn run(a: FitArgs) -> Result<()> {
     let cases = a.out.join("cases.png");
     let drawn = match (&r.config.split_file, r.run.test.is_some()) {
         (Some(split), true) => {
-            let argv = [
-                "gtpcl".as_ref(),
-                "eval".as_ref(),
-                r.config.data.as_os_str(),
-                "--checkpoint".as_ref(),
-                r.model.as_os_str(),
-                "--split".as_ref(),
-                split.as_os_str(),
-                "--cases".as_ref(),
-                cases.as_os_str(),
-            ];
-            match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {
-                crate::args::Command::Eval(e) => super::eval::run(e)?,
-                _ => unreachable!("an eval command line"),
-            }
+            eval_model(&r, &["--split".as_ref(), split.as_os_str(), "--cases".as_ref(), cases.as_os_str()])?;
             true
         }
         _ => false,
@@ -113,6 +99,23 @@ pub fn run(a: FitArgs) -> Result<()> {
     Ok(())
 }
 
+/// `gtpcl eval DATA --checkpoint MODEL EXTRA…` of the fitted model, by the command's own
+/// parsing and code.
+fn eval_model(r: &FitReport, extra: &[&std::ffi::OsStr]) -> Result<()> {
+    let mut argv: Vec<&std::ffi::OsStr> = vec![
+        "gtpcl".as_ref(),
+        "eval".as_ref(),
+        r.config.data.as_os_str(),
+        "--checkpoint".as_ref(),
+        r.model.as_os_str(),
+    ];
+    argv.extend(extra);
+    match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {
+        crate::args::Command::Eval(e) => super::eval::run(e),
+        _ => unreachable!("an eval command line"),
+    }
+}
+
 /// The validation gain that makes `d4` worth its eight passes (the rule of results/tta.md).
 const TTA_GAIN: f64 = 0.02;
 
@@ -133,23 +136,19 @@ fn choose_tta(r: &FitReport, out: &std::path::Path) -> Result<Option<(f64, f64)>
     let mut top1 = Vec::new();
     for tta in ["off", "d4"] {
         let json = out.join(format!("validation-tta-{tta}.json"));
-        let argv = [
-            "gtpcl".as_ref(),
-            "eval".as_ref(),
-            r.config.data.as_os_str(),
-            "--checkpoint".as_ref(),
-            r.model.as_os_str(),
-            "--split".as_ref(),
-            val.as_os_str(),
-            "--tta".as_ref(),
-            tta.as_ref(),
-            "--json".as_ref(),
-            json.as_os_str(),
-        ];
-        match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {
-            crate::args::Command::Eval(e) => super::eval::run(e)?,
-            _ => unreachable!("an eval command line"),
-        }
+        // Both passes through eval (the card's framing), not the training's validation figure,
+        // whose framing is the dataset's protocol: the two must be scored alike.
+        eval_model(
+            r,
+            &[
+                "--split".as_ref(),
+                val.as_os_str(),
+                "--tta".as_ref(),
+                tta.as_ref(),
+                "--json".as_ref(),
+                json.as_os_str(),
+            ],
+        )?;
         let v: serde_json::Value = serde_json::from_str(&gtpcl_data::io::read_text(&json)?)?;
         top1.push(
             v["top1_accuracy"].as_f64().with_context(|| format!("{}: no top1_accuracy", json.display()))?,

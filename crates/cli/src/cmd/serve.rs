@@ -12,7 +12,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 pub fn run(a: ServeArgs) -> Result<()> {
-    a.service.resolve()?; // the settings are checked before the models load
+    let settings = a.service.resolve()?; // checked before the models load
     gtpcl_learn::run::set_threads(a.threads);
     let mut detectors = (0..a.service.workers)
         .map(|_| super::load_detector(&a.checkpoint, &a.compute, a.threads))
@@ -26,7 +26,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
         detectors[0].engine.name(),
         frame.describe(detectors[0].card().input_size)
     );
-    gtpcl_serve::start::run(detectors, &a.service, |addr| {
+    gtpcl_serve::start::run(detectors, &a.service.addr, settings, |addr| {
         println!("listening on http://{addr}");
         let _ = std::io::stdout().flush();
     })?;
