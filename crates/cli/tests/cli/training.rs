@@ -55,11 +55,13 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     // The same run, killed with SIGKILL several times and resumed each time.
     let b = t.path().join("b");
     let args = quick_train(&data, s(&b), &["--checkpoint-every", "1"]);
+    // Each process's stderr goes to a file (the last one's is shown if it fails).
+    let err_file = t.path().join("child.err");
     let spawn = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_gtpcl"))
             .args(args)
             .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&err_file).unwrap())
             .spawn()
             .unwrap()
     };
@@ -100,7 +102,12 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
         };
         child = spawn(&resume_args);
     }
-    assert!(child.wait().unwrap().success());
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "the last run after {kills} kills failed (seed {seed}): {}",
+        std::fs::read_to_string(&err_file).unwrap_or_default()
+    );
     assert!(kills >= 1, "the run finished before it could be killed; make it longer (seed {seed})");
     assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b), "after {kills} kills (seed {seed})");
     let rows = metrics_without_timing(&a);
