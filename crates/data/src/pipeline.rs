@@ -60,7 +60,8 @@ pub struct Example {
 }
 
 /// Makes example `index` of `ds` for `epoch`; `training` applies augmentation and the
-/// sparse subset, otherwise every rectangle is used and the view is not augmented.
+/// sparse subset (then adds the dataset's extra labels of the image, e.g. pseudo-labels,
+/// warped like its own), otherwise every rectangle is used and the view is not augmented.
 pub fn make_example(
     ds: &Dataset,
     index: usize,
@@ -80,7 +81,7 @@ pub fn make_example(
     };
     let frame = cfg.frame.unwrap_or_else(|| Frame::protocol(ds.format.framing()));
     let view = make_view(&sample, frame, &aug, cfg.size)?;
-    let kept: Vec<_> = if training && cfg.label_ratio < 1.0 {
+    let mut kept: Vec<_> = if training && cfg.label_ratio < 1.0 {
         sparse_indices(view.rects.len(), cfg.label_ratio, cfg.seed, &sample.id)
             .into_iter()
             .map(|i| view.rects[i])
@@ -88,6 +89,11 @@ pub fn make_example(
     } else {
         view.rects.clone()
     };
+    if training {
+        if let Some(extra) = ds.extra_labels.get(&sample.id) {
+            kept.extend(extra.iter().map(|r| r.transformed(view.affine.a, view.affine.b)));
+        }
+    }
     let targets = make_targets(&kept, cfg.size);
     let input = view.input(cfg.modality)?;
     Ok(Example { id: sample.id, input, targets, view })

@@ -106,6 +106,30 @@ fn jacquard_fixture_and_stereo_holes() {
 }
 
 #[test]
+fn extra_labels_reach_training_targets_only_warped_like_the_images_own() {
+    use gtpcl_data::pipeline::{make_example, PipelineConfig};
+    use gtpcl_data::Modality;
+    use gtpcl_grasp::Grasp;
+    let t = tempfile::tempdir().unwrap();
+    jacquard(t.path());
+    let mut ds = Dataset::open(t.path(), ScanOptions::default()).unwrap();
+    let cfg = PipelineConfig { size: 32, modality: Modality::Rgb, label_ratio: 0.5, ..Default::default() };
+    let positives = |ds: &Dataset, training| {
+        let ex = make_example(ds, 0, &cfg, 3, training).unwrap();
+        (ex.targets.quality.iter().filter(|&&q| q > 0.0).count(), ex.view.rects.len())
+    };
+    let (own, _) = positives(&ds, true);
+    // A pseudo-label away from the image's own rectangles (source pixels of the 64² image).
+    let extra = Grasp::new(12.0, 50.0, 0.0, 14.0, 6.0).to_rect();
+    ds.extra_labels.insert(ds.samples[0].id.clone(), vec![extra]);
+    let (with, rects) = positives(&ds, true);
+    assert!(with > own, "the extra rectangle adds positive pixels ({own} -> {with})");
+    assert_eq!(rects, 2, "the view's rectangles (scoring, pictures) stay the image's own");
+    let plain = Dataset { extra_labels: Default::default(), ..ds.clone() };
+    assert_eq!(positives(&ds, false), positives(&plain, false), "validation views ignore them");
+}
+
+#[test]
 fn ivalab_fixture() {
     let t = tempfile::tempdir().unwrap();
     write(

@@ -107,6 +107,20 @@ pub struct TrainArgs {
     /// Strategy: load the encoder from this file and freeze it (GT-PCL).
     #[arg(long)]
     pub frozen_encoder: Option<PathBuf>,
+    /// Self-training: this checkpoint (e.g. a fine-tuned run's `best.safetensors`) labels
+    /// the training images first; its confident grasps join their kept labels (the run
+    /// folder's `pseudo_labels.json` has them, and their precision against the removed labels).
+    #[arg(long)]
+    pub teacher: Option<PathBuf>,
+    /// With --teacher: the least quality of a grasp that becomes a label (0.5).
+    #[arg(long, requires = "teacher")]
+    pub pseudo_threshold: Option<f64>,
+    /// With --teacher: at most this many pseudo-labels an image (3).
+    #[arg(long, requires = "teacher")]
+    pub pseudo_per_image: Option<usize>,
+    /// With --teacher: the teacher's test-time augmentation (d4).
+    #[arg(long, value_enum, requires = "teacher")]
+    pub teacher_tta: Option<gtpcl_learn::tta::Tta>,
     /// Train without augmentation.
     #[arg(long)]
     pub no_augment: bool,

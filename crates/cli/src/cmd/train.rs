@@ -87,6 +87,14 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     if a.no_augment {
         c.data.augment = None;
     }
+    if let Some(t) = &a.teacher {
+        let mut p = c.data.pseudo.take().unwrap_or_else(|| gtpcl_learn::config::PseudoLabels::new(t.clone()));
+        p.teacher = t.clone();
+        p.threshold = a.pseudo_threshold.unwrap_or(p.threshold);
+        p.per_image = a.pseudo_per_image.unwrap_or(p.per_image);
+        p.tta = a.teacher_tta.unwrap_or(p.tta);
+        c.data.pseudo = Some(p);
+    }
     if let Some(m) = a.max_train_images {
         c.data.max_train_images = Some(m);
     }

@@ -198,6 +198,45 @@ fn a_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint() {
     ok(&["eval", &data, "--checkpoint", s(&last), "--top-k", "1"]);
 }
 
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+#[test]
+fn train_with_a_teacher_adds_its_pseudo_labels_and_reports_their_precision() {
+    let t = tempfile::tempdir().unwrap();
+    let data = tiny_scenes(t.path(), 6);
+    let teacher = t.path().join("teacher");
+    let ggcnn = |out: &Path, extra: &[&str]| -> Vec<String> {
+        let o = s(out).to_string();
+        let mut v: Vec<String> = tiny_ggcnn(&data, &o, &["--label-ratio", "0.3", "--val-fraction", "0.3"])
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        v.extend(extra.iter().map(|x| x.to_string()));
+        v
+    };
+    ok(&strs(&ggcnn(&teacher, &[])));
+    let best = teacher.join("best.safetensors");
+    let student = t.path().join("student");
+    let extra = ["--teacher", s(&best), "--pseudo-threshold", "0.000001", "--pseudo-per-image", "2"];
+    ok(&strs(&ggcnn(&student, &[&extra[..], &["--teacher-tta", "flip"]].concat())));
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.join("pseudo_labels.json")).unwrap()).unwrap();
+    assert_eq!(file["settings"]["per_image"], 2);
+    assert_eq!(file["settings"]["tta"], "flip");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["pseudo"], file["summary"]);
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["data"]["pseudo"]["teacher"], s(&best));
+    let e = fails(&["train", &data, "--out", s(&t.path().join("x")), "--pseudo-threshold", "0.5"]);
+    assert!(e.contains("--teacher"), "{e}");
+    let e = fails(&strs(&ggcnn(&t.path().join("y"), &["--teacher", s(&best), "--pseudo-threshold", "2"])));
+    assert!(e.contains("data.pseudo.threshold"), "{e}");
+}
+
 #[test]
 fn bad_training_configs_name_the_field_or_line() {
     let t = tempfile::tempdir().unwrap();

@@ -36,6 +36,10 @@ pub struct Dataset {
     pub cache: Option<cache::SampleCache>,
     /// The REGRAD reader's settings (used when loading labels).
     pub regrad: regrad::RegradOptions,
+    /// Rectangles added to a training image's kept labels, by image id, in source pixels:
+    /// pseudo-labels of self-training. Training examples only; validation, scoring and
+    /// pictures use the image's own labels.
+    pub extra_labels: std::collections::BTreeMap<String, Vec<GraspRect>>,
 }
 
 /// Options of a scan.
@@ -133,7 +137,14 @@ impl Dataset {
                 });
             }
         }
-        Ok(Dataset { root: root.to_path_buf(), format, samples, cache: None, regrad: opts.regrad })
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            format,
+            samples,
+            cache: None,
+            regrad: opts.regrad,
+            extra_labels: Default::default(),
+        })
     }
 
     /// The same dataset with a cache of decoded samples of at most `budget` bytes.

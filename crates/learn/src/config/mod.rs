@@ -21,8 +21,10 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 mod optim;
+pub(crate) mod pseudo;
 mod strategy;
 pub use optim::{Init, LrDecay, LrSchedule, OptimConfig};
+pub use pseudo::PseudoLabels;
 pub use strategy::Strategy;
 
 /// Everything that decides a training run.
@@ -95,6 +97,10 @@ pub struct DataConfig {
     /// scored once at the end. `None`: validate on the held-out part (older protocol).
     #[serde(default)]
     pub val_fraction: Option<f64>,
+    /// Self-training: a teacher's confident grasps on the training images added to their
+    /// kept labels (left out of the JSON when absent, so other configs hash as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pseudo: Option<PseudoLabels>,
 }
 
 fn default_split() -> SplitKind {
@@ -126,6 +132,7 @@ impl DataConfig {
             augment: default_augment(),
             max_train_images: None,
             val_fraction: None,
+            pseudo: None,
         }
     }
 
@@ -340,6 +347,9 @@ impl TrainConfig {
         }
         if d.max_train_images == Some(0) {
             return bad("data.max_train_images", "must be at least 1".into());
+        }
+        if let Some(p) = &d.pseudo {
+            p.validate()?;
         }
         if let Some(f) = d.val_fraction {
             if !(f > 0.0 && f < 1.0) {

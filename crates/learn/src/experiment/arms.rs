@@ -25,6 +25,8 @@ pub(super) struct Arm {
     pub(super) steps: Option<u64>,
     /// Its own synthetic-stage step budget (a recipe's arm).
     pub(super) synth_steps: Option<u64>,
+    /// Self-training from a teacher arm's fine-tuned run of the same seed and fold.
+    pub(super) self_training: Option<super::recipe::SelfTraining>,
 }
 
 /// The table's column of a recipe's arms after the real labels.
@@ -74,6 +76,7 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
         zero_shot: false,
         steps: None,
         synth_steps: None,
+        self_training: None,
     };
     let baseline = |c: &TrainConfig, p: Preset| {
         let mut c = c.clone();
@@ -181,9 +184,16 @@ pub(super) fn arms(e: &ExperimentConfig) -> Vec<Arm> {
                     PclUse::Joint => Some((DEFAULT_ETA, false)),
                     PclUse::Frozen => Some((DEFAULT_ETA, true)),
                 };
-                let own = |a: Arm| Arm { steps: ra.steps, synth_steps: ra.synthetic_steps, ..a };
+                let own = |a: Arm| Arm {
+                    steps: ra.steps,
+                    synth_steps: ra.synthetic_steps,
+                    self_training: ra.self_training.clone(),
+                    ..a
+                };
                 let synth = recipe.synthetic.is_some();
-                if synth {
+                // A self-training arm's synthetic stage is its network's: scored once, by
+                // the arm without self-training.
+                if synth && ra.self_training.is_none() {
                     out.push(own(Arm { synth, zero_shot: true, ..arm(&ra.name, ZERO_SHOT, c.clone(), pcl) }));
                 }
                 out.push(own(Arm { synth, ..arm(&ra.name, FINE_TUNED, c, pcl) }));

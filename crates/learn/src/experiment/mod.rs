@@ -434,6 +434,7 @@ fn zero_shot(cfg: &TrainConfig, dir: &Path) -> Result<TrainReport> {
         seconds: 0.0,
         train_seconds: 0.0,
         test: Some(test),
+        pseudo: None,
     };
     std::fs::create_dir_all(dir).map_err(|err| LearnError::io(dir, err))?;
     let json = serde_json::to_string_pretty(&r).expect("serialises");

@@ -93,7 +93,12 @@ pub(super) struct Planned {
 
 /// The run folder of an arm's seed and fold.
 fn run_dir(out: &Path, a: &Arm, seed: u64, fold: Option<usize>) -> PathBuf {
-    out.join("runs").join(format!("{}--{}", slug(&a.row), slug(&a.column))).join(match fold {
+    cell_dir(out, &a.row, &a.column, seed, fold)
+}
+
+/// The run folder of a table cell's seed and fold.
+fn cell_dir(out: &Path, row: &str, column: &str, seed: u64, fold: Option<usize>) -> PathBuf {
+    out.join("runs").join(format!("{}--{}", slug(row), slug(column))).join(match fold {
         Some(f) => format!("fold{f}-seed{seed}"),
         None => format!("seed{seed}"),
     })
@@ -190,6 +195,10 @@ fn resolve(
             cfg.optim.loss_pixels = p;
         }
     }
+    if let Some(st) = &a.self_training {
+        let teacher = cell_dir(out, &st.teacher, super::arms::FINE_TUNED, seed, fold).join(files::BEST);
+        cfg.data.pseudo = Some(st.pseudo(teacher));
+    }
     (cfg, pre)
 }
 
@@ -243,8 +252,21 @@ pub(super) fn plan_jobs(e: &ExperimentConfig, out: &Path) -> Result<Vec<Planned>
                 } else {
                     (JobKind::Train, Step::Train(Box::new(cfg)))
                 };
+                if let Some(st) = &a.self_training {
+                    let teacher = cell_dir(out, &st.teacher, super::arms::FINE_TUNED, seed, fold);
+                    // The teacher's run and what it needs, so that `--run` of this job
+                    // alone (a job array's task) has everything before it.
+                    if let Some(&t) = by_dir.get(&teacher) {
+                        for d in jobs[t].job.depends_on.clone().into_iter().chain([t]) {
+                            if !deps.contains(&d) {
+                                deps.push(d);
+                            }
+                        }
+                    }
+                }
                 let index = jobs.len();
                 let dir = run_dir(out, a, seed, fold);
+                by_dir.insert(dir.clone(), index);
                 let job = Job { index, kind, what, dir, depends_on: deps, command: String::new() };
                 jobs.push(Planned { job, step, cell: Some((ai, seed, fold)) });
             }

@@ -214,6 +214,40 @@ pub struct RecipeArm {
     /// Its synthetic stage's steps, where they differ from `synthetic.steps`.
     #[serde(default)]
     pub synthetic_steps: Option<u64>,
+    /// Self-training: each run starts as its own network's fine-tuning does and trains on
+    /// the kept labels plus the confident grasps of a teacher arm's run of the same seed
+    /// and fold (its `best`), found on the fold's training images only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub self_training: Option<SelfTraining>,
+}
+
+/// An arm's teacher and which of its grasps become labels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelfTraining {
+    /// The teacher arm (listed before this one).
+    pub teacher: String,
+    /// A teacher grasp becomes a label when its quality is at least this (0.5).
+    #[serde(default = "crate::config::pseudo::default_threshold")]
+    pub threshold: f64,
+    /// At most this many per image, strongest first (3).
+    #[serde(default = "crate::config::pseudo::default_per_image")]
+    pub per_image: usize,
+    /// The teacher's maps averaged over these transforms (`d4`).
+    #[serde(default = "crate::config::pseudo::default_tta")]
+    pub tta: crate::tta::Tta,
+}
+
+impl SelfTraining {
+    /// The settings of a run whose teacher checkpoint is `teacher`.
+    pub fn pseudo(&self, teacher: PathBuf) -> crate::config::PseudoLabels {
+        crate::config::PseudoLabels {
+            teacher,
+            threshold: self.threshold,
+            per_image: self.per_image,
+            tta: self.tta,
+        }
+    }
 }
 
 impl RecipeArm {
@@ -268,6 +302,17 @@ impl Recipe {
                     "arms.synthetic_steps",
                     format!("arm `{}`: the recipe has no [synthetic] stage", a.name),
                 );
+            }
+            if let Some(st) = &a.self_training {
+                if !self.arms[..i].iter().any(|b| b.name == st.teacher) {
+                    return bad(
+                        "arms.self_training.teacher",
+                        format!("arm `{}`: `{}` is not an arm listed before it", a.name, st.teacher),
+                    );
+                }
+                st.pseudo(PathBuf::new()).validate().map_err(|e| {
+                    LearnError::config("arms.self_training", format!("arm `{}`: {e}", a.name))
+                })?;
             }
             if a.steps == Some(0) || a.synthetic_steps == Some(0) {
                 return bad("arms.steps", format!("arm `{}`: a stage of 0 steps", a.name));
@@ -497,5 +542,35 @@ steps = 31
         assert!(err(&RECIPE.replace("[scenes]\nscenes = 40\nsize = 512\n", "")).contains("[scenes]"));
         assert!(err(&RECIPE.replace("steps = 31", "steps = 0")).contains("0 steps"));
         assert!(err(&RECIPE.replace("seeds = 2", "seeds = 2\nsurprise = 1")).contains("surprise"));
+        let student = |teacher: &str, extra: &str| {
+            format!("{RECIPE}[[arms]]\nname = \"S\"\nnetwork = \"gr-conv-net\"\nself_training = {{ teacher = \"{teacher}\"{extra} }}\n")
+        };
+        assert!(err(&student("Nobody", "")).contains("arms.self_training.teacher"));
+        assert!(err(&student("GR-ConvNet", ", threshold = 0.0")).contains("threshold"));
+    }
+
+    #[test]
+    fn a_self_training_arm_learns_from_its_teachers_run_of_the_same_seed_and_fold() {
+        let text = format!(
+            "{}[[arms]]\nname = \"GR-ConvNet + ST\"\nnetwork = \"gr-conv-net\"\n\
+             self_training = {{ teacher = \"GR-ConvNet\", per_image = 2 }}\n",
+            RECIPE.replace("{ kind = \"leave-one-folder-out\" }", "{ kind = \"k-fold\", folds = 2 }")
+        );
+        let r = parse(&text).unwrap();
+        let out = Path::new("out");
+        let jobs = super::super::plan::plan_jobs(&r.experiment(Path::new("shared")), out).unwrap();
+        let find = |what: &str| jobs.iter().find(|j| j.job.what == what).unwrap_or_else(|| panic!("{what}"));
+        let teacher = find("GR-ConvNet / fine-tuned fold 1 seed 1");
+        let student = find("GR-ConvNet + ST / fine-tuned fold 1 seed 1");
+        assert!(student.job.depends_on.contains(&teacher.job.index), "the teacher's run comes first");
+        assert!(teacher.job.depends_on.iter().all(|d| student.job.depends_on.contains(d)));
+        let super::super::plan::Step::Train(cfg) = &student.step else { panic!("a training run") };
+        let p = cfg.data.pseudo.as_ref().expect("pseudo-labels");
+        assert_eq!(p.teacher, teacher.job.dir.join(files::BEST));
+        assert_eq!((p.per_image, p.threshold, p.tta), (2, 0.5, crate::tta::Tta::D4));
+        let super::super::plan::Step::Train(tcfg) = &teacher.step else { panic!("a training run") };
+        assert_eq!(cfg.strategy, tcfg.strategy, "it starts where its teacher started");
+        assert!(tcfg.data.pseudo.is_none());
+        assert!(!jobs.iter().any(|j| j.job.what.starts_with("GR-ConvNet + ST / zero-shot")));
     }
 }

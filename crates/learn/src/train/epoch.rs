@@ -191,7 +191,7 @@ struct EpochStats {
 /// Validation (every `eval.every` epochs and at the last), the epoch row, `best` when
 /// validation improved, `last`, `metrics.jsonl` and `curves.png`.
 fn end_epoch(se: &mut Session, stats: EpochStats, clock: &Clock, progress: &mut dyn Progress) -> Result<()> {
-    let Session { run, model, state, rows, metrics_path } = se;
+    let Session { run, model, state, rows, metrics_path, .. } = se;
     let cfg = &run.cfg;
     let epoch = state.epoch;
     let val: Option<ValReport> = if (epoch + 1).is_multiple_of(cfg.eval.every) || stats.last {
@@ -256,7 +256,7 @@ fn save_best(run: &Run, model: &Model, state: &TrainState, top1: f64) -> Result<
 /// `best` (and `last`, a resume point), so an epoch must beat them on validation to
 /// replace them. The row goes to `metrics.jsonl`.
 pub(super) fn validate_start(se: &mut Session, clock: &Clock, progress: &mut dyn Progress) -> Result<()> {
-    let Session { run, model, state, rows, metrics_path } = se;
+    let Session { run, model, state, rows, metrics_path, .. } = se;
     let v = super::heldout::score(run, &model.net, &run.val_idx, progress)?;
     let row = StartRow {
         val_top1: v.summary().top1(),

@@ -106,6 +106,27 @@ fn score_with(
     )
 }
 
+/// Checks that the model of `card` (read from `checkpoint`) takes the views of `cfg`.
+pub(super) fn check_card(
+    card: &crate::checkpoint::ModelCard,
+    cfg: &TrainConfig,
+    checkpoint: &Path,
+) -> Result<()> {
+    if card.modality != cfg.data.modality || card.input_size != cfg.data.size {
+        return Err(LearnError::checkpoint(
+            checkpoint,
+            format!(
+                "was trained on {} at {}², the run wants {} at {}²",
+                card.modality.name(),
+                card.input_size,
+                cfg.data.modality.name(),
+                cfg.data.size
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Scores `checkpoint` as it is, without training, on the held-out part of `cfg`'s
 /// split (e.g. a model trained on synthetic scenes only, on real images: zero-shot
 /// transfer). The report's `best` and `last` are the same score, epoch 0.
@@ -117,18 +138,7 @@ pub fn score_checkpoint(cfg: &TrainConfig, checkpoint: &Path) -> Result<TestRepo
     let split = resolve_split(&ds, cfg)?;
     let test_idx = positions(&ds, &split.test)?;
     let p = crate::infer::Predictor::load(checkpoint, device)?;
-    if p.card.modality != cfg.data.modality || p.card.input_size != cfg.data.size {
-        return Err(LearnError::checkpoint(
-            checkpoint,
-            format!(
-                "was trained on {} at {}², the run wants {} at {}²",
-                p.card.modality.name(),
-                p.card.input_size,
-                cfg.data.modality.name(),
-                cfg.data.size
-            ),
-        ));
-    }
+    check_card(&p.card, cfg, checkpoint)?;
     let run = Run {
         cfg: cfg.clone(),
         dir: checkpoint.parent().unwrap_or(Path::new(".")).to_path_buf(),

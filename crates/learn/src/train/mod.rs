@@ -13,6 +13,7 @@
 
 mod epoch;
 mod heldout;
+mod pseudo;
 mod report;
 mod session;
 
@@ -26,7 +27,9 @@ use gtpcl_data::split::{make_split, with_validation, Split};
 use gtpcl_data::{Dataset, ScanOptions};
 use gtpcl_nets::gt::is_encoder_var;
 use gtpcl_nets::{GraspOutput, Network};
+use heldout::check_card;
 pub use heldout::{score_checkpoint, TestReport, TestScore};
+pub use pseudo::{PseudoFile, PseudoSummary, PSEUDO_FILE};
 pub use report::{best_epoch, curves};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -65,6 +68,9 @@ pub struct TrainReport {
     /// part of its own.
     #[serde(default)]
     pub test: Option<TestReport>,
+    /// Self-training: what the teacher labelled (`pseudo_labels.json` has the labels).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pseudo: Option<PseudoSummary>,
 }
 
 /// Whether validation loss `a` is lower than `b` (a missing loss never wins).
@@ -265,7 +271,7 @@ pub fn train(
     progress: &mut dyn Progress,
 ) -> Result<TrainReport> {
     let t0 = Instant::now();
-    let mut se = session::setup(cfg, dir, start)?;
+    let mut se = session::setup(cfg, dir, start, progress)?;
     let clock = epoch::Clock::start(&se.run.cfg, se.run.train_idx.len(), &se.state);
     let mut stop = clock.spent_before_start(&se.state);
     let c = &se.run.cfg;
@@ -360,6 +366,50 @@ mod tests {
         train(&j, &third, Start::Fresh { force: false }, &mut Quiet).unwrap();
         let joint = checkpoint::load(&third.join(files::LAST)).unwrap();
         assert!(!identical(&w0, &joint.weights(), &is_encoder_var));
+    }
+
+    #[test]
+    fn self_training_adds_the_teachers_confident_grasps_and_keeps_them_for_a_resume() {
+        let _turn = crate::testing::libtorch_turn();
+        let t = tempfile::tempdir().unwrap();
+        let data = scenes(t.path(), 6);
+        let teacher = t.path().join("teacher");
+        let mut c = tiny(&data);
+        c.data.label_ratio = 0.3;
+        c.data.val_fraction = Some(0.2);
+        train(&c, &teacher, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let mut s = c.clone();
+        s.strategy = Strategy::FineTune { weights: teacher.join(files::LAST) };
+        // A weak teacher: every peak it has is a label here, so that there are some.
+        let mut p = crate::config::PseudoLabels::new(teacher.join(files::BEST));
+        (p.threshold, p.per_image, p.tta) = (1e-6, 2, crate::tta::Tta::Flip);
+        s.data.pseudo = Some(p);
+        let dir = t.path().join("student");
+        let r = train(&s, &dir, Start::Fresh { force: false }, &mut Quiet).unwrap();
+        let text = std::fs::read_to_string(dir.join(PSEUDO_FILE)).unwrap();
+        let file: PseudoFile = serde_json::from_str(&text).unwrap();
+        let sum = r.pseudo.clone().expect("a summary in the report");
+        assert_eq!(file.summary, sum);
+        assert_eq!(sum.images, r.images.0, "every training image, no other");
+        let split: Split =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(files::SPLIT)).unwrap()).unwrap();
+        assert!(file.labels.keys().all(|id| split.train.contains(id)), "never a validation or test image");
+        assert!(sum.labels > 0 && sum.labels <= 2 * sum.images, "{sum:?}");
+        assert_eq!(sum.labels, file.labels.values().map(Vec::len).sum::<usize>());
+        assert!(sum.correct <= sum.labels && sum.removed_found <= sum.removed);
+        assert!(std::fs::read_to_string(dir.join(files::REPORT_MD)).unwrap().contains("pseudo-labels"));
+        // The same settings read the file back (a resume does not label again): a changed
+        // file is what the run uses.
+        let mut edited = file.clone();
+        edited.summary.correct = 12345;
+        std::fs::write(dir.join(PSEUDO_FILE), serde_json::to_string(&edited).unwrap()).unwrap();
+        let again = train(&s, &dir.join("../student"), Start::Resume, &mut Quiet).unwrap();
+        assert_eq!(again.pseudo.unwrap().correct, 12345);
+        // A missing teacher is named.
+        let mut bad = s.clone();
+        bad.data.pseudo.as_mut().unwrap().teacher = t.path().join("nobody.safetensors");
+        let err = train(&bad, &t.path().join("x"), Start::Fresh { force: false }, &mut Quiet).unwrap_err();
+        assert!(err.to_string().contains("nobody.safetensors"), "{err}");
     }
 
     #[test]

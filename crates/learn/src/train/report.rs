@@ -123,6 +123,27 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
         ),
         ("wall clock", format!("{:.0} s (this invocation)", r.seconds)),
     ];
+    let mut rows = rows.to_vec();
+    if let (Some(p), Some(ps)) = (&cfg.data.pseudo, &r.pseudo) {
+        rows.push((
+            "self-training",
+            format!(
+                "{} pseudo-labels on {} images from `{}` (quality ≥ {}, at most {} an image, {:?}); \
+                 {} match a removed label (precision {}), {} of {} removed labels found (recall {})",
+                ps.labels,
+                ps.images,
+                p.teacher.display(),
+                p.threshold,
+                p.per_image,
+                p.tta,
+                ps.correct,
+                pct(ps.precision()),
+                ps.removed_found,
+                ps.removed,
+                pct(ps.recall()),
+            ),
+        ));
+    }
     let mut s = format!("# Training run `{}`\n\n| | |\n|---|---|\n", r.dir.display());
     for (k, v) in rows {
         s.push_str(&format!("| {k} | {v} |\n"));

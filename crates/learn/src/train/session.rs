@@ -21,11 +21,18 @@ pub(super) struct Session {
     pub state: TrainState,
     pub rows: Vec<MetricRow>,
     pub metrics_path: PathBuf,
+    /// What the teacher labelled, for a self-training run.
+    pub pseudo: Option<super::PseudoSummary>,
 }
 
 /// Resolves and validates the config, prepares the folder (fresh) or reads `last`
 /// (resume), opens the data and split, builds the model and restores its state.
-pub(super) fn setup(cfg: &TrainConfig, dir: &Path, start: Start) -> Result<Session> {
+pub(super) fn setup(
+    cfg: &TrainConfig,
+    dir: &Path,
+    start: Start,
+    progress: &mut dyn Progress,
+) -> Result<Session> {
     let resumed = match start {
         Start::Fresh { force } => {
             cfg.validate()?; // before the folder is touched
@@ -50,12 +57,20 @@ pub(super) fn setup(cfg: &TrainConfig, dir: &Path, start: Start) -> Result<Sessi
     cfg.validate()?;
     set_threads(cfg.runtime.threads);
     let device = cfg.runtime.device.resolve()?;
-    let ds = open_dataset(&cfg)?.with_cache(cfg.runtime.cache_mib << 20);
+    let mut ds = open_dataset(&cfg)?.with_cache(cfg.runtime.cache_mib << 20);
     let split = resolve_split(&ds, &cfg)?;
     let mut train_idx = positions(&ds, &split.train)?;
     if let Some(m) = cfg.data.max_train_images {
         train_idx.truncate(m);
     }
+    let pseudo = match &cfg.data.pseudo {
+        Some(p) => {
+            let file = super::pseudo::pseudo_labels(&cfg, p, dir, &train_idx, device, progress)?;
+            ds.extra_labels = file.rects();
+            Some(file.summary)
+        }
+        None => None,
+    };
     // Model selection on the validation part when there is one; the held-out part is
     // then scored once, after training.
     let val_idx = positions(&ds, if split.val.is_empty() { &split.test } else { &split.val })?;
@@ -84,13 +99,13 @@ pub(super) fn setup(cfg: &TrainConfig, dir: &Path, start: Start) -> Result<Sessi
             .collect();
         write_metrics(&metrics_path, &rows)?;
     }
-    Ok(Session { run, model, state, rows, metrics_path })
+    Ok(Session { run, model, state, rows, metrics_path, pseudo })
 }
 
 /// Scores the held-out part once (when selection had a validation part of its own) and
 /// writes `report.json` and `report.md`.
 pub(super) fn finish(se: Session, t0: Instant, progress: &mut dyn Progress) -> Result<TrainReport> {
-    let Session { run, model, state, rows, .. } = se;
+    let Session { run, model, state, rows, pseudo, .. } = se;
     let cfg = &run.cfg;
     let last = rows.iter().rev().find_map(|r| match r {
         MetricRow::Epoch(e) => Some(e.clone()),
@@ -113,6 +128,7 @@ pub(super) fn finish(se: Session, t0: Instant, progress: &mut dyn Progress) -> R
         seconds: t0.elapsed().as_secs_f64(),
         train_seconds: state.seconds,
         test,
+        pseudo,
     };
     write_file(
         &run.dir.join(files::REPORT),
