@@ -16,20 +16,20 @@ mkdir -p "$OUT"
 $BIN synth --out "$OUT/scenes" --scenes 400 --size 512 --seed 0 --force
 $BIN train "$OUT/scenes" --out "$OUT/train" --force --network gt-small --size 128 \
   --label-ratio 0.3 --val-fraction 0.1 --epochs 15 --batch-size 8 --lr 1e-3 --seed 0
-$BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split \
+$BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split --force \
   --json "$OUT/eval.json" --cases "$OUT/cases.png" | tee "$OUT/eval.txt"
 first=$(find "$OUT/scenes" -name '*_RGB.png' | sort | tail -1)
-$BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" \
+$BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" --force \
   --depth "${first%_RGB.png}_perfect_depth.tiff" --json "$OUT/predict.json" --png "$OUT/predict.png" > /dev/null
 # Zero-shot on real images, where they are here (../shared/data, or GTPCL_REAL_DATA=DIR in
 # any supported layout): no real label was used in training.
 REAL=${GTPCL_REAL_DATA:-${GTPCL_SHARED_DATA:-../shared/data}/jacquard-samples}
 if [ -d "$REAL" ]; then
-  $BIN eval "$REAL" --checkpoint "$OUT/train/best.safetensors" --json "$OUT/real-eval.json" \
+  $BIN eval "$REAL" --checkpoint "$OUT/train/best.safetensors" --force --json "$OUT/real-eval.json" \
     --cases "$OUT/real-cases.png" | tee "$OUT/real-eval.txt"
   real=$(find "$REAL" -name '*_RGB.png' | sort | head -1)
   if [ -n "$real" ]; then
-    $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$real" \
+    $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$real" --force \
       --depth "${real%_RGB.png}_perfect_depth.tiff" --png "$OUT/real-predict.png" > /dev/null
   fi
 fi

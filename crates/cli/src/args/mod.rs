@@ -140,6 +140,9 @@ pub struct InspectArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl dataset render`
@@ -177,6 +180,9 @@ pub struct RenderArgs {
     /// Draw at most this many label rectangles (all are used for the targets).
     #[arg(long, default_value_t = 40)]
     pub max_rects: usize,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Split kinds.
@@ -227,6 +233,9 @@ pub struct SplitArgs {
     /// Output JSON file.
     #[arg(long, short)]
     pub out: PathBuf,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl synth`
@@ -314,6 +323,9 @@ pub struct EvalArgs {
     /// The device and precision.
     #[command(flatten)]
     pub compute: ComputeArgs,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl bench-memory-child` (internal).
@@ -389,6 +401,9 @@ pub struct LoadtestArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl import`
@@ -496,6 +511,9 @@ pub struct PredictArgs {
     /// The device and precision.
     #[command(flatten)]
     pub compute: ComputeArgs,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `gtpcl bench`
@@ -541,4 +559,7 @@ pub struct BenchArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
 }

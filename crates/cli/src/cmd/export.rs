@@ -1,15 +1,11 @@
 //! `gtpcl export`: a checkpoint → ONNX (and TorchScript), checked by ONNX Runtime.
 
 use crate::args::ExportArgs;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use gtpcl_learn::export::{default_python, export, ExportOptions};
 
 pub fn run(a: ExportArgs) -> Result<()> {
-    for f in std::iter::once(&a.onnx).chain(&a.int8) {
-        if f.exists() && !a.force {
-            bail!("{} exists; pass --force to replace it", f.display());
-        }
-    }
+    super::fresh_outputs(std::iter::once(&a.onnx).chain(&a.int8).map(|p| p.as_path()), a.force)?;
     let opts = ExportOptions {
         onnx: a.onnx.clone(),
         torchscript: a.torchscript.clone(),

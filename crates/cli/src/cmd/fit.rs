@@ -108,6 +108,8 @@ fn eval_model(r: &FitReport, extra: &[&std::ffi::OsStr]) -> Result<()> {
         r.config.data.as_os_str(),
         "--checkpoint".as_ref(),
         r.model.as_os_str(),
+        // The fit's own files, made again when a fit resumes.
+        "--force".as_ref(),
     ];
     argv.extend(extra);
     match <crate::args::Cli as clap::Parser>::try_parse_from(argv)?.command {

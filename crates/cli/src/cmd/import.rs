@@ -1,13 +1,11 @@
 //! `gtpcl import`: a published checkpoint → a gtpcl checkpoint with its model card.
 
 use crate::args::ImportArgs;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use gtpcl_learn::import::{import_checkpoint, ImportOptions};
 
 pub fn run(a: ImportArgs) -> Result<()> {
-    if a.out.exists() && !a.force {
-        bail!("{} exists; pass --force to replace it", a.out.display());
-    }
+    super::fresh_outputs([a.out.as_path()], a.force)?;
     super::make_parent(&a.out)?;
     let framing = a.framing.map(|k| k.framing());
     let opts = ImportOptions { modality: a.modality, input_size: a.input_size, framing };

@@ -88,6 +88,21 @@ pub fn make_parent(path: &std::path::Path) -> Result<()> {
 }
 
 /// Writes JSON atomically.
+/// The one overwrite rule of every command that writes files: each output must not exist
+/// yet (a folder: must be empty), unless `--force`. Checked before any work, so a refused
+/// command costs nothing and replaces nothing. (`train` and `pretrain` apply it to their run
+/// folder; `fit` and `experiment` resume in theirs.)
+pub fn fresh_outputs<'a>(paths: impl IntoIterator<Item = &'a std::path::Path>, force: bool) -> Result<()> {
+    for p in paths {
+        let occupied =
+            if p.is_dir() { std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_some()) } else { p.exists() };
+        if occupied && !force {
+            anyhow::bail!("{} exists; pass --force to replace it", p.display());
+        }
+    }
+    Ok(())
+}
+
 pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;
     gtpcl_data::io::write_atomic(path, text.as_bytes())

@@ -28,7 +28,7 @@ fn render_writes_png_and_json() {
         serde_json::from_str(&std::fs::read_to_string(t.path().join("sheet.json")).unwrap()).unwrap();
     assert_eq!(j["label_ratio"], 0.3);
     assert!(j["kept_rectangles"].as_u64().unwrap() < j["grasps_in_view"].as_array().unwrap().len() as u64);
-    let e = fails(&["dataset", "render", s(&jq), "--id", "nope", "-o", s(&png)]);
+    let e = fails(&["dataset", "render", s(&jq), "--id", "nope", "-o", s(&png), "--force"]);
     assert!(e.contains("no sample with id `nope`"), "{e}");
 }
 
@@ -253,7 +253,13 @@ fn regrad_and_cbrgd_in_their_released_layouts_inspect_split_train_and_evaluate()
 
     let o = ok(&["dataset", "inspect", s(&cb)]);
     assert!(o.contains("cbrgd"), "{o}");
-    ok(&["dataset", "render", s(&cb), "--id", "floor/0002", "-o", s(&sheet)]);
+    // The one overwrite rule: an output that exists is refused before any work, --force replaces it.
+    let render = ["dataset", "render", s(&cb), "--id", "floor/0002", "-o", s(&sheet)];
+    let before = std::fs::read(&sheet).unwrap();
+    let e = fails(&render);
+    assert!(e.contains("view.png exists; pass --force"), "{e}");
+    assert_eq!(std::fs::read(&sheet).unwrap(), before, "nothing replaced");
+    ok(&[&render[..], &["--force"]].concat());
     let run = t.path().join("cb-run");
     ok(&tiny_ggcnn(s(&cb), s(&run), &["--split", "leave-one-scene-out", "--fold", "1"]));
     let sp: serde_json::Value =

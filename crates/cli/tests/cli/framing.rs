@@ -58,7 +58,8 @@ fn through_all_three(
     flags: &[&str],
 ) -> serde_json::Value {
     let saved = t.join("eval-predictions.json");
-    let mut a = vec!["eval", s(data), "--checkpoint", s(ckpt), "--save-predictions", s(&saved)];
+    // Called once per model and framing, over the same files.
+    let mut a = vec!["eval", s(data), "--checkpoint", s(ckpt), "--save-predictions", s(&saved), "--force"];
     a.extend(flags);
     let report = ok(&a);
     assert!(report.contains("framing "), "eval names its framing:\n{report}");
@@ -68,7 +69,8 @@ fn through_all_three(
     // predict over the folder writes eval's predictions format, with the same grasps, and
     // eval of that file gives eval's report.
     let folder = t.join("predict-folder.json");
-    let mut a = vec!["predict", "--checkpoint", s(ckpt), "--dataset", s(data), "--json", s(&folder)];
+    let mut a =
+        vec!["predict", "--checkpoint", s(ckpt), "--dataset", s(data), "--json", s(&folder), "--force"];
     a.extend(flags);
     ok(&a);
     let f: serde_json::Value = serde_json::from_slice(&std::fs::read(&folder).unwrap()).unwrap();
@@ -86,7 +88,7 @@ fn through_all_three(
 
     let json = t.join("predict.json");
     let mut a = vec!["predict", "--checkpoint", s(ckpt), "--rgb", s(rgb), "--depth", s(depth)];
-    a.extend(["--json", s(&json), "--grasps", "5"]);
+    a.extend(["--json", s(&json), "--grasps", "5", "--force"]);
     a.extend(flags);
     ok(&a);
     let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
