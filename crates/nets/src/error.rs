@@ -1,0 +1,43 @@
+//! The errors of network construction and loading, and the one input-channel check.
+
+use thiserror::Error;
+
+/// Most input channels a network takes (RGB-D is 4; the bound refuses nonsense).
+pub const MAX_IN_CHANNELS: i64 = 16;
+
+/// Input channels in 1..=[`MAX_IN_CHANNELS`]: the one check every network uses.
+pub fn check_in_channels(c: i64) -> Result<(), NetError> {
+    if (1..=MAX_IN_CHANNELS).contains(&c) {
+        Ok(())
+    } else {
+        Err(NetError::config("in_channels", format!("{c} is not in 1..={MAX_IN_CHANNELS}")))
+    }
+}
+
+/// Errors of network construction and loading.
+#[derive(Debug, Error)]
+pub enum NetError {
+    /// An impossible configuration.
+    #[error("network config `{field}`: {msg}")]
+    Config {
+        /// The field.
+        field: String,
+        /// Why.
+        msg: String,
+    },
+    /// Weights could not be loaded.
+    #[error("{path}: {msg}")]
+    Weights {
+        /// The file.
+        path: String,
+        /// Why.
+        msg: String,
+    },
+}
+
+impl NetError {
+    /// A config error naming `field`.
+    pub fn config(field: &str, msg: String) -> NetError {
+        NetError::Config { field: field.into(), msg }
+    }
+}
