@@ -96,6 +96,15 @@ class Client:
 
     @staticmethod
     def grasp_rows(answer: dict) -> np.ndarray:
-        """The answer's grasps as rows ``(K, 6)`` ``[x, y, angle, opening, jaw, quality]``."""
-        rows: Sequence = [[g["x"], g["y"], g["angle"], g["opening"], g["jaw"], g["quality"]] for g in answer["grasps"]]
+        """The answer's grasps as rows ``(K, 6)`` ``[x, y, angle, opening, jaw, quality]``.
+
+        The service names the fields with their units (``x_px``, ``angle_rad``, …); answers of
+        older servers, without the units, read as well.
+        """
+        keys = ("x_px", "y_px", "angle_rad", "opening_px", "jaw_px", "quality")
+
+        def field(g: dict, k: str) -> float:
+            return g[k] if k in g else g[k.rsplit("_", 1)[0]]
+
+        rows: Sequence = [[field(g, k) for k in keys] for g in answer["grasps"]]
         return np.asarray(rows, dtype=np.float64).reshape(-1, 6)

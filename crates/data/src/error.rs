@@ -76,13 +76,16 @@ pub enum DataError {
         /// Why.
         msg: String,
     },
-    /// A bad value in a configuration, split file or argument.
-    #[error("{field}: {msg}")]
-    Invalid {
-        /// The field or argument.
-        field: String,
-        /// Why.
-        msg: String,
+    /// A bad value in a configuration or argument: the field or argument, and why.
+    #[error(transparent)]
+    Invalid(#[from] gtpcl_grasp::FieldError),
+    /// A bad value in a file: the file, the field or entry in it, and why.
+    #[error("{}: {error}", path.display())]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// The field or entry, and why.
+        error: gtpcl_grasp::FieldError,
     },
 }
 
@@ -97,9 +100,14 @@ impl DataError {
         DataError::Parse { path: path.into(), line, msg: msg.into() }
     }
 
+    /// An invalid value of `field` in the file `path`.
+    pub fn in_file(path: impl Into<PathBuf>, field: impl Into<String>, msg: impl Into<String>) -> Self {
+        DataError::InFile { path: path.into(), error: gtpcl_grasp::FieldError::new(field, msg) }
+    }
+
     /// An invalid value of `field`.
     pub fn invalid(field: impl Into<String>, msg: impl Into<String>) -> Self {
-        DataError::Invalid { field: field.into(), msg: msg.into() }
+        DataError::Invalid(gtpcl_grasp::FieldError::new(field, msg))
     }
 }
 

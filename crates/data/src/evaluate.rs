@@ -162,10 +162,11 @@ pub fn load_predictions(path: &std::path::Path) -> Result<HashMap<String, Vec<Gr
         for (k, g) in gs.iter().enumerate() {
             let v = [g.x, g.y, g.angle, g.opening, g.jaw, g.quality];
             if v.iter().any(|x| !x.is_finite()) || g.opening <= 0.0 || g.jaw <= 0.0 {
-                return Err(DataError::Invalid {
-                    field: format!("{}: `{id}` grasp {}", path.display(), k + 1),
-                    msg: "needs finite values and a positive opening and jaw".into(),
-                });
+                return Err(DataError::in_file(
+                    path,
+                    format!("{id}[{k}]"),
+                    "needs finite values and a positive opening and jaw",
+                ));
             }
         }
     }

@@ -404,32 +404,24 @@ impl Split {
         let train: HashSet<&str> = s.train.iter().map(String::as_str).collect();
         for id in s.train.iter().chain(&s.test) {
             if !known_ids.contains(id.as_str()) {
-                return Err(DataError::Invalid {
-                    field: format!("{}: id `{id}`", path.display()),
-                    msg: "not in the dataset".into(),
-                });
+                return Err(DataError::in_file(path, format!("id {id}"), "not in the dataset"));
             }
         }
         for id in s.val.iter() {
             if !known_ids.contains(id.as_str()) {
-                return Err(DataError::Invalid {
-                    field: format!("{}: id `{id}`", path.display()),
-                    msg: "not in the dataset".into(),
-                });
+                return Err(DataError::in_file(path, format!("id {id}"), "not in the dataset"));
             }
         }
         if let Some(id) = s.test.iter().find(|id| train.contains(id.as_str())) {
-            return Err(DataError::Invalid {
-                field: format!("{}: id `{id}`", path.display()),
-                msg: "is in both train and test".into(),
-            });
+            return Err(DataError::in_file(path, format!("id {id}"), "is in both train and test"));
         }
         let test: HashSet<&str> = s.test.iter().map(String::as_str).collect();
         if let Some(id) = s.val.iter().find(|id| train.contains(id.as_str()) || test.contains(id.as_str())) {
-            return Err(DataError::Invalid {
-                field: format!("{}: id `{id}`", path.display()),
-                msg: "is in validation and also in train or test".into(),
-            });
+            return Err(DataError::in_file(
+                path,
+                format!("id {id}"),
+                "is in validation and also in train or test",
+            ));
         }
         Ok(s)
     }

@@ -326,7 +326,7 @@ fn service_request(data: &[u8]) {
     };
     for m in [Modality::Rgb, Modality::Depth, Modality::Rgbd] {
         match decode_inputs(m, rgb.as_deref(), depth.as_deref(), &opts) {
-            Err(e) => assert!(!e.field.is_empty() && !e.msg.is_empty(), "{e:?}"),
+            Err(e) => assert!(!e.error.field.is_empty() && !e.error.msg.is_empty(), "{e:?}"),
             Ok(d) => {
                 let (w, h) = d.image_size;
                 assert!(w as u64 * h as u64 <= FUZZ_MAX_PIXELS);

@@ -78,7 +78,8 @@ fn data(e: DataError) -> Report {
         DataError::NoLabels { path, .. } => ("NoLabels", path.display().to_string()),
         DataError::Mismatch { path, .. } => ("Mismatch", path.display().to_string()),
         DataError::Layout { path, .. } => ("Layout", path.display().to_string()),
-        DataError::Invalid { field, .. } => ("Invalid", field.clone()),
+        DataError::Invalid(f) => ("Invalid", f.field.clone()),
+        DataError::InFile { path, error } => ("InFile", format!("{}: {}", path.display(), error.field)),
     };
     Report { variant, names, msg }
 }
@@ -87,7 +88,7 @@ fn learn(e: LearnError) -> Report {
     let msg = e.to_string();
     let (variant, names) = match e {
         LearnError::Data(d) => return data(d),
-        LearnError::Config { field, .. } => ("Config", field),
+        LearnError::Config(f) => ("Config", f.field),
         LearnError::ConfigFile { path, .. } => ("ConfigFile", path.display().to_string()),
         LearnError::Checkpoint { path, .. } => ("Checkpoint", path.display().to_string()),
         LearnError::Io { path, .. } => ("Io", path.display().to_string()),
@@ -95,8 +96,8 @@ fn learn(e: LearnError) -> Report {
             ImportError::Io { file, .. }
             | ImportError::Format { file, .. }
             | ImportError::Architecture { file, .. },
-        ) => ("Import", file),
-        LearnError::Net(NetError::Weights { path, .. }) => ("Weights", path),
+        ) => ("Import", file.display().to_string()),
+        LearnError::Net(NetError::Weights { path, .. }) => ("Weights", path.display().to_string()),
         other => ("Other", format!("{other:?}")),
     };
     Report { variant, names, msg }
@@ -302,8 +303,8 @@ fn load(kind: &str, root: &Path) -> Result<(), Report> {
             decode_inputs(Modality::Rgbd, rgb.as_deref(), depth.as_deref(), &opts).map(|_| ()).map_err(|e| {
                 Report {
                     variant: if e.too_large { "TooLarge" } else { "Request" },
-                    names: e.field,
-                    msg: e.msg,
+                    names: e.error.field,
+                    msg: e.error.msg,
                 }
             })
         }
@@ -438,8 +439,8 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         // REGRAD JSON.
         cell("regrad json", Truncated, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30"), "Parse", "1.json:1", "invalid JSON"),
         cell("regrad json", Empty, |r| put(r, RG_JSON, b""), "Parse", "1.json:1", "invalid JSON"),
-        cell("regrad json", WrongType, |r| put(r, RG_JSON, br#"[["a", "b"]]"#), "Invalid", "1.json: entry 1", "no rotated box"),
-        cell("regrad json", WrongSize, |r| put(r, RG_JSON, br#"[[1, [[64, 48, 3], [30, 10], -15.0], [0.8]]]"#), "Invalid", "1.json: entry 1", "pair"),
+        cell("regrad json", WrongType, |r| put(r, RG_JSON, br#"[["a", "b"]]"#), "InFile", "1.json: entry 1", "no rotated box"),
+        cell("regrad json", WrongSize, |r| put(r, RG_JSON, br#"[[1, [[64, 48, 3], [30, 10], -15.0], [0.8]]]"#), "InFile", "1.json: entry 1", "pair"),
         cell("regrad json", NonFinite, |r| put(r, RG_JSON, br#"[[1, [[64, 48], [30, 10], NaN], [0.8]], [1, [[64, 48], [30, 10], -5], [NaN]]]"#), "NoLabels", "1.json", "2 dropped"),
         cell("regrad json", MissingCompanion, |r| remove(r, RG_DEPTH), "Missing", "rgb.jpg", "depth image"),
         cell("regrad json", NonUtf8, |r| put(r, RG_JSON, b"[[1, [[64, 48], [30, 10], -15.0], [\"\xff\"]]]"), "NotText", "1.json:1", "UTF-8"),
@@ -447,9 +448,9 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         // REGRAD camera_info.json (read for the opening rule).
         cell("regrad camera", Truncated, |r| half(r, RG_CAMERA), "Parse", "camera_info.json:1", "invalid JSON"),
         cell("regrad camera", Empty, |r| put(r, RG_CAMERA, b""), "Parse", "camera_info.json:1", "invalid JSON"),
-        cell("regrad camera", WrongType, |r| put(r, RG_CAMERA, br#"{"intrinisic": "K", "extrinsic": 5}"#), "Invalid", "camera_info.json: intrinisic", "9 numbers"),
-        cell("regrad camera", WrongSize, |r| put(r, RG_CAMERA, CAMERA.replace("0, 0, 1]", "0]").as_bytes()), "Invalid", "camera_info.json: intrinisic", "9 numbers"),
-        cell("regrad camera", NonFinite, |r| put(r, RG_CAMERA, CAMERA.replace("[200, 0", "[NaN, 0").as_bytes()), "Invalid", "camera_info.json: intrinisic", "positive fx"),
+        cell("regrad camera", WrongType, |r| put(r, RG_CAMERA, br#"{"intrinisic": "K", "extrinsic": 5}"#), "InFile", "camera_info.json: intrinisic", "9 numbers"),
+        cell("regrad camera", WrongSize, |r| put(r, RG_CAMERA, CAMERA.replace("0, 0, 1]", "0]").as_bytes()), "InFile", "camera_info.json: intrinisic", "9 numbers"),
+        cell("regrad camera", NonFinite, |r| put(r, RG_CAMERA, CAMERA.replace("[200, 0", "[NaN, 0").as_bytes()), "InFile", "camera_info.json: intrinisic", "positive fx"),
         cell("regrad camera", MissingCompanion, |r| remove(r, RG_CAMERA), "Layout", "rg", "camera_info.json"),
         cell("regrad camera", NonUtf8, |r| put(r, RG_CAMERA, b"{\"intrinisic\": \"\xff\"}"), "NotText", "camera_info.json:1", "UTF-8"),
         // Depth PNG (REGRAD's uint16 millimetres).
@@ -508,9 +509,9 @@ fn cells() -> (Vec<Cell>, Vec<NotApplicable>) {
         cell("split", Truncated, |r| half(r, SPLIT), "Parse", "split.json:1", "EOF"),
         cell("split", Empty, |r| put(r, SPLIT, b""), "Parse", "split.json:1", "EOF"),
         cell("split", WrongType, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 0.3, "seed": 0}, "train": 5, "test": []}"#), "Parse", "split.json:1", "invalid type"),
-        cell("split", WrongSize, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 0.3, "seed": 0}, "train": ["0_a"], "test": ["0_a"]}"#), "Invalid", "split.json: id `0_a`", "both"),
+        cell("split", WrongSize, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 0.3, "seed": 0}, "train": ["0_a"], "test": ["0_a"]}"#), "InFile", "split.json: id 0_a", "both"),
         cell("split", NonFinite, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 1e999, "seed": 0}, "train": [], "test": []}"#), "Parse", "split.json:1", "out of range"),
-        cell("split", MissingCompanion, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 0.3, "seed": 0}, "train": ["9_z"], "test": []}"#), "Invalid", "split.json: id `9_z`", "not in the dataset"),
+        cell("split", MissingCompanion, |r| put(r, SPLIT, br#"{"kind": {"kind": "image-wise", "test_fraction": 0.3, "seed": 0}, "train": ["9_z"], "test": []}"#), "InFile", "split.json: id 9_z", "not in the dataset"),
         cell("split", NonUtf8, |r| put(r, SPLIT, b"{\"kind\": \"\xff\"}"), "NotText", "split.json:1", "UTF-8"),
         // Service request.
         cell("request", Truncated, |r| half(r, REQUEST), "Http400", "depth", "EOF"),

@@ -34,16 +34,10 @@ pub struct Intrinsics {
 /// Why a pose cannot be made.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum CameraError {
-    /// Intrinsics that are not finite, or focal lengths that are not positive.
-    #[error("intrinsics `{field}` = {value} must be {need}")]
-    BadIntrinsics {
-        /// The field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-        /// What it must be.
-        need: &'static str,
-    },
+    /// Intrinsics that are not finite, or focal lengths that are not positive
+    /// (`intrinsics.fx`: …).
+    #[error(transparent)]
+    BadIntrinsics(#[from] crate::FieldError),
     /// No valid depth near the grasp centre.
     #[error("no valid depth within {radius} px of ({x:.1}, {y:.1})")]
     NoDepth {
@@ -58,13 +52,16 @@ pub enum CameraError {
 
 impl Intrinsics {
     /// Checks that every value is finite and the focal lengths are positive.
-    pub fn validate(&self) -> Result<(), CameraError> {
+    pub fn validate(&self) -> Result<(), crate::FieldError> {
         for (field, value, positive) in
             [("fx", self.fx, true), ("fy", self.fy, true), ("cx", self.cx, false), ("cy", self.cy, false)]
         {
             if !value.is_finite() || (positive && value <= 0.0) {
                 let need = if positive { "a positive number" } else { "a finite number" };
-                return Err(CameraError::BadIntrinsics { field, value, need });
+                return Err(crate::FieldError::new(
+                    format!("intrinsics.{field}"),
+                    format!("{value} must be {need}"),
+                ));
             }
         }
         Ok(())
@@ -84,7 +81,8 @@ impl Intrinsics {
 /// A grasp pose in the camera frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GraspPose {
-    /// Grasp centre on the surface, metres.
+    /// Grasp centre on the surface, metres (`position_m`; `position` still reads).
+    #[serde(rename = "position_m", alias = "position")]
     pub position: [f64; 3],
     /// Gripper orientation as a unit quaternion (x, y, z, w); gripper z = approach
     /// (camera z), gripper x = opening direction.

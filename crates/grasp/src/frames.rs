@@ -11,7 +11,6 @@
 
 use crate::camera::{GraspPose, Intrinsics};
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 
 /// Largest deviation of `RᵀR` from the identity accepted in a rotation matrix (float32
 /// calibration output is orthonormal to ~1e-6).
@@ -44,18 +43,12 @@ pub struct PositionQuaternion {
     pub quaternion: [f64; 4],
 }
 
-/// Why a camera pose is not a rigid transform.
-#[derive(Debug, Clone, PartialEq, Error)]
-#[error("camera pose `{field}`: {msg}")]
-pub struct FrameError {
-    /// The part at fault (`matrix[1][2]`, `quaternion`, …).
-    pub field: String,
-    /// What is wrong.
-    pub msg: String,
-}
+/// Why a camera pose is not a rigid transform: its part at fault (`matrix[1][2]`,
+/// `quaternion`, …) and what is wrong; a request prefixes its own field (`extrinsics.…`).
+pub type FrameError = crate::FieldError;
 
 fn bad(field: impl Into<String>, msg: impl Into<String>) -> FrameError {
-    FrameError { field: field.into(), msg: msg.into() }
+    crate::FieldError::new(field, msg)
 }
 
 /// A checked camera-to-base rigid transform.

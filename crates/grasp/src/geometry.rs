@@ -28,18 +28,26 @@ pub fn angle_difference(a: f64, b: f64) -> f64 {
     ((a - b + FRAC_PI_2).rem_euclid(PI) - FRAC_PI_2).abs()
 }
 
-/// One planar grasp: centre, angle, opening length, jaw size and quality.
+/// One planar grasp: centre, angle, opening length, jaw size and quality. In JSON its
+/// fields carry their units (`x_px`, `y_px`, `angle_rad`, `opening_px`, `jaw_px`, `quality`)
+/// everywhere — `predict`, the service, `eval --predictions`, Python — and the older
+/// names without units (`x`, `angle`, …) still read.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Grasp {
     /// Centre column (px).
+    #[serde(rename = "x_px", alias = "x")]
     pub x: f64,
     /// Centre row (px).
+    #[serde(rename = "y_px", alias = "y")]
     pub y: f64,
     /// Angle of the opening axis in radians, `[−π/2, π/2)`, counter-clockwise on screen.
+    #[serde(rename = "angle_rad", alias = "angle")]
     pub angle: f64,
     /// Opening length L: distance between the fingers (px).
+    #[serde(rename = "opening_px", alias = "opening")]
     pub opening: f64,
     /// Jaw size W: the finger width across the opening axis (px).
+    #[serde(rename = "jaw_px", alias = "jaw")]
     pub jaw: f64,
     /// Quality in `[0, 1]` (1 for ground truth).
     pub quality: f64,
@@ -160,6 +168,19 @@ pub(crate) fn polygon_signed_area(pts: &[Point]) -> f64 {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_grasp_writes_its_units_in_its_names_and_reads_the_old_names() {
+        let g = Grasp { quality: 0.5, ..Grasp::new(1.0, 2.0, 0.25, 30.0, 10.0) };
+        let v = serde_json::to_value(g).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"x_px": 1.0, "y_px": 2.0, "angle_rad": 0.25, "opening_px": 30.0, "jaw_px": 10.0, "quality": 0.5})
+        );
+        let old = r#"{"x": 1.0, "y": 2.0, "angle": 0.25, "opening": 30.0, "jaw": 10.0, "quality": 0.5}"#;
+        assert_eq!(serde_json::from_str::<Grasp>(old).unwrap(), g);
+        assert_eq!(serde_json::from_value::<Grasp>(v).unwrap(), g);
+    }
 
     #[test]
     fn axis_aligned_rectangle_by_hand() {

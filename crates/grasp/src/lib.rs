@@ -26,19 +26,21 @@ pub use iou::{iou, iou_exact, iou_raster, IouMode};
 pub use metric::{evaluate_image, MetricConfig, MetricSummary};
 pub use postprocess::{GraspMaps, MapError, PostprocessConfig};
 
-/// A setting outside its range, naming the field.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+/// A field that is wrong — a setting out of range, a request's part, a pose's entry — named
+/// with why: the one shape of "field: message" errors in every crate (``  `optim.lr`: -1 is
+/// not positive ``), which the crates' own error enums wrap.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("`{field}`: {msg}")]
-pub struct SettingError {
-    /// The field.
-    pub field: &'static str,
+pub struct FieldError {
+    /// The field, dotted where it is nested (`optim.lr`, `intrinsics.fx`, `camera_pose.quaternion`).
+    pub field: String,
     /// Why it is refused.
     pub msg: String,
 }
 
-impl SettingError {
-    /// A setting error.
-    pub fn new(field: &'static str, msg: String) -> Self {
-        SettingError { field, msg }
+impl FieldError {
+    /// The error of `field`.
+    pub fn new(field: impl Into<String>, msg: impl Into<String>) -> Self {
+        FieldError { field: field.into(), msg: msg.into() }
     }
 }

@@ -6,7 +6,7 @@
 
 use crate::geometry::{angle_difference, Grasp, GraspRect};
 use crate::iou::{iou, IouMode};
-use crate::SettingError;
+use crate::FieldError;
 use serde::{Deserialize, Serialize};
 
 /// Thresholds and options of the rectangle metric.
@@ -31,21 +31,18 @@ impl Default for MetricConfig {
 
 impl MetricConfig {
     /// Rejects thresholds that make the metric meaningless, naming the field.
-    pub fn validate(&self) -> Result<(), SettingError> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         if !(0.0..1.0).contains(&self.iou_threshold) {
-            return Err(SettingError::new(
-                "iou_threshold",
-                format!("{} is not in [0, 1)", self.iou_threshold),
-            ));
+            return Err(FieldError::new("iou_threshold", format!("{} is not in [0, 1)", self.iou_threshold)));
         }
         if !(self.angle_threshold_deg > 0.0 && self.angle_threshold_deg <= 90.0) {
-            return Err(SettingError::new(
+            return Err(FieldError::new(
                 "angle_threshold_deg",
                 format!("{} is not in (0, 90]", self.angle_threshold_deg),
             ));
         }
         if !(1..=100).contains(&self.top_k) {
-            return Err(SettingError::new("top_k", format!("{} is not in 1..=100", self.top_k)));
+            return Err(FieldError::new("top_k", format!("{} is not in 1..=100", self.top_k)));
         }
         Ok(())
     }

@@ -125,8 +125,8 @@ pub const MAX_SIGMA: f32 = 64.0;
 impl PostprocessConfig {
     /// Rejects settings that cannot be applied (negative, non-finite or huge σ, a
     /// threshold outside [0, 1)), naming the field.
-    pub fn validate(&self) -> Result<(), crate::SettingError> {
-        use crate::SettingError as E;
+    pub fn validate(&self) -> Result<(), crate::FieldError> {
+        use crate::FieldError as E;
         for (f, s) in [
             ("quality_sigma", self.quality_sigma),
             ("angle_sigma", self.angle_sigma),

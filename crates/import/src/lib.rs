@@ -24,26 +24,26 @@ pub use torchfile::{RawTensor, SourceFormat, TorchFile};
 #[derive(Debug, Error)]
 pub enum ImportError {
     /// The file could not be read.
-    #[error("{file}: {msg}")]
+    #[error("{}: {msg}", file.display())]
     Io {
         /// The file.
-        file: String,
+        file: std::path::PathBuf,
         /// The OS error.
         msg: String,
     },
     /// Not a readable checkpoint: truncated, damaged, foreign, or using what is not read.
-    #[error("{file}: {msg}")]
+    #[error("{}: {msg}", file.display())]
     Format {
         /// The file.
-        file: String,
+        file: std::path::PathBuf,
         /// What was expected and found.
         msg: String,
     },
     /// A readable checkpoint of a network gtpcl does not have (or with other layers).
-    #[error("{file}: {msg}")]
+    #[error("{}: {msg}", file.display())]
     Architecture {
         /// The file.
-        file: String,
+        file: std::path::PathBuf,
         /// What does not match.
         msg: String,
     },
@@ -64,7 +64,7 @@ pub struct Imported {
 pub fn read_published(path: &Path) -> Result<Imported, ImportError> {
     let file = path.display().to_string();
     let bytes =
-        std::fs::read(path).map_err(|e| ImportError::Io { file: file.clone(), msg: e.to_string() })?;
+        std::fs::read(path).map_err(|e| ImportError::Io { file: file.clone().into(), msg: e.to_string() })?;
     let f = torchfile::read(&file, &bytes)?;
     let mapped = published::map(&file, &f)?;
     let sha256 = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();

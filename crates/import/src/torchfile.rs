@@ -100,7 +100,7 @@ pub fn read(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
         Some(SourceFormat::TorchLegacy) => read_legacy(name, bytes),
         Some(SourceFormat::Safetensors) => read_safetensors(name, bytes),
         None => Err(ImportError::Format {
-            file: name.to_string(),
+            file: name.into(),
             msg: "neither a PyTorch file (zip or legacy pickle) nor safetensors".into(),
         }),
     }
@@ -111,7 +111,7 @@ fn read_legacy(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
         pickle::read(bytes, start)
             .map_err(|e| ImportError::Format { file: name.into(), msg: format!("{what}: {e}") })
     };
-    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let bad = |msg: String| ImportError::Format { file: name.into(), msg };
     let magic = pk(0, "magic number")?;
     if magic.get(magic.root) != &Value::BigInt(LEGACY_MAGIC.to_vec()) {
         return Err(bad("a pickle, but not a PyTorch file (no torch.save magic number)".into()));
@@ -154,7 +154,7 @@ fn read_legacy(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
 }
 
 fn read_zip(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
-    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let bad = |msg: String| ImportError::Format { file: name.into(), msg };
     let mut z =
         zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| bad(format!("bad zip: {e}")))?;
     let pkl = z
@@ -187,7 +187,7 @@ fn read_zip(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
 
 fn read_safetensors(name: &str, bytes: &[u8]) -> Result<TorchFile, ImportError> {
     use safetensors::tensor::{Dtype as D, SafeTensors};
-    let bad = |msg: String| ImportError::Format { file: name.to_string(), msg };
+    let bad = |msg: String| ImportError::Format { file: name.into(), msg };
     let st = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not a safetensors file: {e:?}")))?;
     let mut tensors = Vec::new();
     for (n, v) in st.tensors() {
@@ -265,7 +265,7 @@ type StateDict = (Vec<(String, RawTensor)>, Vec<ModuleInfo>);
 
 impl Rebuild<'_> {
     fn err(&self, msg: String) -> ImportError {
-        ImportError::Format { file: self.file.to_string(), msg }
+        ImportError::Format { file: self.file.into(), msg }
     }
 
     /// The root object as a state dict: a module, a dict of tensors, or a dict holding

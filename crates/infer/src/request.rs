@@ -11,25 +11,29 @@ use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
 use gtpcl_grasp::frames::{approach_pose, CameraPose, Extrinsics, DEFAULT_APPROACH_M};
 use gtpcl_grasp::postprocess::PostprocessConfig;
-use gtpcl_grasp::Grasp;
+use gtpcl_grasp::{FieldError, Grasp};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
 
 /// A request that cannot be served, naming the field at fault (a client error).
 #[derive(Debug, Error, Clone, PartialEq)]
-#[error("`{field}`: {msg}")]
+#[error("{error}")]
 pub struct RequestError {
-    /// The field (`rgb`, `depth`, `intrinsics.fx`, `crop`, `grasps`, …).
-    pub field: String,
-    /// What is wrong.
-    pub msg: String,
+    /// The field (`rgb`, `depth`, `intrinsics.fx`, `crop`, `grasps`, …) and what is wrong.
+    pub error: FieldError,
     /// The input is larger than a limit (rather than invalid).
     pub too_large: bool,
 }
 
+impl From<FieldError> for RequestError {
+    fn from(error: FieldError) -> Self {
+        RequestError { error, too_large: false }
+    }
+}
+
 fn bad(field: &str, msg: impl Into<String>) -> RequestError {
-    RequestError { field: field.into(), msg: msg.into(), too_large: false }
+    FieldError::new(field, msg).into()
 }
 
 /// A crop of the source image, pixels.
@@ -183,7 +187,7 @@ pub fn decode_inputs(
         return Err(bad("depth_scale", format!("{} must be a positive number", opts.depth_scale)));
     }
     if let Some(k) = &opts.intrinsics {
-        k.validate().map_err(|e| bad("intrinsics", e.to_string()))?;
+        k.validate()?;
     }
     if m.uses_rgb() && rgb.is_none() {
         return Err(bad(
@@ -372,7 +376,7 @@ mod tests {
             Crop { x: 0, y: 0, width: 31, height: 32 },
         ] {
             let e = decode_inputs(Modality::Rgbd, Some(&rgb), Some(&depth), &with(c)).unwrap_err();
-            assert_eq!(e.field, "crop", "{c:?}: {e}");
+            assert_eq!(e.error.field, "crop", "{c:?}: {e}");
         }
     }
 
@@ -381,7 +385,7 @@ mod tests {
         let (rgb, depth) = inputs();
         let d = DetectOptions::default();
         let field = |m, rgb: Option<&[u8]>, depth: Option<&[u8]>, o: &DetectOptions| {
-            decode_inputs(m, rgb, depth, o).unwrap_err().field
+            decode_inputs(m, rgb, depth, o).unwrap_err().error.field
         };
         assert_eq!(field(Modality::Rgbd, Some(&rgb), None, &d), "depth");
         assert_eq!(field(Modality::Rgb, None, None, &d), "rgb");
@@ -394,7 +398,7 @@ mod tests {
         assert_eq!(field(Modality::Depth, None, Some(&rgb), &d), "depth", "an 8-bit PNG is not depth");
         let small = DetectOptions { max_pixels: 100, ..d.clone() };
         let e = decode_inputs(Modality::Rgb, Some(&rgb), None, &small).unwrap_err();
-        assert!(e.too_large && e.field == "rgb", "{e}");
+        assert!(e.too_large && e.error.field == "rgb", "{e}");
         let holes = encode_depth_tiff(
             &DepthImage::from_raw(64, 48, vec![-1.0; 64 * 48]),
             -1.0,
@@ -402,7 +406,7 @@ mod tests {
         )
         .unwrap();
         let e = decode_inputs(Modality::Depth, None, Some(&holes), &d).unwrap_err();
-        assert!(e.field == "depth" && e.msg.contains("no valid depth"), "{e}");
+        assert!(e.error.field == "depth" && e.error.msg.contains("no valid depth"), "{e}");
         assert!(decode_inputs(Modality::Depth, None, Some(&depth), &d).unwrap().sample.rgb.is_none());
     }
 
@@ -416,7 +420,7 @@ mod tests {
         let ok = decode_inputs(Modality::Rgbd, Some(&jpeg), Some(&depth), &d).unwrap();
         assert_eq!(ok.sample.rgb.as_ref().map(|i| (i.width, i.height)), Some((64, 48)));
         let e = decode_inputs(Modality::Depth, None, Some(&jpeg), &d).unwrap_err();
-        assert!(e.field == "depth" && e.msg.contains("JPEG"), "{e}");
+        assert!(e.error.field == "depth" && e.error.msg.contains("JPEG"), "{e}");
         let small = DetectOptions { max_pixels: 100, ..d };
         assert!(decode_inputs(Modality::Rgb, Some(&jpeg), None, &small).unwrap_err().too_large);
     }
@@ -434,7 +438,7 @@ mod tests {
         assert!(e.contains("4×4 row-major") && e.contains("quaternion"), "{e}");
         let k = Some(Intrinsics { fx: 500.0, fy: 500.0, cx: 32.0, cy: 24.0 });
         let field = |o: DetectOptions| {
-            decode_inputs(Modality::Rgbd, Some(&rgb), Some(&depth), &o).map(|_| ()).map_err(|e| e.field)
+            decode_inputs(Modality::Rgbd, Some(&rgb), Some(&depth), &o).map(|_| ()).map_err(|e| e.error.field)
         };
         let d = DetectOptions::default();
         assert_eq!(field(DetectOptions { extrinsics: Some(m), ..d.clone() }), Err("extrinsics".into()));

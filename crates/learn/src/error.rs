@@ -21,14 +21,9 @@ pub enum LearnError {
     /// A chart could not be drawn.
     #[error(transparent)]
     Plot(#[from] gtpcl_picture::plot::PlotError),
-    /// A configuration value is impossible.
-    #[error("config `{field}`: {msg}")]
-    Config {
-        /// The field, dotted (`optim.lr`).
-        field: String,
-        /// Why.
-        msg: String,
-    },
+    /// A configuration value is impossible: the field, dotted (`optim.lr`), and why.
+    #[error(transparent)]
+    Config(gtpcl_grasp::FieldError),
     /// A configuration file does not parse.
     #[error("{path}: {msg}")]
     ConfigFile {
@@ -83,7 +78,7 @@ pub enum LearnError {
 impl LearnError {
     /// A config error.
     pub fn config(field: &str, msg: impl Into<String>) -> Self {
-        LearnError::Config { field: field.into(), msg: msg.into() }
+        LearnError::Config(gtpcl_grasp::FieldError::new(field, msg))
     }
 
     /// A checkpoint error.

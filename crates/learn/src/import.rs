@@ -104,7 +104,7 @@ fn build(file: &str, imp: &Imported) -> Result<(nn::VarStore, NetworkConfig)> {
     Network::new(&vs.root(), &net)?;
     let map: HashMap<String, Tensor> =
         imp.mapped.tensors.iter().map(|(n, t)| (n.clone(), tensor_of(t))).collect();
-    gtpcl_nets::weights::load_map(&mut vs, map, file)?;
+    gtpcl_nets::weights::load_map(&mut vs, map, Path::new(file))?;
     Ok((vs, net))
 }
 

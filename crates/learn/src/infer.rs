@@ -228,7 +228,7 @@ impl Predictor {
             .into_iter()
             .filter(|(k, _)| !k.starts_with("optimizer."))
             .collect();
-        gtpcl_nets::weights::load_map(&mut vs, weights, &path.display().to_string())?;
+        gtpcl_nets::weights::load_map(&mut vs, weights, path)?;
         let untyped_card = card.untyped();
         Ok(Predictor { vs, net, card, device, precision: Precision::Fp32, tta: Tta::Off, untyped_card })
     }

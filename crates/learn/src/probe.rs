@@ -173,12 +173,7 @@ impl Extractor {
         let gt = Gt::new(&vs.root(), gt_cfg)?;
         if let Features::Encoder { path } = f {
             let tensors = checkpoint::load_tensors(path)?;
-            gtpcl_nets::weights::load_matching(
-                &mut vs,
-                &tensors,
-                &path.display().to_string(),
-                &is_encoder_var,
-            )?;
+            gtpcl_nets::weights::load_matching(&mut vs, &tensors, path, &is_encoder_var)?;
         }
         Ok(Extractor::Encoder(Box::new(gt)))
     }

@@ -18,18 +18,13 @@ pub fn check_in_channels(c: i64) -> Result<(), NetError> {
 #[derive(Debug, Error)]
 pub enum NetError {
     /// An impossible configuration.
-    #[error("network config `{field}`: {msg}")]
-    Config {
-        /// The field.
-        field: String,
-        /// Why.
-        msg: String,
-    },
+    #[error(transparent)]
+    Config(gtpcl_grasp::FieldError),
     /// Weights could not be loaded.
-    #[error("{path}: {msg}")]
+    #[error("{}: {msg}", path.display())]
     Weights {
         /// The file.
-        path: String,
+        path: std::path::PathBuf,
         /// Why.
         msg: String,
     },
@@ -38,6 +33,6 @@ pub enum NetError {
 impl NetError {
     /// A config error naming `field`.
     pub fn config(field: &str, msg: String) -> NetError {
-        NetError::Config { field: field.into(), msg }
+        NetError::Config(gtpcl_grasp::FieldError::new(field, msg))
     }
 }

@@ -10,10 +10,10 @@ use tch::{nn, Tensor};
 /// Loads safetensors `path` into `vs`. Tensors named `__…__` (the reference's fixed
 /// input and outputs) are ignored; any other name must be a variable of `vs`.
 pub fn load_strict(vs: &mut nn::VarStore, path: &Path) -> Result<(), NetError> {
-    let err = |msg: String| NetError::Weights { path: path.display().to_string(), msg };
+    let err = |msg: String| NetError::Weights { path: path.to_path_buf(), msg };
     let tensors = Tensor::read_safetensors(path).map_err(|e| err(e.to_string()))?;
     let map: HashMap<String, Tensor> = tensors.into_iter().filter(|(k, _)| !k.starts_with("__")).collect();
-    load_map(vs, map, &path.display().to_string())
+    load_map(vs, map, path)
 }
 
 /// Loads named tensors into `vs`, strictly (every variable present with its shape, no
@@ -21,14 +21,14 @@ pub fn load_strict(vs: &mut nn::VarStore, path: &Path) -> Result<(), NetError> {
 pub fn load_map(
     vs: &mut nn::VarStore,
     mut map: HashMap<String, Tensor>,
-    source: &str,
+    source: &Path,
 ) -> Result<(), NetError> {
     load_matching(vs, &map, source, &|_| true)?;
     let vars = vs.variables();
     map.retain(|k, _| !vars.contains_key(k));
     if let Some(extra) = map.keys().min() {
         let msg = format!("`{extra}` (and {} more) is not a variable of this network", map.len() - 1);
-        return Err(NetError::Weights { path: source.to_string(), msg });
+        return Err(NetError::Weights { path: source.to_path_buf(), msg });
     }
     Ok(())
 }
@@ -39,10 +39,10 @@ pub fn load_map(
 pub fn load_matching(
     vs: &mut nn::VarStore,
     map: &HashMap<String, Tensor>,
-    source: &str,
+    source: &Path,
     keep: &dyn Fn(&str) -> bool,
 ) -> Result<usize, NetError> {
-    let err = |msg: String| NetError::Weights { path: source.to_string(), msg };
+    let err = |msg: String| NetError::Weights { path: source.to_path_buf(), msg };
     let vars = vs.variables();
     let mut names: Vec<&String> = vars.keys().filter(|n| keep(n)).collect();
     names.sort();

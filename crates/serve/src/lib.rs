@@ -245,7 +245,7 @@ fn worker(mut p: Detector, jobs: Arc<Mutex<Receiver<Job>>>, timeout: Duration) {
                 } else {
                     StatusCode::UNPROCESSABLE_ENTITY
                 };
-                Err(ApiError::new(status, Some(&e.field), e.msg))
+                Err(ApiError::new(status, Some(&e.error.field), e.error.msg))
             }
             Err(_) => Err(ApiError::new(
                 StatusCode::INTERNAL_SERVER_ERROR,

@@ -42,7 +42,10 @@ impl FramingArgs {
             anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
         }
         let framing = self.framing.map(FramingKind::framing);
-        Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| anyhow::anyhow!("--{e}"))
+        Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| match e {
+            gtpcl_data::DataError::Invalid(f) => anyhow::anyhow!("--{}: {}", f.field, f.msg),
+            e => e.into(),
+        })
     }
 }
 

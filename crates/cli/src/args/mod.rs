@@ -173,7 +173,7 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 1.0)]
     pub label_ratio: f64,
     /// Grasps to draw and judge by simulated trial on a synthetic scene: a predictions
-    /// file (JSON object image id → [{x, y, angle, opening, jaw, quality}], source
+    /// file (JSON object image id → [{x_px, y_px, angle_rad, opening_px, jaw_px, quality}], source
     /// pixels); the entry of this sample is used.
     #[arg(long)]
     pub grasps: Option<PathBuf>,
@@ -283,7 +283,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "CHECKPOINT", requires = "checkpoint")]
     pub ensemble: Vec<PathBuf>,
     /// Predicted grasps instead: a JSON object mapping image id → list of grasps
-    /// ({x, y, angle, opening, jaw, quality}, source pixels, best first).
+    /// ({x_px, y_px, angle_rad, opening_px, jaw_px, quality}, source pixels, best first).
     #[arg(long)]
     pub predictions: Option<PathBuf>,
     /// Split file: score only its test images.

@@ -32,13 +32,13 @@ struct Output<'a> {
 /// The units of a grasp's fields, written into predict's JSON beside them.
 fn units() -> serde_json::Value {
     serde_json::json!({
-        "x": "pixels of the source image, column (right)",
-        "y": "pixels of the source image, row (down)",
-        "angle": "radians, counter-clockwise on screen, in [-pi/2, pi/2)",
-        "opening": "pixels (gripper opening along the angle)",
-        "jaw": "pixels (jaw size across it)",
+        "x_px": "pixels of the source image, column (right)",
+        "y_px": "pixels of the source image, row (down)",
+        "angle_rad": "radians, counter-clockwise on screen, in [-pi/2, pi/2)",
+        "opening_px": "pixels (gripper opening along the angle)",
+        "jaw_px": "pixels (jaw size across it)",
         "quality": "network quality in [0, 1], after smoothing",
-        "pose": "metres and a unit quaternion [x, y, z, w] in the camera frame (with --intrinsics and depth)",
+        "pose": "position_m, width_m, jaw_m in metres and orientation a unit quaternion [x, y, z, w], in the camera frame (with --intrinsics and depth)",
         "base_pose": "the same in the robot's base frame (with --camera-pose)",
     })
 }
@@ -77,14 +77,14 @@ pub fn run(a: PredictArgs) -> Result<()> {
         ..Default::default()
     };
     let d = detect(&mut p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
-        let file = match e.field.split('.').next().unwrap_or("") {
+        let file = match e.error.field.split('.').next().unwrap_or("") {
             "rgb" => a.rgb.as_ref(),
             "depth" => a.depth.as_ref(),
             "extrinsics" => a.camera_pose.as_ref(),
             _ => None,
         }
         .map(|f| format!(" ({})", f.display()));
-        let flag = match e.field.split('.').next().unwrap_or("") {
+        let flag = match e.error.field.split('.').next().unwrap_or("") {
             "extrinsics" => "camera-pose".to_string(),
             f => f.replace('_', "-"),
         };

@@ -37,7 +37,11 @@ fn one_jacquard_image(dir: &Path) -> Option<(PathBuf, PathBuf, PathBuf)> {
 /// Top grasps as (x, y, angle, opening) of a JSON list.
 fn grasps(list: &serde_json::Value) -> Vec<[f64; 4]> {
     let f = |g: &serde_json::Value, k: &str| g[k].as_f64().unwrap_or_else(|| panic!("{k} in {g}"));
-    list.as_array().unwrap().iter().map(|g| [f(g, "x"), f(g, "y"), f(g, "angle"), f(g, "opening")]).collect()
+    list.as_array()
+        .unwrap()
+        .iter()
+        .map(|g| [f(g, "x_px"), f(g, "y_px"), f(g, "angle_rad"), f(g, "opening_px")])
+        .collect()
 }
 
 fn same(a: &[[f64; 4]], b: &[[f64; 4]], what: &str) {

@@ -106,14 +106,14 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     validate(&doc, &response_schema(&doc, "post", "/v1/grasps", "200").unwrap(), &v, "grasps").unwrap();
     assert_eq!(v["image"]["width"], 192);
     for g in v["grasps"].as_array().unwrap() {
-        let z = g["pose"]["position"][2].as_f64().unwrap();
+        let z = g["pose"]["position_m"][2].as_f64().unwrap();
         assert!((0.5..2.0).contains(&z), "a table-top depth in metres: {g}");
     }
     let cropped = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth), "crop": {"x": 64, "y": 32, "width": 96, "height": 128}});
     let r = post(a, &cropped);
     assert_eq!(r.status, 200, "{}", r.json());
     for g in r.json()["grasps"].as_array().unwrap() {
-        let (x, y) = (g["x"].as_f64().unwrap(), g["y"].as_f64().unwrap());
+        let (x, y) = (g["x_px"].as_f64().unwrap(), g["y_px"].as_f64().unwrap());
         assert!((64.0..160.0).contains(&x) && (32.0..160.0).contains(&y), "grasp outside the crop: {g}");
         assert!(g["pose"].is_null(), "no intrinsics, no pose");
     }
@@ -172,7 +172,7 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         "is 100×100 but the RGB image is 192×192",
     );
     let bad_k = serde_json::json!({"fx": 0.0, "fy": 300.0, "cx": 96.0, "cy": 96.0});
-    api_error(&post(a, &with(serde_json::json!({"intrinsics": bad_k}))), 422, Some("intrinsics"), "`fx`");
+    api_error(&post(a, &with(serde_json::json!({"intrinsics": bad_k}))), 422, Some("intrinsics.fx"), "must be a positive number");
     api_error(
         &post(a, &with(serde_json::json!({"intrinsics": {"fx": 1.0}}))),
         400,
@@ -342,7 +342,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let p: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let best = &p["grasps"][0];
     let xyz = |g: &serde_json::Value, k: &str| -> Vec<f64> {
-        g[k]["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+        g[k]["position_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
     };
     let (c, base, above) = (xyz(best, "pose"), xyz(best, "base_pose"), xyz(best, "base_approach"));
     let near = |u: &[f64], v: &[f64]| u.iter().zip(v).all(|(p, q)| (p - q).abs() < 1e-9);
@@ -354,7 +354,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     assert!(e.contains("bad-camera.json") && e.contains("quaternion") && e.contains("norm 2"), "{e}");
     // The remote control lies near (300, 280) in the 640×480 frame.
     let (x, y, q) =
-        (best["x"].as_f64().unwrap(), best["y"].as_f64().unwrap(), best["quality"].as_f64().unwrap());
+        (best["x_px"].as_f64().unwrap(), best["y_px"].as_f64().unwrap(), best["quality"].as_f64().unwrap());
     assert!((250.0..350.0).contains(&x) && (230.0..330.0).contains(&y) && q > 0.5, "{best}");
     let (w, h) = png_size(&png);
     // The 640×480 frame at 2×, the three maps in a column beside it (no empty panel).
@@ -364,7 +364,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let bf = t.path().join("grasps-bf16.json");
     run(&["--json", s(&bf), "--precision", "bf16"], true);
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&bf).unwrap()).unwrap();
-    let (bx, by) = (b["grasps"][0]["x"].as_f64().unwrap(), b["grasps"][0]["y"].as_f64().unwrap());
+    let (bx, by) = (b["grasps"][0]["x_px"].as_f64().unwrap(), b["grasps"][0]["y_px"].as_f64().unwrap());
     assert!((bx - x).abs() <= 4.0 && (by - y).abs() <= 4.0, "bf16 {bx},{by} vs fp32 {x},{y}");
 
     let srv = Server::start(&ckpt, &[]);
@@ -372,7 +372,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let r = post(&srv.addr, &body);
     assert_eq!(r.status, 200, "{}", r.json());
     let g = &r.json()["grasps"][0];
-    assert_eq!((g["x"].as_f64(), g["y"].as_f64()), (Some(x), Some(y)), "serve and predict agree: {g}");
+    assert_eq!((g["x_px"].as_f64(), g["y_px"].as_f64()), (Some(x), Some(y)), "serve and predict agree: {g}");
     // The same camera pose as position + quaternion (a half turn about x) in a request.
     let mut body = body;
     body["intrinsics"] = serde_json::json!({"fx": 585.0, "fy": 585.0, "cx": 320.0, "cy": 240.0});
@@ -398,7 +398,7 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     assert_eq!((o["engine"].as_str(), p["engine"].as_str()), (Some("onnxruntime"), Some("libtorch")));
     let og = &o["grasps"][0];
     assert_eq!(
-        (og["x"].as_f64(), og["y"].as_f64()),
+        (og["x_px"].as_f64(), og["y_px"].as_f64()),
         (Some(x), Some(y)),
         "ONNX Runtime and libtorch agree: {og}"
     );
@@ -409,5 +409,5 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let srv = Server::start(&onnx, &[]);
     let body = serde_json::json!({"rgb": b64(&std::fs::read(&rgb).unwrap()), "depth": b64(&std::fs::read(&depth).unwrap())});
     let g = post(&srv.addr, &body).json()["grasps"][0].clone();
-    assert_eq!((g["x"].as_f64(), g["y"].as_f64()), (Some(x), Some(y)), "serve on ONNX Runtime: {g}");
+    assert_eq!((g["x_px"].as_f64(), g["y_px"].as_f64()), (Some(x), Some(y)), "serve on ONNX Runtime: {g}");
 }

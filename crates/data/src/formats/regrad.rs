@@ -168,11 +168,10 @@ impl CameraInfo {
 pub fn parse_camera(path: &Path, text: &str) -> Result<CameraInfo> {
     let v: Value = serde_json::from_str(&non_finite_as_null(text))
         .map_err(|e| DataError::parse(path, e.line(), format!("invalid JSON: {e}")))?;
-    let field = |f: &str| format!("{}: {f}", path.display());
-    let k_val = v.get("intrinisic").or_else(|| v.get("intrinsic")).ok_or_else(|| DataError::Invalid {
-        field: field("intrinisic"),
-        msg: "missing (9 numbers, row-major K)".into(),
-    })?;
+    let k_val = v
+        .get("intrinisic")
+        .or_else(|| v.get("intrinsic"))
+        .ok_or_else(|| DataError::in_file(path, "intrinisic", "missing (9 numbers, row-major K)"))?;
     let flat: Vec<f64> = match k_val.as_array() {
         Some(rows) if rows.iter().all(Value::is_array) => {
             rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).map(number).collect()
@@ -180,22 +179,19 @@ pub fn parse_camera(path: &Path, text: &str) -> Result<CameraInfo> {
         Some(a) => a.iter().map(number).collect(),
         None => Vec::new(),
     };
-    let k: [f64; 9] = flat.try_into().map_err(|_| DataError::Invalid {
-        field: field("intrinisic"),
-        msg: "expected 9 numbers (row-major K)".into(),
-    })?;
+    let k: [f64; 9] = flat
+        .try_into()
+        .map_err(|_| DataError::in_file(path, "intrinisic", "expected 9 numbers (row-major K)"))?;
     if !(k.iter().all(|x| x.is_finite()) && k[0] > 0.0 && k[4] > 0.0) {
-        return Err(DataError::Invalid {
-            field: field("intrinisic"),
-            msg: format!("needs finite values and positive fx, fy (got fx {}, fy {})", k[0], k[4]),
-        });
+        return Err(DataError::in_file(
+            path,
+            "intrinisic",
+            format!("needs finite values and positive fx, fy (got fx {}, fy {})", k[0], k[4]),
+        ));
     }
     let mut extrinsic = [[0.0; 4]; 4];
     let rows = v.get("extrinsic").and_then(Value::as_array).filter(|r| r.len() == 4);
-    let bad_ext = || DataError::Invalid {
-        field: field("extrinsic"),
-        msg: "expected a 4×4 matrix of finite numbers".into(),
-    };
+    let bad_ext = || DataError::in_file(path, "extrinsic", "expected a 4×4 matrix of finite numbers");
     for (i, row) in rows.ok_or_else(bad_ext)?.iter().enumerate() {
         let r = row.as_array().filter(|r| r.len() == 4).ok_or_else(bad_ext)?;
         for (j, x) in r.iter().enumerate() {
@@ -260,10 +256,11 @@ pub fn parse_grasps(
     let mut dropped = Vec::new();
     for (i, e) in entries.iter().enumerate() {
         let bad = |msg: &str| {
-            DataError::Invalid {
-            field: format!("{}: entry {}", path.display(), i + 1),
-            msg: format!("{msg}; expected [obj_id, [[cx, cy], [w, h], theta_deg], [vertical, center, antipodal, score]]"),
-        }
+            DataError::in_file(
+            path,
+            format!("entry {}", i + 1),
+            format!("{msg}; expected [obj_id, [[cx, cy], [w, h], theta_deg], [vertical, center, antipodal, score]]"),
+        )
         };
         let box_ = e.get(1).and_then(Value::as_array).ok_or_else(|| bad("no rotated box"))?;
         let pair = |k: usize| -> Result<(f64, f64)> {
@@ -433,9 +430,9 @@ mod tests {
         assert_eq!(c.fx(), 1791.38);
         assert_eq!(c.extrinsic[2][3], 1.5);
         let e = parse_camera(Path::new("c.json"), r#"{"intrinisic": [1, 2], "extrinsic": []}"#).unwrap_err();
-        assert!(e.to_string().contains("c.json: intrinisic") && e.to_string().contains("9 numbers"), "{e}");
+        assert!(e.to_string().contains("c.json: `intrinisic`") && e.to_string().contains("9 numbers"), "{e}");
         let e = parse_camera(Path::new("c.json"), &t.replace("[0,0,0,1]]", "[0,0,NaN,1]]")).unwrap_err();
-        assert!(e.to_string().contains("c.json: extrinsic"), "{e}");
+        assert!(e.to_string().contains("c.json: `extrinsic`"), "{e}");
     }
 
     #[test]
@@ -449,7 +446,7 @@ mod tests {
     #[test]
     fn malformed() {
         let e = parse("[[1, [[1], [2, 3], 4]]]").unwrap_err();
-        assert!(e.to_string().starts_with("v.json: entry 1:"), "{e}");
+        assert!(e.to_string().starts_with("v.json: `entry 1`:"), "{e}");
         let e = parse("[\n[1,\n").unwrap_err();
         assert!(e.to_string().starts_with("v.json:3:"), "{e}");
         assert!(parse("{}").is_err());

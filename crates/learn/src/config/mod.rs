@@ -296,7 +296,7 @@ pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), Strin
 /// (the checks are the network's own: [`NetworkConfig::validate`]).
 pub fn validate_network(n: &NetworkConfig) -> Result<()> {
     n.validate().map_err(|e| match e {
-        gtpcl_nets::NetError::Config { field, msg } => LearnError::config(&format!("network.{field}"), msg),
+        gtpcl_nets::NetError::Config(f) => LearnError::config(&format!("network.{}", f.field), f.msg),
         e => e.into(),
     })
 }
@@ -335,7 +335,7 @@ impl TrainConfig {
         check_size(d.size, self.network.input_multiple()).map_err(|m| LearnError::config("data.size", m))?;
         d.regrad.validate().map_err(|e| LearnError::config("data.regrad.min_vertical", e.to_string()))?;
         d.split.validate().map_err(|e| match e {
-            gtpcl_data::DataError::Invalid { field, msg } => {
+            gtpcl_data::DataError::Invalid(gtpcl_grasp::FieldError { field, msg }) => {
                 LearnError::config(&format!("data.{field}"), msg)
             }
             e => e.into(),

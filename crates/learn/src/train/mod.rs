@@ -149,16 +149,11 @@ impl Model {
                 .into_iter()
                 .filter(|(k, _)| !k.starts_with("optimizer."))
                 .collect();
-            gtpcl_nets::weights::load_map(&mut vs, tensors, &weights.display().to_string())?;
+            gtpcl_nets::weights::load_map(&mut vs, tensors, weights)?;
         }
         if let Some(path) = cfg.strategy.encoder() {
             let tensors = checkpoint::load_tensors(path)?;
-            let n = gtpcl_nets::weights::load_matching(
-                &mut vs,
-                &tensors,
-                &path.display().to_string(),
-                &is_encoder_var,
-            )?;
+            let n = gtpcl_nets::weights::load_matching(&mut vs, &tensors, path, &is_encoder_var)?;
             if n == 0 {
                 return Err(LearnError::config("strategy.encoder", "the network has no encoder variables"));
             }
@@ -197,7 +192,7 @@ impl Model {
 
     /// Restores weights and optimiser from a checkpoint.
     pub fn restore(&mut self, ck: &checkpoint::Checkpoint) -> Result<()> {
-        gtpcl_nets::weights::load_map(&mut self.vs, ck.weights(), &ck.path.display().to_string())?;
+        gtpcl_nets::weights::load_map(&mut self.vs, ck.weights(), &ck.path)?;
         self.adam.restore(ck.state.step, &ck.tensors).map_err(|m| LearnError::checkpoint(&ck.path, m))
     }
 }

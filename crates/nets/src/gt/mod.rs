@@ -92,7 +92,7 @@ impl GtConfig {
 
     /// Rejects impossible settings with a message naming the field.
     pub fn validate(&self) -> Result<(), NetError> {
-        let bad = |field: &str, msg: String| Err(NetError::Config { field: field.into(), msg });
+        let bad = |field: &str, msg: String| Err(NetError::config(field, msg));
         crate::check_in_channels(self.in_channels)?;
         for s in 0..2 {
             let (d, h) = (self.dims[s], self.heads[s]);

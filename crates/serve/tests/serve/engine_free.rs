@@ -31,10 +31,10 @@ fn an_onnx_graph_is_served_with_the_grasp_its_maps_hold() {
     let g = &j["grasps"][0];
     let f = |k: &str| g[k].as_f64().unwrap();
     eprintln!("served {g}");
-    assert!((f("x") - 76.5).abs() < 1e-6 && (f("y") - 52.5).abs() < 1e-6, "{g}");
+    assert!((f("x_px") - 76.5).abs() < 1e-6 && (f("y_px") - 52.5).abs() < 1e-6, "{g}");
     // The quality map is smoothed (a Gaussian of σ 2 px) before peaks are taken: a bump of
     // σ 3 px and height 1 peaks at 3² / (3² + 2²) = 9/13 after it.
-    assert!(f("angle").abs() < 1e-6 && (f("opening") - 60.0).abs() < 1e-3, "{g}");
+    assert!(f("angle_rad").abs() < 1e-6 && (f("opening_px") - 60.0).abs() < 1e-3, "{g}");
     assert!((f("quality") - 9.0 / 13.0).abs() < 2e-3, "{g}");
     assert_eq!(j["grasps"].as_array().unwrap().len(), 1, "one peak: {j}");
     assert_eq!(j["window"], serde_json::json!({"left_px": 0.0, "top_px": 0.0, "side_px": 128.0}));

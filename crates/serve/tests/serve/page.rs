@@ -94,7 +94,7 @@ fn the_page_draws_the_top_grasp_where_the_api_puts_it() {
     let body = json!({"rgb": b64(&rgb), "depth": b64(&depth)});
     let api =
         gtpcl_serve::client::post_json(&srv.addr, "/v1/grasps", body.to_string().as_bytes()).unwrap().json();
-    let (gx, gy) = (api["grasps"][0]["x"].as_f64().unwrap(), api["grasps"][0]["y"].as_f64().unwrap());
+    let (gx, gy) = (api["grasps"][0]["x_px"].as_f64().unwrap(), api["grasps"][0]["y_px"].as_f64().unwrap());
 
     d.call("POST", "/url", &json!({"url": format!("http://{}/", srv.addr)}));
     let wait = |js: &str, want: &str| {
