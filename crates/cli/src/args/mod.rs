@@ -303,6 +303,10 @@ pub struct EvalArgs {
     /// finger clearance the rectangle metric does not ask for and the trial does.
     #[arg(long, default_value_t = 1.0)]
     pub opening_scale: f32,
+    /// With --checkpoint: the least quality of a grasp peak (SPEC §6: 0.2); lower finds
+    /// grasps on images whose maps are weak everywhere.
+    #[arg(long, default_value_t = 0.2)]
+    pub threshold: f32,
     /// Write per-image results and the summary as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,

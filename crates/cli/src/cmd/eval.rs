@@ -82,6 +82,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let positions = gtpcl_learn::train::positions(&ds, &ids)?;
             let postprocess = gtpcl_grasp::postprocess::PostprocessConfig {
                 opening_scale: a.opening_scale,
+                threshold: a.threshold,
                 ..Default::default()
             };
             postprocess

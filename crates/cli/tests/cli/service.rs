@@ -172,7 +172,12 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         "is 100×100 but the RGB image is 192×192",
     );
     let bad_k = serde_json::json!({"fx": 0.0, "fy": 300.0, "cx": 96.0, "cy": 96.0});
-    api_error(&post(a, &with(serde_json::json!({"intrinsics": bad_k}))), 422, Some("intrinsics.fx"), "must be a positive number");
+    api_error(
+        &post(a, &with(serde_json::json!({"intrinsics": bad_k}))),
+        422,
+        Some("intrinsics.fx"),
+        "must be a positive number",
+    );
     api_error(
         &post(a, &with(serde_json::json!({"intrinsics": {"fx": 1.0}}))),
         400,

@@ -231,6 +231,12 @@ fn train_with_a_teacher_adds_its_pseudo_labels_and_reports_their_precision() {
     let config: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(student.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["data"]["pseudo"]["teacher"], s(&best));
+    // eval's peak threshold: above every quality, no image gets a grasp; outside [0, 1), refused.
+    let o = ok(&["eval", &data, "--checkpoint", s(&best), "--threshold", "0.99999"]);
+    let images = o.lines().find_map(|l| l.strip_prefix("images")).unwrap().trim().to_string();
+    assert!(o.contains(&format!("no prediction   {images} images")), "{o}");
+    let e = fails(&["eval", &data, "--checkpoint", s(&best), "--threshold", "1.5"]);
+    assert!(e.contains("--threshold") && e.contains("[0, 1)"), "{e}");
     let e = fails(&["train", &data, "--out", s(&t.path().join("x")), "--pseudo-threshold", "0.5"]);
     assert!(e.contains("--teacher"), "{e}");
     let e = fails(&strs(&ggcnn(&t.path().join("y"), &["--teacher", s(&best), "--pseudo-threshold", "2"])));
