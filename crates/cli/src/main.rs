@@ -4,6 +4,7 @@
 
 mod args;
 mod cmd;
+mod eta;
 mod memory;
 mod progress;
 

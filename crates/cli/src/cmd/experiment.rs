@@ -66,27 +66,39 @@ pub fn pretrain(a: PretrainArgs) -> Result<()> {
 }
 
 /// The experiment's bar over its runs, with the current run's own progress (steps,
-/// images/s, its ETA, loss) in the bar's message; off a terminal, a plain line per run
-/// and the run's plain progress lines.
+/// images/s, its ETA, loss) and the whole plan's ETA in the bar's message; off a terminal,
+/// a plain line per run with the plan's ETA, and the run's plain progress lines.
 pub(super) struct RunBar {
     pub(super) bar: ProgressBar,
     started: std::time::Instant,
     what: String,
     pub(super) run: TrainMeter,
     terminal: bool,
+    /// The whole plan's estimate, once the plan is known.
+    eta: Option<crate::eta::PlanEta>,
 }
 
 impl RunBar {
     fn show(&self) {
         if self.terminal {
-            self.bar.set_message(format!("{}  {}", self.what, self.run.summary()));
+            self.bar.set_message(format!("{}  {}{}", self.what, self.run.summary(), self.all_left()));
         }
+    }
+
+    /// `  · all: about 12m left` when the plan is known.
+    fn all_left(&self) -> String {
+        self.eta.as_ref().map_or(String::new(), |e| {
+            format!("  · all: about {} left", crate::progress::duration(e.seconds_left()))
+        })
     }
 }
 
 impl Progress for RunBar {
     fn training_start(&mut self, total_steps: u64, done: u64, batch: usize, budget_s: Option<f64>) {
         self.run.training_start(total_steps, done, batch, budget_s);
+        if let Some(e) = &mut self.eta {
+            e.progress(done);
+        }
         self.show();
     }
     fn epoch_start(&mut self, epoch: u64, epochs: u64, steps: u64, done: u64, batch: usize) {
@@ -94,6 +106,9 @@ impl Progress for RunBar {
     }
     fn step(&mut self, loss: f64) {
         self.run.step(loss);
+        if let Some(e) = &mut self.eta {
+            e.progress(e.done() + 1);
+        }
         self.show();
     }
     fn validating(&mut self, done: usize, total: usize) {
@@ -106,7 +121,14 @@ impl Progress for RunBar {
 }
 
 impl ExperimentProgress for RunBar {
+    fn plan(&mut self, jobs: &[gtpcl_learn::experiment::JobWork]) {
+        self.eta = Some(crate::eta::PlanEta::new(jobs));
+    }
+
     fn run_start(&mut self, what: &str, index: usize, total: usize, skipped: bool) {
+        if let Some(e) = &mut self.eta {
+            e.start(index.saturating_sub(1), skipped);
+        }
         self.run.finish();
         self.run = TrainMeter::inner(what);
         self.what = format!("{}{what}", if skipped { "done: " } else { "" });
@@ -117,9 +139,10 @@ impl ExperimentProgress for RunBar {
             // No bar off a terminal (nohup, CI, a cluster job): one plain line per run.
             let t = self.started.elapsed().as_secs_f64();
             eprintln!(
-                "run {index}/{total} at {}: {}{what}",
+                "run {index}/{total} at {}: {}{what}{}",
                 crate::progress::duration(t),
-                if skipped { "already done: " } else { "" }
+                if skipped { "already done: " } else { "" },
+                self.all_left()
             );
         }
     }
@@ -182,6 +205,7 @@ pub(super) fn run_bar() -> RunBar {
         what: String::new(),
         run: TrainMeter::inner(""),
         terminal,
+        eta: None,
     }
 }
 

@@ -47,15 +47,20 @@ fn fit_makes_a_model_for_predict_reuses_its_cache_and_scores_a_held_out_split() 
     let recipe = t.path().join("tiny.toml");
     std::fs::write(&recipe, TINY_RECIPE).unwrap();
     let cache = t.path().join("cache");
-    let fit = |out: &Path, extra: &[&str]| {
+    let fit_err = |out: &Path, extra: &[&str]| {
         let mut a = vec!["fit", &data, "--out", s(out), "--recipe", s(&recipe), "--cache", s(&cache)];
         a.extend(extra);
-        ok(&a)
+        let o = gtpcl(&a);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        (succeeded(&a, o), err)
     };
+    let fit = |out: &Path, extra: &[&str]| fit_err(out, extra).0;
     // The first fit makes the scenes, the PCL encoder and the synthetic stage (an arm
-    // named in any case).
+    // named in any case), and says how long the whole pipeline has left at every stage.
     let first = t.path().join("first");
-    let out = fit(&first, &["--network", "gt-pcl[j]"]);
+    let (out, err) = fit_err(&first, &["--network", "gt-pcl[j]"]);
+    let runs: Vec<&str> = err.lines().filter(|l| l.starts_with("run ")).collect();
+    assert!(runs.len() >= 4 && runs.iter().all(|l| l.contains(" · all: about ")), "{err}");
     assert!(out.contains("GT-PCL[J]") && out.contains("no held-out part"), "{out}");
     assert!(out.contains("synthetic scenes") && out.contains("PCL"), "ran them: {out}");
     let model = first.join("model.safetensors");

@@ -144,6 +144,7 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
         })
         .collect();
     plan::claim(&e, out)?;
+    progress.plan(&jobs.iter().map(plan::work).collect::<Vec<_>>());
     let (mut ran, mut reused) = (Vec::new(), Vec::new());
     let mut run_dir = None;
     let mut zero_dir = None;

@@ -278,8 +278,27 @@ pub struct ExperimentReport {
     pub table: String,
 }
 
+/// One job of a plan as a progress view sees it: what it does and how much of it there is,
+/// for an ETA of the whole plan (its units: scenes for scenes, optimiser steps otherwise; a
+/// scoring pass has none).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobWork {
+    /// What the job does.
+    pub kind: plan::JobKind,
+    /// The network it trains (`GT`, `GR-ConvNet`, `GG-CNN`), if it trains one.
+    pub network: Option<&'static str>,
+    /// Its units of work.
+    pub units: u64,
+    /// The side of its images (scenes) or views (training), px.
+    pub size: usize,
+    /// Already finished before this process started it (skipped).
+    pub finished: bool,
+}
+
 /// Callbacks of an experiment (which run starts; each run's own progress).
 pub trait ExperimentProgress: Progress {
+    /// The jobs this process is about to run, in order (`run_start`'s index counts them).
+    fn plan(&mut self, _jobs: &[JobWork]) {}
     /// A run starts (`skipped` when it was already finished).
     fn run_start(&mut self, _what: &str, _index: usize, _total: usize, _skipped: bool) {}
     /// Another process (`holder`: its host and pid, from `lock`) runs this job; this one
@@ -385,6 +404,7 @@ pub fn run(
 ) -> Result<ExperimentReport> {
     let jobs = plan::plan_jobs(e, out)?;
     plan::claim(e, out)?;
+    progress.plan(&jobs.iter().map(plan::work).collect::<Vec<_>>());
     for p in &jobs {
         plan::execute(p, jobs.len(), progress)?;
     }

@@ -33,7 +33,7 @@ pub const PLAN_FILE: &str = "plan.json";
 pub const EXPERIMENT_FILE: &str = "experiment.json";
 
 /// What a job does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum JobKind {
     /// Generates synthetic scenes.
@@ -273,6 +273,20 @@ pub(super) fn plan_jobs(e: &ExperimentConfig, out: &Path) -> Result<Vec<Planned>
         }
     }
     Ok(jobs)
+}
+
+/// What job `p` is to a progress view: its kind, network and units of work.
+pub(super) fn work(p: &Planned) -> super::JobWork {
+    let (network, units, size) = match &p.step {
+        Step::Scenes(s) => (None, s.scenes as u64, s.size),
+        Step::Pcl(c) => (Some("GT"), c.schedule.max_steps.unwrap_or(0), c.size),
+        Step::Synth(c) | Step::Train(c) => {
+            (Some(c.network.name()), c.schedule.max_steps.unwrap_or(0), c.data.size)
+        }
+        Step::ZeroShot(c) => (Some(c.network.name()), 0, c.data.size),
+    };
+    let finished = p.job.kind != JobKind::ZeroShot && finished(&p.job.dir);
+    super::JobWork { kind: p.job.kind, network, units, size, finished }
 }
 
 /// Writes `experiment.json` into `out`, or checks that the one there holds the same
