@@ -138,7 +138,7 @@ mod tests {
         e.start(3, false);
         e.progress(50);
         let left = e.seconds_left();
-        assert!(left >= 0.0 && left < 1.0, "{left}");
+        assert!((0.0..1.0).contains(&left), "{left}");
         assert_eq!(e.done(), 50);
         // A kind never run and no other stage of its network: the prior.
         let gr = PlanEta::new(&[job(JobKind::Train, Some("GR-ConvNet"), 10)]);
