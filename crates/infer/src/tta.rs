@@ -40,6 +40,16 @@ impl Tta {
         }
     }
 
+    /// Its name as flags and files spell it (`off`, `flip`, `turns`, `d4`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Tta::Off => "off",
+            Tta::Flip => "flip",
+            Tta::Turns => "turns",
+            Tta::D4 => "d4",
+        }
+    }
+
     /// No augmentation.
     pub fn is_off(&self) -> bool {
         *self == Tta::Off

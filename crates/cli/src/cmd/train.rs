@@ -195,6 +195,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
             100.0 * cfg.data.label_ratio,
             a.out.display()
         );
+        if let Some(p) = &cfg.data.pseudo {
+            println!(
+                "self-training: {} labels the training images first (quality ≥ {}, at most {} an image, tta {}); \
+                 the first bar is that pass",
+                p.teacher.display(),
+                p.threshold,
+                p.per_image,
+                p.tta.name()
+            );
+        }
     }
     let mut meter = TrainMeter::new("train", Some(epoch_line))
         .with_tensorboard(a.tensorboard.as_deref())

@@ -132,6 +132,8 @@ fn label(
     let mut summary =
         PseudoSummary { images: 0, labels: 0, known: 0, correct: 0, removed: 0, removed_found: 0 };
     let mut labels = BTreeMap::new();
+    // The pass's own progress (an image a step), before the training's.
+    progress.training_start(train_idx.len() as u64, 0, 1, None);
     for b in loader {
         let b = b?;
         let out =
@@ -168,7 +170,7 @@ fn label(
                 labels.insert(id.clone(), new);
             }
         }
-        progress.validating(summary.images, train_idx.len());
+        (0..b.len).for_each(|_| progress.step(f64::NAN));
     }
     Ok(PseudoFile { settings: p.clone(), teacher_sha256: String::new(), summary, labels })
 }

@@ -128,14 +128,14 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
         rows.push((
             "self-training",
             format!(
-                "{} pseudo-labels on {} images from `{}` (quality ≥ {}, at most {} an image, {:?}); \
+                "{} pseudo-labels on {} images from `{}` (quality ≥ {}, at most {} an image, tta {}); \
                  {} match a removed label (precision {}), {} of {} removed labels found (recall {})",
                 ps.labels,
                 ps.images,
                 p.teacher.display(),
                 p.threshold,
                 p.per_image,
-                p.tta,
+                p.tta.name(),
                 ps.correct,
                 pct(ps.precision()),
                 ps.removed_found,
