@@ -40,6 +40,7 @@ fn every_network_round_trips_through_onnx_runtime() {
         ("gt-ssa-ffn", gt(Attention::Ssa, FeedForward::Plain), 64),
         ("gt-vit-ffl", gt(Attention::Vit, FeedForward::CrossToken), 64),
         ("gt-gsa-ffn", gt(Attention::Gsa, FeedForward::Plain), 64),
+        ("gt-resize", NetworkConfig::Gt(gtpcl_nets::gt::GtConfig::resize(4)), 64),
         ("grconvnet", NetworkConfig::GrConvNet { in_channels: 4, channels: 16 }, 64),
         ("ggcnn", NetworkConfig::GgCnn { in_channels: 4, layout: GgCnnLayout::Spec224 }, 224),
         ("ggcnn-published", NetworkConfig::GgCnn { in_channels: 4, layout: GgCnnLayout::Published }, 300),

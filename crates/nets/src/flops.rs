@@ -87,7 +87,12 @@ fn gt(g: &GtConfig, s: i64) -> u64 {
     f += (0..g.depths[0]).map(|_| block(g, 0, s4, s4)).sum::<u64>();
     f += conv(s8, s8, 3, d1, d2, 1);
     f += (0..g.depths[1]).map(|_| block(g, 1, s8, s8)).sum::<u64>();
-    f += conv_t(s8, s8, 4, d2, d2) + conv_t(4 * s8, 4 * s8, 2, d2, d1);
+    f += match g.upsampling {
+        crate::gt::Upsampling::Transposed => conv_t(s8, s8, 4, d2, d2) + conv_t(4 * s8, 4 * s8, 2, d2, d1),
+        crate::gt::Upsampling::Resize => {
+            conv(4 * s8, 4 * s8, 3, d2, d1, 1) + conv(8 * s8, 8 * s8, 3, d1, d1, 1)
+        }
+    };
     f + 4 * conv(8 * s8, 8 * s8, 1, d1, 1, 1)
 }
 

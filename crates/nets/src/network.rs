@@ -159,6 +159,7 @@ mod tests {
         for cfg in [
             NetworkConfig::GrConvNet { in_channels: 3, channels: 8 },
             NetworkConfig::GgCnn { in_channels: 3, layout: Default::default() },
+            NetworkConfig::Gt(GtConfig { dropout: 0.1, ..GtConfig::resize(3) }),
         ] {
             for s in [224, 64, 96] {
                 for m in run(&cfg, 3, s).maps() {
@@ -166,6 +167,34 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_resize_decoder_keeps_the_names_and_prints_no_patch_grid() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _ = Network::new(&vs.root(), &NetworkConfig::Gt(GtConfig::resize(4))).unwrap();
+        let v = vs.variables();
+        assert_eq!(v["up3.0.weight"].size(), [64, 128, 3, 3]);
+        assert_eq!(v["up4.1.running_mean"].size(), [64]);
+        assert!(v
+            .keys()
+            .all(|k| !k.starts_with("up") || crate::gt::DECODER_PREFIXES.iter().any(|p| k.starts_with(p))));
+        // A constant feature map gives constant maps away from the border: nothing depends on
+        // a pixel's place in its 8×8 patch (the transposed decoder's maps do, by design).
+        let net =
+            Network::new(&nn::VarStore::new(Device::Cpu).root(), &NetworkConfig::Gt(GtConfig::resize(4)))
+                .unwrap();
+        let Network::Gt(gt) = &net else { unreachable!() };
+        let f = Tensor::ones([1, 128, 8, 8], (Kind::Float, Device::Cpu));
+        let q = tch::no_grad(|| gt.decoder.forward_t(&f, false)).quality;
+        let inner = q.narrow(2, 8, 48).narrow(3, 8, 48);
+        let spread = (inner.max() - inner.min()).double_value(&[]);
+        assert!(spread < 1e-5, "{spread}");
+        let t = Network::new(&nn::VarStore::new(Device::Cpu).root(), &NetworkConfig::Gt(GtConfig::paper(4)))
+            .unwrap();
+        let Network::Gt(t) = &t else { unreachable!() };
+        let q = tch::no_grad(|| t.decoder.forward_t(&f, false)).quality.narrow(2, 8, 48).narrow(3, 8, 48);
+        assert!((q.max() - q.min()).double_value(&[]) > 1e-3, "the paper's decoder repeats its kernel taps");
     }
 
     #[test]

@@ -17,6 +17,8 @@ pub enum Preset {
     GtSmall,
     /// GT with single-query shunted attention (the SSA row of Table 2).
     GtSsa,
+    /// The paper's GT with a resize-convolution decoder (no patch grid in the maps).
+    GtResize,
     /// GR-ConvNet (32 channels).
     GrConvNet,
     /// GG-CNN.
@@ -30,6 +32,7 @@ impl Preset {
             Preset::Gt => NetworkConfig::Gt(GtConfig::paper(channels)),
             Preset::GtSmall => NetworkConfig::Gt(GtConfig::small(channels)),
             Preset::GtSsa => NetworkConfig::Gt(GtConfig::ssa(channels)),
+            Preset::GtResize => NetworkConfig::Gt(GtConfig::resize(channels)),
             Preset::GrConvNet => NetworkConfig::grconvnet(channels),
             Preset::GgCnn => NetworkConfig::ggcnn(channels),
         }
@@ -46,6 +49,7 @@ mod tests {
             (Preset::Gt, "GT"),
             (Preset::GtSmall, "GT"),
             (Preset::GtSsa, "GT"),
+            (Preset::GtResize, "GT"),
             (Preset::GrConvNet, "GR-ConvNet"),
             (Preset::GgCnn, "GG-CNN"),
         ] {

@@ -56,6 +56,30 @@ pub struct GtConfig {
     pub ffl: FeedForward,
     /// Dropout before the heads (0 or 0.1).
     pub dropout: f64,
+    /// How the decoder upsamples (the paper's transposed convolutions unless said; not
+    /// written then, so the paper's configs read and hash as before).
+    #[serde(skip_serializing_if = "Upsampling::is_transposed")]
+    pub upsampling: Upsampling,
+}
+
+/// How GT's decoder brings the encoder's 1/8 map back to the input size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Upsampling {
+    /// The paper's: transposed convolutions with kernel = stride (4, then 2). Each pixel of
+    /// an output block has its own kernel tap, so the maps can print the 8-pixel patch grid.
+    #[default]
+    Transposed,
+    /// Bilinear resizes (×4, then ×2), each followed by a 3×3 convolution (resize-convolution):
+    /// every output pixel is made the same way, so no grid; about 4× the decoder's FLOPs.
+    Resize,
+}
+
+impl Upsampling {
+    /// Whether this is the paper's.
+    pub fn is_transposed(&self) -> bool {
+        *self == Upsampling::Transposed
+    }
 }
 
 impl Default for GtConfig {
@@ -70,6 +94,7 @@ impl Default for GtConfig {
             attention: Attention::Gsa,
             ffl: FeedForward::CrossToken,
             dropout: 0.0,
+            upsampling: Upsampling::Transposed,
         }
     }
 }
@@ -83,6 +108,11 @@ impl GtConfig {
     /// A smaller GT for CPU demos: C 32/64, 1+1 blocks, heads 2/4.
     pub fn small(in_channels: i64) -> GtConfig {
         GtConfig { in_channels, dims: [32, 64], depths: [1, 1], heads: [2, 4], ..Default::default() }
+    }
+
+    /// The paper's GT with a resize-convolution decoder ([`Upsampling::Resize`]).
+    pub fn resize(in_channels: i64) -> GtConfig {
+        GtConfig { in_channels, upsampling: Upsampling::Resize, ..Default::default() }
     }
 
     /// GT with single-query shunted attention (the SSA row of Table 2).
@@ -208,16 +238,22 @@ impl GtEncoder {
     }
 }
 
-/// The decoder and heads: transposed convs k4 s4 and k2 s2 with BN and ReLU, then four
-/// 1×1 convs.
+/// The decoder and heads: transposed convs k4 s4 and k2 s2 (or resize-convolutions) with BN
+/// and ReLU, then four 1×1 convs.
 #[derive(Debug)]
 pub struct GtDecoder {
-    up3: nn::ConvTranspose2D,
+    up: Up,
     up3_bn: nn::BatchNorm,
-    up4: nn::ConvTranspose2D,
     up4_bn: nn::BatchNorm,
     heads: Vec<nn::Conv2D>,
     dropout: f64,
+}
+
+/// The two upsampling layers, as [`Upsampling`] says.
+#[derive(Debug)]
+enum Up {
+    Transposed(nn::ConvTranspose2D, nn::ConvTranspose2D),
+    Resize(nn::Conv2D, nn::Conv2D),
 }
 
 impl GtDecoder {
@@ -226,10 +262,28 @@ impl GtDecoder {
         let d2 = c.dims[1];
         let d1 = c.dims[0];
         let tcfg = |k| nn::ConvTransposeConfig { stride: k, ..Default::default() };
+        let ccfg = nn::ConvConfig { padding: 1, ..Default::default() };
+        // The same names either way (`up3.0`, `up3.1`, …): the encoder / decoder split and
+        // the frozen strategy go by them.
+        let (up, mid) = match c.upsampling {
+            Upsampling::Transposed => (
+                Up::Transposed(
+                    nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4)),
+                    nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2)),
+                ),
+                d2,
+            ),
+            Upsampling::Resize => (
+                Up::Resize(
+                    nn::conv2d(p / "up3" / 0, d2, d1, 3, ccfg),
+                    nn::conv2d(p / "up4" / 0, d1, d1, 3, ccfg),
+                ),
+                d1,
+            ),
+        };
         GtDecoder {
-            up3: nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4)),
-            up3_bn: nn::batch_norm2d(p / "up3" / 1, d2, Default::default()),
-            up4: nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2)),
+            up,
+            up3_bn: nn::batch_norm2d(p / "up3" / 1, mid, Default::default()),
             up4_bn: nn::batch_norm2d(p / "up4" / 1, d1, Default::default()),
             heads: (0..4).map(|i| nn::conv2d(p / "heads" / i, d1, 1, 1, Default::default())).collect(),
             dropout: c.dropout,
@@ -239,13 +293,17 @@ impl GtDecoder {
     /// # Shapes
     /// `f`: `(B, 128, h, w)` → four maps `(B, 1, 8h, 8w)`.
     pub fn forward_t(&self, f: &Tensor, train: bool) -> GraspOutput {
+        let (up3, up4) = match &self.up {
+            Up::Transposed(a, b) => (a, b),
+            Up::Resize(a, b) => return self.forward_resize(f, a, b, train),
+        };
         // Both transposed convolutions have kernel = stride: one product each, on pixels
         // as rows that are never rearranged (batch norm, ReLU and the 1×1 heads act per
         // pixel, so their order does not matter); only the four maps are put in place.
         let (b, c, h, w) = f.size4().expect("(B, C, h, w)");
         let x = f.permute([0, 2, 3, 1]).reshape([b * h * w, c]); // rows (B, h, w)
-        let y = bn_rows(&self.up3_bn, &patch::conv_transpose_rows(&x, &self.up3, 4), train).relu(); // rows (B, h, w, a, b), 128
-        let y = bn_rows(&self.up4_bn, &patch::conv_transpose_rows(&y, &self.up4, 2), train).relu(); // rows (…, a', b'), 64
+        let y = bn_rows(&self.up3_bn, &patch::conv_transpose_rows(&x, up3, 4), train).relu(); // rows (B, h, w, a, b), 128
+        let y = bn_rows(&self.up4_bn, &patch::conv_transpose_rows(&y, up4, 2), train).relu(); // rows (…, a', b'), 64
         let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
         // The four 1×1 heads as one (64 → 4) product.
         let (wh, bh) = crate::stacked_heads(&self.heads);
@@ -256,6 +314,19 @@ impl GtDecoder {
         let maps = maps.reshape([b, 4, 8 * h, 8 * w]); // (B, 4, H, W)
         let map = |i: i64| maps.narrow(1, i, 1); // (B, 1, H, W)
         GraspOutput { quality: map(0), cos: map(1), sin: map(2), width: map(3) }
+    }
+
+    /// The resize-convolution decoder: `(B, 128, h, w)` → ×4 bilinear → 3×3 conv → BN, ReLU
+    /// `(B, 64, 4h, 4w)` → ×2 bilinear → 3×3 conv → BN, ReLU `(B, 64, 8h, 8w)` → the heads.
+    fn forward_resize(&self, f: &Tensor, c3: &nn::Conv2D, c4: &nn::Conv2D, train: bool) -> GraspOutput {
+        use tch::nn::ModuleT;
+        let (h, w) = (f.size()[2], f.size()[3]);
+        let y = f.upsample_bilinear2d([4 * h, 4 * w], false, None, None).apply(c3);
+        let y = self.up3_bn.forward_t(&y, train).relu();
+        let y = y.upsample_bilinear2d([8 * h, 8 * w], false, None, None).apply(c4);
+        let y = self.up4_bn.forward_t(&y, train).relu();
+        let y = if self.dropout > 0.0 { y.dropout(self.dropout, train) } else { y };
+        GraspOutput::from_heads(&self.heads, &y)
     }
 }
 
