@@ -47,6 +47,9 @@ impl PlanEta {
                 self.measured.insert((j.kind, j.network), t0.elapsed().as_secs_f64() / j.units as f64);
             }
         }
+        // Every job before this one is done, whether it ran here or was skipped.
+        let before = index.min(self.jobs.len());
+        self.jobs[..before].iter_mut().for_each(|j| j.finished = true);
         if let Some(j) = self.jobs.get_mut(index) {
             j.finished |= skipped;
             if !skipped {
@@ -85,7 +88,7 @@ impl PlanEta {
         let mut left = 0.0;
         let current = self.current.map(|c| c.0);
         for (i, j) in self.jobs.iter().enumerate() {
-            if j.finished || j.units == 0 || current.is_some_and(|c| i < c) {
+            if j.finished || j.units == 0 {
                 continue;
             }
             if let (Some((c, t0, done)), true) = (self.current, current == Some(i)) {
@@ -140,6 +143,11 @@ mod tests {
         let left = e.seconds_left();
         assert!((0.0..1.0).contains(&left), "{left}");
         assert_eq!(e.done(), 50);
+        // A finished job skipped after it: the jobs that ran before count no more.
+        let mut f = PlanEta::new(&jobs);
+        f.start(0, false);
+        f.start(1, true);
+        assert!((f.seconds_left() - 100.0 * 0.4).abs() < 0.5, "{}", f.seconds_left());
         // A kind never run and no other stage of its network: the prior.
         let gr = PlanEta::new(&[job(JobKind::Train, Some("GR-ConvNet"), 10)]);
         assert!((gr.seconds_left() - 8.0).abs() < 1e-9);
