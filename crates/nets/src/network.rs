@@ -198,6 +198,35 @@ mod tests {
     }
 
     #[test]
+    fn the_papers_decoder_starts_from_the_same_weights_for_a_seed_as_before_its_variant() {
+        // Initialisation draws from one generator in creation order: a decoder that made its
+        // layers in another order trained the main job to 72.5% instead of 80.0% with the
+        // same seed. These sums are the weights' before the resize variant existed.
+        tch::manual_seed(11);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _ = Network::new(&vs.root(), &NetworkConfig::Gt(GtConfig::small(4))).unwrap();
+        let v = vs.variables();
+        let sums: Vec<f64> =
+            ["up3.0.weight", "up3.1.weight", "up4.0.weight", "up4.1.weight", "heads.0.weight"]
+                .iter()
+                .map(|n| v[*n].sum(Kind::Double).double_value(&[]))
+                .collect();
+        // (A tolerance for the summation order of other CPUs' kernels; another creation order
+        // moves them by whole units.)
+        for (s, g) in sums.iter().zip(GOLDEN_SUMS) {
+            assert!((s - g).abs() < 1e-6, "{sums:?} against {GOLDEN_SUMS:?}");
+        }
+    }
+
+    const GOLDEN_SUMS: [f64; 5] = [
+        -1.6220717492085441,
+        36.449972689151764,
+        22.36443774773943,
+        14.025598227977753,
+        -0.22614622116088867,
+    ];
+
+    #[test]
     fn encoder_gives_the_pcl_feature_map() {
         let vs = nn::VarStore::new(Device::Cpu);
         let gt = gt::Gt::new(&vs.root(), &GtConfig::default()).unwrap();

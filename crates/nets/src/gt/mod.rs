@@ -264,27 +264,32 @@ impl GtDecoder {
         let tcfg = |k| nn::ConvTransposeConfig { stride: k, ..Default::default() };
         let ccfg = nn::ConvConfig { padding: 1, ..Default::default() };
         // The same names either way (`up3.0`, `up3.1`, …): the encoder / decoder split and
-        // the frozen strategy go by them.
-        let (up, mid) = match c.upsampling {
-            Upsampling::Transposed => (
-                Up::Transposed(
-                    nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4)),
-                    nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2)),
-                ),
-                d2,
-            ),
-            Upsampling::Resize => (
-                Up::Resize(
-                    nn::conv2d(p / "up3" / 0, d2, d1, 3, ccfg),
-                    nn::conv2d(p / "up4" / 0, d1, d1, 3, ccfg),
-                ),
-                d1,
-            ),
+        // the frozen strategy go by them. Made in the paper decoder's order (up3's
+        // convolution, its batch norm, then up4's): initialisation draws from one generator
+        // in creation order, so the same seed gives the same weights as before the variant.
+        let resize = c.upsampling == Upsampling::Resize;
+        let mid = if resize { d1 } else { d2 };
+        let (t3, c3) = if resize {
+            (None, Some(nn::conv2d(p / "up3" / 0, d2, d1, 3, ccfg)))
+        } else {
+            (Some(nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4))), None)
+        };
+        let up3_bn = nn::batch_norm2d(p / "up3" / 1, mid, Default::default());
+        let (t4, c4) = if resize {
+            (None, Some(nn::conv2d(p / "up4" / 0, d1, d1, 3, ccfg)))
+        } else {
+            (Some(nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2))), None)
+        };
+        let up4_bn = nn::batch_norm2d(p / "up4" / 1, d1, Default::default());
+        let up = match (t3, t4, c3, c4) {
+            (Some(a), Some(b), _, _) => Up::Transposed(a, b),
+            (_, _, Some(a), Some(b)) => Up::Resize(a, b),
+            _ => unreachable!("both layers of one kind"),
         };
         GtDecoder {
             up,
-            up3_bn: nn::batch_norm2d(p / "up3" / 1, mid, Default::default()),
-            up4_bn: nn::batch_norm2d(p / "up4" / 1, d1, Default::default()),
+            up3_bn,
+            up4_bn,
             heads: (0..4).map(|i| nn::conv2d(p / "heads" / i, d1, 1, 1, Default::default())).collect(),
             dropout: c.dropout,
         }
