@@ -65,8 +65,16 @@ impl PlanEta {
         }
     }
 
+    /// The running job has done one more unit.
+    pub fn step(&mut self) {
+        if let Some((_, _, done)) = &mut self.current {
+            *done += 1;
+        }
+    }
+
     /// Units done by the running job.
-    pub fn done(&self) -> u64 {
+    #[cfg(test)]
+    fn done(&self) -> u64 {
         self.current.map_or(0, |c| c.2)
     }
 
@@ -86,18 +94,14 @@ impl PlanEta {
     /// Seconds left of the whole plan.
     pub fn seconds_left(&self) -> f64 {
         let mut left = 0.0;
-        let current = self.current.map(|c| c.0);
-        for (i, j) in self.jobs.iter().enumerate() {
-            if j.finished || j.units == 0 {
-                continue;
-            }
-            if let (Some((c, t0, done)), true) = (self.current, current == Some(i)) {
-                debug_assert_eq!(c, i);
-                let rate = if done > 0 { t0.elapsed().as_secs_f64() / done as f64 } else { self.rate(j) };
-                left += rate * j.units.saturating_sub(done) as f64;
-            } else {
-                left += self.rate(j) * j.units as f64;
-            }
+        for (i, j) in self.jobs.iter().enumerate().filter(|(_, j)| !j.finished && j.units > 0) {
+            left += match self.current {
+                Some((c, t0, done)) if c == i && done > 0 => {
+                    t0.elapsed().as_secs_f64() / done as f64 * j.units.saturating_sub(done) as f64
+                }
+                Some((c, _, done)) if c == i => self.rate(j) * j.units.saturating_sub(done) as f64,
+                _ => self.rate(j) * j.units as f64,
+            };
         }
         left
     }

@@ -32,7 +32,7 @@ pub use postprocess::{GraspMaps, MapError, PostprocessConfig};
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("`{field}`: {msg}")]
 pub struct FieldError {
-    /// The field, dotted where it is nested (`optim.lr`, `intrinsics.fx`, `camera_pose.quaternion`).
+    /// The field, dotted where it is nested (`optim.lr`, `intrinsics.fx`, `extrinsics.quaternion`).
     pub field: String,
     /// Why it is refused.
     pub msg: String,

@@ -220,7 +220,12 @@ impl Predictor {
     /// variable must be present with its shape; optimizer state is ignored).
     pub fn load(path: &Path, device: Device) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| LearnError::io(path, e))?;
-        let raw = checkpoint::parse(path, &bytes)?;
+        Predictor::from_bytes(path, &bytes, device)
+    }
+
+    /// [`Predictor::load`] of a checkpoint's bytes, already read from `path`.
+    pub fn from_bytes(path: &Path, bytes: &[u8], device: Device) -> Result<Self> {
+        let raw = checkpoint::parse(path, bytes)?;
         let card = raw.card(path)?;
         let mut vs = nn::VarStore::new(device);
         let net = Network::new(&vs.root(), &card.network)?;

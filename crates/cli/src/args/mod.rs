@@ -129,6 +129,15 @@ impl RegradArgs {
 }
 
 /// `gtpcl dataset inspect`
+/// `--force`, the one overwrite rule of the commands that write files (see
+/// `cmd::fresh_outputs`).
+#[derive(Debug, Args)]
+pub struct Overwrite {
+    /// Replace output files that exist (without it a command refuses them before any work).
+    #[arg(long)]
+    pub force: bool,
+}
+
 #[derive(Debug, Args)]
 pub struct InspectArgs {
     /// The dataset.
@@ -140,9 +149,9 @@ pub struct InspectArgs {
     /// Also write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// `gtpcl dataset render`
@@ -180,9 +189,9 @@ pub struct RenderArgs {
     /// Draw at most this many label rectangles (all are used for the targets).
     #[arg(long, default_value_t = 40)]
     pub max_rects: usize,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// Split kinds.
@@ -233,9 +242,9 @@ pub struct SplitArgs {
     /// Output JSON file.
     #[arg(long, short)]
     pub out: PathBuf,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// `gtpcl synth`
@@ -327,9 +336,9 @@ pub struct EvalArgs {
     /// The device and precision.
     #[command(flatten)]
     pub compute: ComputeArgs,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// `gtpcl bench-memory-child` (internal).
@@ -405,9 +414,9 @@ pub struct LoadtestArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// `gtpcl import`
@@ -515,9 +524,9 @@ pub struct PredictArgs {
     /// The device and precision.
     #[command(flatten)]
     pub compute: ComputeArgs,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }
 
 /// `gtpcl bench`
@@ -563,7 +572,7 @@ pub struct BenchArgs {
     /// Write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Replace output files that exist (without it a command refuses them before any work).
-    #[arg(long)]
-    pub force: bool,
+    /// The overwrite rule.
+    #[command(flatten)]
+    pub overwrite: Overwrite,
 }

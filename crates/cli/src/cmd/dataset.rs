@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use serde_json::json;
 
 pub fn inspect(a: InspectArgs) -> Result<()> {
-    super::fresh_outputs(a.json.as_deref(), a.force)?;
+    super::fresh_outputs(a.json.as_deref(), a.overwrite.force)?;
     let ds = open_dataset(&a.dataset)?;
     let policy = a.on_bad;
     let pb = bar(ds.samples.len(), "loading", "images");
@@ -58,7 +58,7 @@ pub fn inspect(a: InspectArgs) -> Result<()> {
 }
 
 pub fn render(a: RenderArgs) -> Result<()> {
-    super::fresh_outputs([a.out.as_path(), &a.out.with_extension("json")], a.force)?;
+    super::fresh_outputs([a.out.as_path(), &a.out.with_extension("json")], a.overwrite.force)?;
     validate_ratio(a.label_ratio)?;
     let ds = open_dataset(&a.dataset)?;
     let index = match (&a.id, a.index) {
@@ -125,7 +125,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
 }
 
 pub fn split(a: SplitArgs) -> Result<()> {
-    super::fresh_outputs([a.out.as_path()], a.force)?;
+    super::fresh_outputs([a.out.as_path()], a.overwrite.force)?;
     let ds = open_dataset(&a.dataset)?;
     let kind = super::split_kind(a.kind, a.test_fraction, a.folds, a.fold, a.seed);
     let items: Vec<_> = ds.split_items();

@@ -23,7 +23,7 @@ fn split_ids(ds: &Dataset, path: &Path) -> Result<Vec<String>> {
 
 pub fn run(a: EvalArgs) -> Result<()> {
     let outputs = [&a.json, &a.save_predictions, &a.jacquard_submission, &a.cases];
-    super::fresh_outputs(outputs.into_iter().flatten().map(|p| p.as_path()), a.force)?;
+    super::fresh_outputs(outputs.into_iter().flatten().map(|p| p.as_path()), a.overwrite.force)?;
     let ds = open_dataset(&a.dataset)?;
     let ids: Vec<String> = match (&a.split, a.run_split, &a.checkpoint) {
         (Some(p), _, _) => split_ids(&ds, p)?,

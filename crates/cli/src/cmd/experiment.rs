@@ -107,7 +107,7 @@ impl Progress for RunBar {
     fn step(&mut self, loss: f64) {
         self.run.step(loss);
         if let Some(e) = &mut self.eta {
-            e.progress(e.done() + 1);
+            e.step();
         }
         self.show();
     }

@@ -44,7 +44,7 @@ fn units() -> serde_json::Value {
 }
 
 pub fn run(a: PredictArgs) -> Result<()> {
-    super::fresh_outputs([&a.json, &a.png].into_iter().flatten().map(|p| p.as_path()), a.force)?;
+    super::fresh_outputs([&a.json, &a.png].into_iter().flatten().map(|p| p.as_path()), a.overwrite.force)?;
     let mut p = super::load_detector(&a.checkpoint, &a.compute, None)?;
     p.frame = a.frame.resolve(p.card().framing, false)?;
     p.tta = a.frame.tta;

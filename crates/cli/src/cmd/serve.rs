@@ -57,7 +57,7 @@ fn rss(addr: &str) -> Option<u64> {
 }
 
 pub fn loadtest(a: LoadtestArgs) -> Result<()> {
-    super::fresh_outputs(a.json.as_deref(), a.force)?;
+    super::fresh_outputs(a.json.as_deref(), a.overwrite.force)?;
     let b64 = |p: &std::path::Path| -> Result<String> {
         Ok(base64::engine::general_purpose::STANDARD.encode(gtpcl_data::io::read_bytes(p)?))
     };

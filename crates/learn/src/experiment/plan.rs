@@ -96,6 +96,11 @@ fn run_dir(out: &Path, a: &Arm, seed: u64, fold: Option<usize>) -> PathBuf {
     cell_dir(out, &a.row, &a.column, seed, fold)
 }
 
+/// The run folder of a self-training arm's teacher for `seed` and `fold`: its fine-tuned run.
+fn teacher_dir(out: &Path, st: &recipe::SelfTraining, seed: u64, fold: Option<usize>) -> PathBuf {
+    cell_dir(out, &st.teacher, super::arms::FINE_TUNED, seed, fold)
+}
+
 /// The run folder of a table cell's seed and fold.
 fn cell_dir(out: &Path, row: &str, column: &str, seed: u64, fold: Option<usize>) -> PathBuf {
     out.join("runs").join(format!("{}--{}", slug(row), slug(column))).join(match fold {
@@ -196,8 +201,7 @@ fn resolve(
         }
     }
     if let Some(st) = &a.self_training {
-        let teacher = cell_dir(out, &st.teacher, super::arms::FINE_TUNED, seed, fold).join(files::BEST);
-        cfg.data.pseudo = Some(st.pseudo(teacher));
+        cfg.data.pseudo = Some(st.pseudo(teacher_dir(out, st, seed, fold).join(files::BEST)));
     }
     (cfg, pre)
 }
@@ -253,7 +257,7 @@ pub(super) fn plan_jobs(e: &ExperimentConfig, out: &Path) -> Result<Vec<Planned>
                     (JobKind::Train, Step::Train(Box::new(cfg)))
                 };
                 if let Some(st) = &a.self_training {
-                    let teacher = cell_dir(out, &st.teacher, super::arms::FINE_TUNED, seed, fold);
+                    let teacher = teacher_dir(out, st, seed, fold);
                     // The teacher's run and what it needs, so that `--run` of this job
                     // alone (a job array's task) has everything before it.
                     if let Some(&t) = by_dir.get(&teacher) {

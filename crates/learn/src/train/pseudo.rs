@@ -94,9 +94,10 @@ pub(super) fn pseudo_labels(
     progress: &mut dyn Progress,
 ) -> Result<PseudoFile> {
     let path = dir.join(PSEUDO_FILE);
+    // Read once: its hash says whether the file's labels are this teacher's, and only when
+    // they are not are the bytes loaded as the teacher.
     let bytes = std::fs::read(&p.teacher).map_err(|e| LearnError::io(&p.teacher, e))?;
     let sha256: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
-    drop(bytes);
     if let Ok(text) = std::fs::read_to_string(&path) {
         let old: PseudoFile = serde_json::from_str(&text)
             .map_err(|e| LearnError::ConfigFile { path: path.clone(), msg: e.to_string() })?;
@@ -104,7 +105,9 @@ pub(super) fn pseudo_labels(
             return Ok(old);
         }
     }
-    let file = PseudoFile { teacher_sha256: sha256, ..label(cfg, p, train_idx, device, progress)? };
+    let teacher = Predictor::from_bytes(&p.teacher, &bytes, device)?;
+    drop(bytes);
+    let file = label(cfg, p, teacher, sha256, train_idx, device, progress)?;
     let json = serde_json::to_string_pretty(&file).expect("serialises");
     gtpcl_data::io::write_atomic(&path, json.as_bytes())?;
     Ok(file)
@@ -113,11 +116,12 @@ pub(super) fn pseudo_labels(
 fn label(
     cfg: &TrainConfig,
     p: &PseudoLabels,
+    mut teacher: Predictor,
+    teacher_sha256: String,
     train_idx: &[usize],
     device: Device,
     progress: &mut dyn Progress,
 ) -> Result<PseudoFile> {
-    let mut teacher = Predictor::load(&p.teacher, device)?;
     check_card(&teacher.card, cfg, &p.teacher)?;
     teacher.tta = p.tta;
     teacher.precision = cfg.runtime.precision;
@@ -144,12 +148,9 @@ fn label(
                 .iter()
                 .map(|g| map_grasp(g, &inv))
                 .collect();
+            // The training pipeline's subset (every index at ratio 1).
             let all = &view.source_rects;
-            let kept_idx = if cfg.data.label_ratio < 1.0 {
-                sparse_indices(all.len(), cfg.data.label_ratio, cfg.seed, id)
-            } else {
-                (0..all.len()).collect()
-            };
+            let kept_idx = sparse_indices(all.len(), cfg.data.label_ratio, cfg.seed, id);
             let (kept, removed): (Vec<_>, Vec<_>) =
                 all.iter().enumerate().partition(|(i, _)| kept_idx.binary_search(i).is_ok());
             let new: Vec<Grasp> = found
@@ -172,5 +173,5 @@ fn label(
         }
         (0..b.len).for_each(|_| progress.step(f64::NAN));
     }
-    Ok(PseudoFile { settings: p.clone(), teacher_sha256: String::new(), summary, labels })
+    Ok(PseudoFile { settings: p.clone(), teacher_sha256, summary, labels })
 }

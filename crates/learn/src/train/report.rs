@@ -70,7 +70,7 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
     };
     let pct = |v: Option<f64>| v.map_or("–".to_string(), |a| format!("{:.1}%", 100.0 * a));
     let m = &cfg.eval.metric;
-    let rows = [
+    let mut rows = vec![
         ("network", net),
         ("strategy", r.strategy.clone()),
         (
@@ -123,7 +123,6 @@ pub(super) fn report_markdown(cfg: &TrainConfig, r: &TrainReport, run: &Run) -> 
         ),
         ("wall clock", format!("{:.0} s (this invocation)", r.seconds)),
     ];
-    let mut rows = rows.to_vec();
     if let (Some(p), Some(ps)) = (&cfg.data.pseudo, &r.pseudo) {
         rows.push((
             "self-training",

@@ -267,24 +267,20 @@ impl GtDecoder {
         // the frozen strategy go by them. Made in the paper decoder's order (up3's
         // convolution, its batch norm, then up4's): initialisation draws from one generator
         // in creation order, so the same seed gives the same weights as before the variant.
-        let resize = c.upsampling == Upsampling::Resize;
-        let mid = if resize { d1 } else { d2 };
-        let (t3, c3) = if resize {
-            (None, Some(nn::conv2d(p / "up3" / 0, d2, d1, 3, ccfg)))
-        } else {
-            (Some(nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4))), None)
-        };
-        let up3_bn = nn::batch_norm2d(p / "up3" / 1, mid, Default::default());
-        let (t4, c4) = if resize {
-            (None, Some(nn::conv2d(p / "up4" / 0, d1, d1, 3, ccfg)))
-        } else {
-            (Some(nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2))), None)
-        };
-        let up4_bn = nn::batch_norm2d(p / "up4" / 1, d1, Default::default());
-        let up = match (t3, t4, c3, c4) {
-            (Some(a), Some(b), _, _) => Up::Transposed(a, b),
-            (_, _, Some(a), Some(b)) => Up::Resize(a, b),
-            _ => unreachable!("both layers of one kind"),
+        let bn = |name: &str, channels| nn::batch_norm2d(p / name / 1, channels, Default::default());
+        let (up, up3_bn, up4_bn) = match c.upsampling {
+            Upsampling::Transposed => {
+                let up3 = nn::conv_transpose2d(p / "up3" / 0, d2, d2, 4, tcfg(4));
+                let up3_bn = bn("up3", d2);
+                let up4 = nn::conv_transpose2d(p / "up4" / 0, d2, d1, 2, tcfg(2));
+                (Up::Transposed(up3, up4), up3_bn, bn("up4", d1))
+            }
+            Upsampling::Resize => {
+                let up3 = nn::conv2d(p / "up3" / 0, d2, d1, 3, ccfg);
+                let up3_bn = bn("up3", d1);
+                let up4 = nn::conv2d(p / "up4" / 0, d1, d1, 3, ccfg);
+                (Up::Resize(up3, up4), up3_bn, bn("up4", d1))
+            }
         };
         GtDecoder {
             up,

@@ -54,7 +54,10 @@ fn threads(a: Option<usize>) -> usize {
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
-    super::fresh_outputs([&a.markdown, &a.json].into_iter().flatten().map(|p| p.as_path()), a.force)?;
+    super::fresh_outputs(
+        [&a.markdown, &a.json].into_iter().flatten().map(|p| p.as_path()),
+        a.overwrite.force,
+    )?;
     let want = |n: &str| a.only.is_empty() || a.only.iter().any(|o| o == n);
     // Refused before any benchmark runs, not after minutes of the others.
     if let Some(p) = a.network.iter().find(|p| !nets::NETWORKS.iter().any(|(n, _)| n == *p)) {
