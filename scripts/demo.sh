@@ -42,7 +42,9 @@ fi
   cat "$OUT/eval.txt"
   echo '```'
   echo
-  echo "Worst (top row) and best (bottom row) held-out scenes; grey: labels, green: correct top-1 grasp, red: wrong:"
+  echo "Held-out scenes where the rectangle metric and the simulated trial disagree: top row right by the metric and"
+  echo "failed by the trial, bottom row the reverse; each caption ends with the trial's verdict. Grey: labels, green:"
+  echo "top-1 grasp right by the metric, red: wrong:"
   echo
   echo "![cases](cases.png)"
   echo

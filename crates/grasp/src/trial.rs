@@ -101,6 +101,20 @@ impl Verdict {
     pub fn success(&self) -> bool {
         matches!(self, Verdict::Success { .. })
     }
+
+    /// A word for captions and tables: `held`, `range`, `no object`, `finger`,
+    /// `neighbour`, `no contact` or `slip`.
+    pub fn word(&self) -> &'static str {
+        match self {
+            Verdict::Success { .. } => "held",
+            Verdict::OpeningOutOfRange { .. } => "range",
+            Verdict::NoObject => "no object",
+            Verdict::FingerCollision { .. } => "finger",
+            Verdict::NeighbourContact { .. } => "neighbour",
+            Verdict::NoContact { .. } => "no contact",
+            Verdict::Slip { .. } => "slip",
+        }
+    }
 }
 
 /// What a trial needs of a scene: its objects, scale and rendered height map.

@@ -225,10 +225,25 @@ pub fn source_overlay(
     hstack(&[top, vstack(&panels, 4)], 4)
 }
 
+/// `img` enlarged `k` times, each pixel a `k × k` block.
+fn enlarge(img: &RgbImage, k: usize) -> RgbImage {
+    if k <= 1 {
+        return img.clone();
+    }
+    let mut out = RgbImage::new(img.width * k, img.height * k);
+    for y in 0..out.height {
+        for x in 0..out.width {
+            let (i, o) = (3 * ((y / k) * img.width + x / k), 3 * (y * out.width + x));
+            out.data[o..o + 3].copy_from_slice(&img.data[i..i + 3]);
+        }
+    }
+    out
+}
+
 /// One case of an evaluation grid.
 #[derive(Debug, Clone)]
 pub struct Case {
-    /// Caption (id and IoU).
+    /// Caption (id and IoU), a line per `\n`.
     pub caption: String,
     /// The view.
     pub view: View,
@@ -238,18 +253,25 @@ pub struct Case {
     pub correct: bool,
 }
 
-/// Rows of cases: ground truth in grey, the top-1 grasp green when correct and red when
-/// wrong, `per_row` views per row.
+/// Rows of cases: ground truth in grey (at most 16 rectangles a view), the top-1 grasp
+/// green when correct and red when wrong, `per_row` views per row, views under 224 px
+/// enlarged.
 pub fn case_grid(cases: &[Case], per_row: usize) -> RgbImage {
     let tiles: Vec<RgbImage> = cases
         .iter()
         .map(|c| {
             let mut img = c.view.display_rgb();
-            for r in &c.view.rects {
+            // A synthetic scene has hundreds of labels: an even sample of 16 keeps the object visible.
+            let step = c.view.rects.len().div_ceil(16).max(1);
+            for r in c.view.rects.iter().step_by(step) {
                 draw_rect(&mut img, r, TRUTH, TRUTH);
             }
             draw_grasps(&mut img, &c.grasps[..c.grasps.len().min(1)], if c.correct { BEST } else { WRONG });
-            draw_text(&mut img, 3, 3, &c.caption, [255, 255, 255], 1);
+            // Small views are enlarged (nearest pixel) so that the captions fit.
+            let mut img = enlarge(&img, 224usize.div_ceil(img.width.max(1)));
+            for (k, line) in c.caption.lines().enumerate() {
+                draw_text(&mut img, 3, 3 + 10 * k as i64, line, [255, 255, 255], 1);
+            }
             img
         })
         .collect();

@@ -268,6 +268,15 @@ pub struct SynthArgs {
     /// Friction coefficient of the trials.
     #[arg(long, default_value_t = 0.5)]
     pub friction: f64,
+    /// Free space the labels leave on each side of the object, millimetres: their opening
+    /// is the object's chord plus twice this.
+    #[arg(long, default_value_t = 5.0)]
+    pub label_clearance_mm: f64,
+    /// How the scenes look: `studio` (saturated colours on grey tables) or `lab` (white
+    /// boards, dark and metallic objects, highlights, camera noise); the same objects and
+    /// labels either way.
+    #[arg(long, default_value = "studio")]
+    pub appearance: gtpcl_data::synth::Appearance,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -326,7 +335,9 @@ pub struct EvalArgs {
     /// `<id>_grasps.txt` per image holding its top-1 grasp as `x;y;theta_deg;L;W`.
     #[arg(long)]
     pub jacquard_submission: Option<PathBuf>,
-    /// With --checkpoint: write a PNG grid of the worst and best images here.
+    /// With --checkpoint: write a PNG grid of cases here: on synthetic scenes, where the
+    /// rectangle metric and the simulated trial disagree (each captioned with the trial's
+    /// verdict); elsewhere the four worst and four best images.
     #[arg(long)]
     pub cases: Option<PathBuf>,
     /// With --checkpoint: how images are framed (the card's framing, crops centred on

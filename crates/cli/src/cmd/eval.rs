@@ -5,7 +5,7 @@ use super::{open_dataset, write_json};
 use crate::args::EvalArgs;
 use crate::progress::bar;
 use anyhow::{bail, Context, Result};
-use gtpcl_data::evaluate::{evaluate, load_predictions, EvalReport};
+use gtpcl_data::evaluate::{evaluate, load_predictions, EvalReport, ImageEval};
 use gtpcl_data::pipeline::{make_example, PipelineConfig};
 use gtpcl_data::split::Split;
 use gtpcl_data::Dataset;
@@ -157,7 +157,44 @@ fn write_submission(dir: &Path, v: &ValReport) -> Result<()> {
     Ok(())
 }
 
-/// The four worst and four best images by top-1 IoU, in two rows.
+/// Which images `--cases` pictures, and what its rows are.
+///
+/// Synthetic scenes with trials: where the rectangle metric and the trial disagree — the
+/// top row right by the metric and failed by the trial, the bottom row the reverse (#46
+/// item 5), the most confident of each first. Otherwise the four worst and the four best
+/// images by top-1 IoU.
+fn pick_cases(scored: &[ImageEval]) -> (Vec<Vec<usize>>, &'static str) {
+    let mut order: Vec<usize> = (0..scored.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (x, y) = (&scored[a].result, &scored[b].result);
+        (x.top1(), x.top1_best_iou).partial_cmp(&(y.top1(), y.top1_best_iou)).expect("finite IoU")
+    });
+    let disagree = |metric: bool| -> Vec<usize> {
+        let e = |k: &usize| &scored[*k];
+        let mut v: Vec<usize> = order
+            .iter()
+            .rev()
+            .filter(|k| {
+                e(k).result.top1() == metric && e(k).trial.as_ref().is_some_and(|t| t.success() != metric)
+            })
+            .copied()
+            .collect();
+        v.truncate(4);
+        v
+    };
+    let rows: Vec<Vec<usize>> =
+        [disagree(true), disagree(false)].into_iter().filter(|r| !r.is_empty()).collect();
+    if !rows.is_empty() {
+        return (rows, "top row: right by the rectangle metric, failed by the trial; then the reverse");
+    }
+    let n = order.len().min(4);
+    let worst = order[..n].to_vec();
+    let best: Vec<usize> = order[order.len() - n..].iter().filter(|i| !worst.contains(i)).copied().collect();
+    (vec![worst, best], "top row: worst, bottom row: best")
+}
+
+/// A PNG grid of the cases [`pick_cases`] chooses, each captioned with its id, IoU and,
+/// on synthetic scenes, the trial's verdict.
 fn write_cases(
     png: &Path,
     ds: &Dataset,
@@ -166,33 +203,30 @@ fn write_cases(
     v: &ValReport,
 ) -> Result<()> {
     let scored = &v.report.images;
-    let mut order: Vec<usize> = (0..scored.len()).collect();
-    order.sort_by(|&a, &b| {
-        let (x, y) = (&scored[a].result, &scored[b].result);
-        (x.top1(), x.top1_best_iou).partial_cmp(&(y.top1(), y.top1_best_iou)).expect("finite IoU")
-    });
-    let n = order.len().min(4);
-    let worst = &order[..n];
-    let best = order[order.len() - n..].iter().filter(|i| !worst.contains(i));
-    let pick: Vec<usize> = worst.iter().chain(best).copied().collect();
-    let mut cases = Vec::new();
-    for &k in &pick {
-        // Only the (at most 8) pictured images are read again, for their pixels.
-        let (img, result) = (&v.predictions[k], &scored[k].result);
-        let view = make_example(ds, positions[k], pcfg, 0, false)?.view;
-        cases.push(Case {
-            caption: format!(
-                "{} IoU {:.2}",
-                img.id.chars().take(14).collect::<String>(),
-                result.top1_best_iou
-            ),
-            view,
-            grasps: img.view_grasps.clone(),
-            correct: result.top1(),
-        });
+    let (pick, rows) = pick_cases(scored);
+    let mut grids = Vec::new();
+    for row in &pick {
+        let mut cases = Vec::new();
+        for &k in row {
+            // Only the (at most 8) pictured images are read again, for their pixels.
+            let (img, result) = (&v.predictions[k], &scored[k].result);
+            let view = make_example(ds, positions[k], pcfg, 0, false)?.view;
+            cases.push(Case {
+                caption: format!(
+                    "{}\nIoU {:.2}{}",
+                    img.id.chars().take(24).collect::<String>(),
+                    result.top1_best_iou,
+                    scored[k].trial.as_ref().map(|t| format!(", trial: {}", t.word())).unwrap_or_default()
+                ),
+                view,
+                grasps: img.view_grasps.clone(),
+                correct: result.top1(),
+            });
+        }
+        grids.push(case_grid(&cases, 4));
     }
-    gtpcl_data::io::save_rgb_png(png, &case_grid(&cases, 4))?;
-    println!("wrote {} (top row: worst, bottom row: best)", png.display());
+    gtpcl_data::io::save_rgb_png(png, &gtpcl_picture::draw::vstack(&grids, 4))?;
+    println!("wrote {} ({rows})", png.display());
     Ok(())
 }
 
@@ -265,5 +299,44 @@ fn mean_output(mut outs: Vec<gtpcl_nets::GraspOutput>) -> gtpcl_nets::GraspOutpu
         cos: sum.cos / n,
         sin: sum.sin / n,
         width: sum.width / n,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gtpcl_grasp::metric::ImageResult;
+    use gtpcl_grasp::trial::Verdict;
+
+    fn image(iou: f64, right: bool, trial: Option<Verdict>) -> ImageEval {
+        let result = ImageResult {
+            first_match_rank: right.then_some(0),
+            top1_best_iou: iou,
+            predictions: 1,
+            ground_truth: 3,
+        };
+        ImageEval { id: format!("{iou}"), result, trial }
+    }
+
+    #[test]
+    fn cases_with_trials_picture_the_disagreements() {
+        let held = Some(Verdict::Success { object: 0 });
+        let finger = Some(Verdict::FingerCollision { finger: 1 });
+        let scored = vec![
+            image(0.9, true, held),
+            image(0.5, true, finger),
+            image(0.7, true, finger),
+            image(0.1, false, held),
+            image(0.0, false, finger),
+        ];
+        let (rows, words) = pick_cases(&scored);
+        // Right by the metric and failed, most confident first; then wrong and held.
+        assert_eq!(rows, vec![vec![2, 1], vec![3]]);
+        assert!(words.contains("trial"));
+        // Without trials: the worst and the best by IoU.
+        let plain: Vec<ImageEval> = scored.into_iter().map(|e| ImageEval { trial: None, ..e }).collect();
+        let (rows, words) = pick_cases(&plain);
+        assert_eq!(rows, vec![vec![4, 3, 1, 2], vec![0]]);
+        assert!(words.contains("worst"));
     }
 }

@@ -13,7 +13,13 @@ pub fn run(a: SynthArgs) -> Result<()> {
     let cfg = SynthConfig {
         size: a.size,
         seed: a.seed,
-        gripper: Gripper { max_opening_mm: a.max_opening_mm, friction: a.friction, ..Gripper::default() },
+        appearance: a.appearance,
+        gripper: Gripper {
+            max_opening_mm: a.max_opening_mm,
+            friction: a.friction,
+            label_clearance_mm: a.label_clearance_mm,
+            ..Gripper::default()
+        },
         ..SynthConfig::default()
     };
     cfg.validate()?;

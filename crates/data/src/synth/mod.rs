@@ -15,10 +15,12 @@
 //! gives byte-identical files whatever the number of threads.
 
 mod labels;
+mod look;
 mod render;
 mod texture;
 
 pub use labels::{make_labels, trial_scene};
+pub use look::{Appearance, Backdrop, Look};
 pub use render::{height_map, render, Rendered};
 use texture::{random_colour, random_texture};
 
@@ -62,6 +64,11 @@ pub struct SynthConfig {
     pub depth_compression: io::DepthCompression,
     /// Base seed.
     pub seed: u64,
+    /// How the scenes look ([`Appearance`]); the geometry and labels are the same under
+    /// every appearance. Left out of the settings when it is the default, so that earlier
+    /// scenes keep their folders' names.
+    #[serde(default, skip_serializing_if = "Appearance::is_default")]
+    pub appearance: Appearance,
 }
 
 impl Default for SynthConfig {
@@ -79,6 +86,7 @@ impl Default for SynthConfig {
             gripper: Gripper::default(),
             depth_compression: io::DepthCompression::None,
             seed: 0,
+            appearance: Appearance::Studio,
         }
     }
 }
@@ -102,6 +110,9 @@ impl SynthConfig {
                 "gripper",
                 format!("opening range {}..{} mm is empty", g.min_opening_mm, g.max_opening_mm),
             );
+        }
+        if !(0.0..=40.0).contains(&g.label_clearance_mm) {
+            return bad("gripper.label_clearance_mm", format!("{} is not in 0..=40", g.label_clearance_mm));
         }
         if !(g.friction > 0.0 && g.friction.is_finite()) {
             return bad("gripper.friction", format!("{} must be positive", g.friction));
@@ -143,6 +154,9 @@ pub struct Scene {
     pub gripper: Gripper,
     /// Generator seed of this scene.
     pub seed: u64,
+    /// The lab appearance's look (`None`: the studio appearance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub look: Option<Look>,
 }
 
 /// Builds an object of `kind` centred at `pose`, sizes drawn in mm and converted to px.
@@ -257,7 +271,7 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     let el: f64 = rng.gen_range(0.9..1.3);
     let grey = rng.gen_range(0.55..0.85);
     let tint = [rng.gen_range(0.95..1.05), rng.gen_range(0.95..1.05), rng.gen_range(0.9..1.05)];
-    Scene {
+    let mut scene = Scene {
         name: format!("synth{index:05}"),
         size: cfg.size,
         mm_per_px: mmpp,
@@ -273,7 +287,21 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
         objects,
         gripper: cfg.gripper,
         seed,
+        look: None,
+    };
+    if cfg.appearance == Appearance::Lab {
+        // Its own generator, drawn after the geometry: the same objects under every look.
+        let mut rng = ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &format!("look-{index}")));
+        let (look, board) = look::draw_lab(&mut scene.objects, cfg.size, &mut rng);
+        scene.table_colour = board;
+        scene.table_texture = if rng.gen_bool(0.7) {
+            Texture::Plain
+        } else {
+            Texture::Blotches { scale: rng.gen_range(60.0..200.0) }
+        };
+        scene.look = Some(look);
     }
+    scene
 }
 
 /// The files of one written scene.
@@ -413,6 +441,7 @@ mod tests {
             objects,
             gripper: Gripper::default(),
             seed: 0,
+            look: None,
         };
         let h = render(&scene).heights;
         (scene, h)
@@ -556,6 +585,43 @@ mod tests {
                 assert!(v.success(), "{}: label {g:?} fails its trial: {v:?}", sample.id);
             }
         }
+    }
+
+    #[test]
+    fn the_lab_appearance_changes_the_colours_only() {
+        let studio = small();
+        let lab = SynthConfig { appearance: Appearance::Lab, ..studio };
+        let mut differ = 0;
+        for i in 0..3 {
+            let (a, b) = (generate_scene(&studio, i), generate_scene(&lab, i));
+            assert!(a.look.is_none() && b.look.is_some());
+            assert_eq!(a.objects.len(), b.objects.len());
+            for (p, q) in a.objects.iter().zip(&b.objects) {
+                assert_eq!((&p.parts, p.kind), (&q.parts, q.kind));
+            }
+            let (ra, rb) = (render(&a), render(&b));
+            assert_eq!((&ra.depth.data, &ra.mask.data), (&rb.depth.data, &rb.mask.data));
+            assert_eq!(make_labels(&a, &ra.heights, &studio), make_labels(&b, &rb.heights, &lab));
+            differ += usize::from(ra.rgb.data != rb.rgb.data);
+            // The board is white: the median table pixel is bright.
+            let mut table: Vec<u8> = rb
+                .mask
+                .data
+                .iter()
+                .zip(rb.rgb.data.chunks(3))
+                .filter(|(m, _)| **m == 0)
+                .map(|(_, p)| p[1])
+                .collect();
+            table.sort_unstable();
+            assert!(table[table.len() / 2] > 170, "scene {i}: median table green {}", table[table.len() / 2]);
+        }
+        assert_eq!(differ, 3);
+        // Its settings name it; the studio's leave it out (earlier folders keep their hash).
+        assert!(serde_json::to_string(&lab).unwrap().contains("\"appearance\":\"lab\""));
+        assert!(!serde_json::to_string(&studio).unwrap().contains("appearance"));
+        let back: Scene =
+            serde_json::from_str(&serde_json::to_string(&generate_scene(&lab, 0)).unwrap()).unwrap();
+        assert_eq!(back, generate_scene(&lab, 0));
     }
 
     #[test]

@@ -4,6 +4,7 @@
 use super::texture::{hash_unit, texture_factor, value_noise};
 use super::Scene;
 use crate::image::{DepthImage, GrayImage, RgbImage};
+use gtpcl_grasp::shape::Texture;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -108,6 +109,14 @@ pub fn render(scene: &Scene) -> Rendered {
     let mmpp = scene.mm_per_px as f32;
     let mut rgb = RgbImage::new(n, n);
     let tex_seed = scene.seed ^ 0xA5A5;
+    // The lab look's highlights: the half vector between the light and the camera (z).
+    let ll = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
+    let half = {
+        let v = [l[0] / ll, l[1] / ll, l[2] / ll + 1.0];
+        let m = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|c| c / m)
+    };
+    let backdrop_texture = Texture::Blotches { scale: 90.0 };
     for y in 0..n {
         for x in 0..n {
             let i = y * n + x;
@@ -119,8 +128,12 @@ pub fn render(scene: &Scene) -> Rendered {
             let nv = [-gx as f64, gy as f64, 1.0];
             let nl = (nv[0] * nv[0] + nv[1] * nv[1] + 1.0).sqrt();
             let lambert = ((nv[0] * l[0] + nv[1] * l[1] + nv[2] * l[2]) / nl).max(0.0);
+            let look = scene.look.as_ref();
             let (base, tex) = match owner[i] {
-                u8::MAX => (scene.table_colour, &scene.table_texture),
+                u8::MAX => match look.and_then(|k| k.backdrop).filter(|b| b.covers(x as f64, y as f64, n)) {
+                    Some(b) => (b.colour, &backdrop_texture),
+                    None => (scene.table_colour, &scene.table_texture),
+                },
                 k => (scene.objects[k as usize].colour, &scene.objects[k as usize].texture),
             };
             let mut shade = 0.35 + 0.65 * lambert / l[2].max(0.3);
@@ -130,7 +143,26 @@ pub fn render(scene: &Scene) -> Rendered {
                 shade *= 1.0 - 0.45 * shadow[qy as usize * n + qx as usize] as f64;
             }
             let f = texture_factor(tex, x as f64, y as f64, tex_seed.wrapping_add(owner[i] as u64)) * shade;
-            let px = [0, 1, 2].map(|k| (255.0 * (base[k] * f).clamp(0.0, 1.0)).round() as u8);
+            let px = match look {
+                None => [0, 1, 2].map(|k| (255.0 * (base[k] * f).clamp(0.0, 1.0)).round() as u8),
+                Some(look) => {
+                    let spec = match owner[i] {
+                        u8::MAX => 0.0,
+                        k => {
+                            let nh = (nv[0] * half[0] + nv[1] * half[1] + half[2]) / nl;
+                            look.gloss[k as usize] * nh.max(0.0).powf(look.shininess[k as usize])
+                        }
+                    };
+                    [0, 1, 2].map(|k| {
+                        // Three uniforms: zero mean, unit variance, deterministic per pixel.
+                        let u =
+                            |salt: u64| hash_unit(x as i64, y as i64, scene.seed ^ salt ^ ((k as u64) << 8));
+                        let noise = 2.0 * (u(21) + u(22) + u(23) - 1.5) * look.noise / 255.0;
+                        let v = (base[k] * f + spec) * look.exposure * look.white_balance[k] + noise;
+                        (255.0 * v.clamp(0.0, 1.0)).round() as u8
+                    })
+                }
+            };
             rgb.data[3 * i..3 * i + 3].copy_from_slice(&px);
         }
     }

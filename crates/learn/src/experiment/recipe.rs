@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use super::{ExperimentConfig, Folds, Kind, SynthPretrain};
 use crate::config::TrainConfig;
 use crate::run::{files, Progress};
-use gtpcl_data::synth::SynthConfig;
+use gtpcl_data::synth::{Appearance, SynthConfig};
 
 /// A recipe file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -120,6 +120,9 @@ pub struct ScenesStage {
     /// Generator seed (the same scenes for every seed of the arms).
     #[serde(default)]
     pub seed: u64,
+    /// How they look (`"studio"` or `"lab"`); the same objects and labels either way.
+    #[serde(default, skip_serializing_if = "Appearance::is_default")]
+    pub appearance: Appearance,
 }
 
 /// Where PCL takes its images.
@@ -434,7 +437,7 @@ fn scenes_dir(shared: &Path, s: &ScenesStage) -> PathBuf {
 }
 
 fn synth_config(s: &ScenesStage) -> SynthConfig {
-    SynthConfig { size: s.size, seed: s.seed, ..SynthConfig::default() }
+    SynthConfig { size: s.size, seed: s.seed, appearance: s.appearance, ..SynthConfig::default() }
 }
 
 /// The scenes folder and stage of a recipe experiment that has one.

@@ -1,0 +1,183 @@
+//! How a scene looks, apart from its geometry: the generator's [`Appearance`] and, for the
+//! lab appearance, the [`Look`] a scene draws.
+//!
+//! The lab appearance moves the scenes' RGB towards lab photographs such as Cornell's
+//! (#46 item 3): a white board under the objects with a darker surface past one of its
+//! edges, dark, neutral and metallic objects among the coloured ones, specular highlights,
+//! and the camera's exposure, white balance and sensor noise. It is drawn from a generator
+//! of its own, after the geometry, so a scene has the same objects, depth and labels under
+//! every appearance: two appearances compare image by image.
+
+use super::texture::random_colour;
+use gtpcl_grasp::shape::Object;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// The look of the generator's scenes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Appearance {
+    /// Saturated colours on mid-grey tables, matte, a perfect camera (the scenes of every
+    /// study before 2026-12-24).
+    #[default]
+    Studio,
+    /// Lab photographs: a white board, a darker surface past an edge, dark and metallic
+    /// objects among coloured ones, highlights, exposure, white balance and noise.
+    Lab,
+}
+
+impl Appearance {
+    /// The name settings and files use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Appearance::Studio => "studio",
+            Appearance::Lab => "lab",
+        }
+    }
+
+    /// Whether this is the default (which the generator's settings then leave out, so
+    /// that the folders of earlier scenes keep their names).
+    pub fn is_default(&self) -> bool {
+        *self == Appearance::default()
+    }
+}
+
+impl std::str::FromStr for Appearance {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "studio" => Ok(Appearance::Studio),
+            "lab" => Ok(Appearance::Lab),
+            _ => Err(format!("`{s}` is not an appearance: give studio or lab")),
+        }
+    }
+}
+
+/// A surface past a straight edge of the board: the pixels `p` with
+/// `(p − centre) · (cos angle, sin angle) > offset` show it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Backdrop {
+    /// Direction of the edge's normal, radians.
+    pub angle: f64,
+    /// Distance of the edge from the image centre, px.
+    pub offset: f64,
+    /// Its colour (linear RGB).
+    pub colour: [f64; 3],
+}
+
+impl Backdrop {
+    /// Whether pixel `(x, y)` of an `n²` image lies past the edge.
+    pub fn covers(&self, x: f64, y: f64, n: usize) -> bool {
+        let c = (n as f64 - 1.0) / 2.0;
+        (x - c) * self.angle.cos() + (y - c) * self.angle.sin() > self.offset
+    }
+}
+
+/// A scene's look under the lab appearance (the object colours themselves are in the
+/// objects).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Look {
+    /// The surface past the board's edge, if one is in view.
+    pub backdrop: Option<Backdrop>,
+    /// Specular strength of each object (0: matte), by object id.
+    pub gloss: Vec<f64>,
+    /// Blinn–Phong exponent of each object's highlight, by object id.
+    pub shininess: Vec<f64>,
+    /// Exposure: a factor on every channel.
+    pub exposure: f64,
+    /// White balance: a factor per channel.
+    pub white_balance: [f64; 3],
+    /// Sensor noise, standard deviation in 8-bit levels.
+    pub noise: f64,
+}
+
+/// Draws the lab look of a scene and recolours its board and objects: returns the look
+/// and the board's colour.
+pub(super) fn draw_lab(objects: &mut [Object], size: usize, rng: &mut ChaCha8Rng) -> (Look, [f64; 3]) {
+    let white = rng.gen_range(0.85..1.0);
+    let board = [white * rng.gen_range(0.98..1.02), white, white * rng.gen_range(0.93..1.0)];
+    let backdrop = rng.gen_bool(0.75).then(|| {
+        let grey = rng.gen_range(0.3..0.7);
+        Backdrop {
+            angle: rng.gen_range(-PI..PI),
+            offset: size as f64 * rng.gen_range(0.2..0.6),
+            colour: [grey * rng.gen_range(0.95..1.08), grey, grey * rng.gen_range(0.9..1.02)],
+        }
+    });
+    let mut gloss = Vec::with_capacity(objects.len());
+    let mut shininess = Vec::with_capacity(objects.len());
+    for o in objects.iter_mut() {
+        let kind = rng.gen_range(0.0..1.0);
+        let (colour, g) = if kind < 0.4 {
+            // Dark plastic, rubber or paint: near black, nearly neutral.
+            let v = rng.gen_range(0.03..0.25);
+            (tinted(v, rng.gen_range(0.0..0.25), rng), rng.gen_range(0.05..0.4))
+        } else if kind < 0.6 {
+            // Metal and light grey plastic.
+            let v = rng.gen_range(0.45..0.85);
+            (tinted(v, rng.gen_range(0.0..0.1), rng), rng.gen_range(0.3..0.8))
+        } else {
+            (random_colour(rng), rng.gen_range(0.0..0.35))
+        };
+        o.colour = colour;
+        gloss.push(g);
+        shininess.push(rng.gen_range(20.0..120.0));
+    }
+    let look = Look {
+        backdrop,
+        gloss,
+        shininess,
+        exposure: rng.gen_range(0.9..1.2),
+        white_balance: [rng.gen_range(0.96..1.04), 1.0, rng.gen_range(0.95..1.04)],
+        noise: rng.gen_range(0.5..3.0),
+    };
+    (look, board)
+}
+
+/// A colour of brightness `v` and saturation `s` at a random hue.
+fn tinted(v: f64, s: f64, rng: &mut ChaCha8Rng) -> [f64; 3] {
+    let h = rng.gen_range(0.0..2.0 * PI);
+    let k = [0.0, 2.0 * PI / 3.0, 4.0 * PI / 3.0].map(|p| v * (1.0 + s * (h - p).cos()));
+    k.map(|c| c.clamp(0.0, 1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_backdrop_covers_the_far_side_of_its_edge() {
+        // The edge's normal points right (+x), 100 px from the centre of a 401² image.
+        let b = Backdrop { angle: 0.0, offset: 100.0, colour: [0.5; 3] };
+        assert!(b.covers(350.0, 200.0, 401));
+        assert!(!b.covers(250.0, 200.0, 401));
+        assert!(!b.covers(50.0, 200.0, 401));
+        // Normal pointing down (+y).
+        let b = Backdrop { angle: PI / 2.0, ..b };
+        assert!(b.covers(200.0, 350.0, 401) && !b.covers(350.0, 200.0, 401));
+    }
+
+    #[test]
+    fn appearance_names_read_back() {
+        for a in [Appearance::Studio, Appearance::Lab] {
+            assert_eq!(a.name().parse::<Appearance>().unwrap(), a);
+            assert_eq!(serde_json::to_string(&a).unwrap(), format!("\"{}\"", a.name()));
+        }
+        assert!("cornell".parse::<Appearance>().unwrap_err().contains("studio or lab"));
+        assert!(Appearance::Studio.is_default() && !Appearance::Lab.is_default());
+    }
+
+    #[test]
+    fn a_tint_keeps_its_brightness_and_range() {
+        use rand::SeedableRng;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..100 {
+            let c = tinted(0.1, 0.25, &mut rng);
+            let mean = c.iter().sum::<f64>() / 3.0;
+            assert!((mean - 0.1).abs() < 1e-9 && c.iter().all(|v| (0.0..=1.0).contains(v)), "{c:?}");
+        }
+    }
+}
