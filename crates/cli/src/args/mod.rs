@@ -272,9 +272,9 @@ pub struct SynthArgs {
     /// is the object's chord plus twice this.
     #[arg(long, default_value_t = 5.0)]
     pub label_clearance_mm: f64,
-    /// How the scenes look: `studio` (saturated colours on grey tables) or `lab` (white
-    /// boards, dark and metallic objects, highlights, camera noise); the same objects and
-    /// labels either way.
+    /// How the scenes look: `studio` (saturated colours on grey tables), `lab` (white
+    /// boards, dark and metallic objects, highlights, camera noise) or `mixed` (each scene
+    /// one of the two); the same objects and labels whatever the look.
     #[arg(long, default_value = "studio")]
     pub appearance: gtpcl_data::synth::Appearance,
     /// Worker threads (default: all cores).

@@ -26,6 +26,9 @@ pub enum Appearance {
     /// Lab photographs: a white board, a darker surface past an edge, dark and metallic
     /// objects among coloured ones, highlights, exposure, white balance and noise.
     Lab,
+    /// Each scene studio or lab by a fair draw of its own (the same scenes as either look
+    /// otherwise): more variety rather than more realism.
+    Mixed,
 }
 
 impl Appearance {
@@ -34,6 +37,7 @@ impl Appearance {
         match self {
             Appearance::Studio => "studio",
             Appearance::Lab => "lab",
+            Appearance::Mixed => "mixed",
         }
     }
 
@@ -51,7 +55,8 @@ impl std::str::FromStr for Appearance {
         match s {
             "studio" => Ok(Appearance::Studio),
             "lab" => Ok(Appearance::Lab),
-            _ => Err(format!("`{s}` is not an appearance: give studio or lab")),
+            "mixed" => Ok(Appearance::Mixed),
+            _ => Err(format!("`{s}` is not an appearance: give studio, lab or mixed")),
         }
     }
 }
@@ -162,11 +167,11 @@ mod tests {
 
     #[test]
     fn appearance_names_read_back() {
-        for a in [Appearance::Studio, Appearance::Lab] {
+        for a in [Appearance::Studio, Appearance::Lab, Appearance::Mixed] {
             assert_eq!(a.name().parse::<Appearance>().unwrap(), a);
             assert_eq!(serde_json::to_string(&a).unwrap(), format!("\"{}\"", a.name()));
         }
-        assert!("cornell".parse::<Appearance>().unwrap_err().contains("studio or lab"));
+        assert!("cornell".parse::<Appearance>().unwrap_err().contains("studio, lab or mixed"));
         assert!(Appearance::Studio.is_default() && !Appearance::Lab.is_default());
     }
 

@@ -289,9 +289,14 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
         seed,
         look: None,
     };
-    if cfg.appearance == Appearance::Lab {
-        // Its own generator, drawn after the geometry: the same objects under every look.
-        let mut rng = ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &format!("look-{index}")));
+    // Its own generator, drawn after the geometry: the same objects under every look.
+    let mut rng = ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &format!("look-{index}")));
+    let lab = match cfg.appearance {
+        Appearance::Studio => false,
+        Appearance::Lab => true,
+        Appearance::Mixed => keyed_seed(cfg.seed, &format!("look-coin-{index}")) % 2 == 1,
+    };
+    if lab {
         let (look, board) = look::draw_lab(&mut scene.objects, cfg.size, &mut rng);
         scene.table_colour = board;
         scene.table_texture = if rng.gen_bool(0.7) {
@@ -616,6 +621,21 @@ mod tests {
             assert!(table[table.len() / 2] > 170, "scene {i}: median table green {}", table[table.len() / 2]);
         }
         assert_eq!(differ, 3);
+        // Mixed: each scene is exactly one of the two.
+        let mixed = SynthConfig { appearance: Appearance::Mixed, ..studio };
+        let looks: Vec<bool> = (0..12)
+            .map(|i| {
+                let m = generate_scene(&mixed, i);
+                let same = |other: &SynthConfig| {
+                    let o = generate_scene(other, i);
+                    (o.look.is_some(), o.objects.iter().map(|p| p.colour).collect::<Vec<_>>())
+                        == (m.look.is_some(), m.objects.iter().map(|p| p.colour).collect())
+                };
+                assert!(same(&studio) != same(&lab), "scene {i}");
+                m.look.is_some()
+            })
+            .collect();
+        assert!(looks.contains(&true) && looks.contains(&false), "{looks:?}");
         // Its settings name it; the studio's leave it out (earlier folders keep their hash).
         assert!(serde_json::to_string(&lab).unwrap().contains("\"appearance\":\"lab\""));
         assert!(!serde_json::to_string(&studio).unwrap().contains("appearance"));

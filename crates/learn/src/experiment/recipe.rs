@@ -120,7 +120,8 @@ pub struct ScenesStage {
     /// Generator seed (the same scenes for every seed of the arms).
     #[serde(default)]
     pub seed: u64,
-    /// How they look (`"studio"` or `"lab"`); the same objects and labels either way.
+    /// How they look (`"studio"`, `"lab"` or `"mixed"`); the same objects and labels
+    /// whatever the look.
     #[serde(default, skip_serializing_if = "Appearance::is_default")]
     pub appearance: Appearance,
 }
