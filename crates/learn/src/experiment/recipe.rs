@@ -530,6 +530,22 @@ steps = 31
     }
 
     #[test]
+    fn the_scenes_look_is_part_of_their_folders_name() {
+        let studio = parse(RECIPE).unwrap().scenes.unwrap();
+        let lab = parse(&RECIPE.replace("size = 512\n", "size = 512\nappearance = \"lab\"\n")).unwrap();
+        let lab = lab.scenes.unwrap();
+        assert_eq!((studio.appearance, lab.appearance), (Appearance::Studio, Appearance::Lab));
+        let shared = Path::new("s");
+        assert_ne!(scenes_dir(shared, &studio), scenes_dir(shared, &lab));
+        // Naming the default look keeps the folder of the recipes that do not name it.
+        let named = parse(&RECIPE.replace("size = 512\n", "size = 512\nappearance = \"studio\"\n")).unwrap();
+        assert_eq!(scenes_dir(shared, &named.scenes.unwrap()), scenes_dir(shared, &studio));
+        let err =
+            parse(&RECIPE.replace("size = 512\n", "size = 512\nappearance = \"cornell\"\n")).unwrap_err();
+        assert!(err.to_string().contains("cornell"), "{err}");
+    }
+
+    #[test]
     fn a_recipe_that_cannot_run_is_refused_naming_the_field() {
         let err = |text: &str| parse(text).unwrap_err().to_string();
         assert!(err(&RECIPE.replace(
