@@ -277,6 +277,10 @@ pub struct SynthArgs {
     /// one of the two); the same objects and labels whatever the look.
     #[arg(long, default_value = "studio")]
     pub appearance: gtpcl_data::synth::Appearance,
+    /// Parts of the lab look not drawn, comma-separated: board, backdrop, palette,
+    /// highlights, camera (each part measured on its own).
+    #[arg(long, value_parser = gtpcl_data::synth::LabParts::without, default_value = "")]
+    pub lab_without: gtpcl_data::synth::LabParts,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

@@ -14,6 +14,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
         size: a.size,
         seed: a.seed,
         appearance: a.appearance,
+        lab: a.lab_without,
         gripper: Gripper {
             max_opening_mm: a.max_opening_mm,
             friction: a.friction,

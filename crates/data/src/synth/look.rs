@@ -61,6 +61,62 @@ impl std::str::FromStr for Appearance {
     }
 }
 
+/// Which parts of the lab look are drawn (every one unless switched off): to measure each
+/// part on its own. A part switched off leaves the studio look's value; the others are
+/// drawn exactly as with every part on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LabParts {
+    /// The white board under the objects (off: the studio table).
+    pub board: bool,
+    /// The darker surface past one of the board's edges.
+    pub backdrop: bool,
+    /// Dark, neutral and metallic objects among the coloured ones (off: the studio colours).
+    pub palette: bool,
+    /// Specular highlights.
+    pub highlights: bool,
+    /// Exposure, white balance and sensor noise.
+    pub camera: bool,
+}
+
+impl Default for LabParts {
+    fn default() -> Self {
+        LabParts { board: true, backdrop: true, palette: true, highlights: true, camera: true }
+    }
+}
+
+impl LabParts {
+    /// The part names, as `--lab-without` takes them.
+    pub const NAMES: [&'static str; 5] = ["board", "backdrop", "palette", "highlights", "camera"];
+
+    /// Whether every part is drawn (the settings then leave the field out).
+    pub fn is_all(&self) -> bool {
+        *self == LabParts::default()
+    }
+
+    /// Every part but those named in `without` (comma-separated, or empty).
+    pub fn without(without: &str) -> Result<LabParts, String> {
+        let mut p = LabParts::default();
+        for name in without.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+            let flag = match name {
+                "board" => &mut p.board,
+                "backdrop" => &mut p.backdrop,
+                "palette" => &mut p.palette,
+                "highlights" => &mut p.highlights,
+                "camera" => &mut p.camera,
+                _ => {
+                    return Err(format!(
+                        "`{name}` is not a part of the lab look: give {}",
+                        LabParts::NAMES.join(", ")
+                    ))
+                }
+            };
+            *flag = false;
+        }
+        Ok(p)
+    }
+}
+
 /// A surface past a straight edge of the board: the pixels `p` with
 /// `(p − centre) · (cos angle, sin angle) > offset` show it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -99,9 +155,15 @@ pub struct Look {
     pub noise: f64,
 }
 
-/// Draws the lab look of a scene and recolours its board and objects: returns the look
-/// and the board's colour.
-pub(super) fn draw_lab(objects: &mut [Object], size: usize, rng: &mut ChaCha8Rng) -> (Look, [f64; 3]) {
+/// Draws the lab look of a scene and recolours its objects (where `parts.palette`): returns
+/// the look and the board's colour. Every value is drawn whatever `parts` says, so a part
+/// switched off leaves the others as they are with every part on.
+pub(super) fn draw_lab(
+    objects: &mut [Object],
+    size: usize,
+    parts: LabParts,
+    rng: &mut ChaCha8Rng,
+) -> (Look, [f64; 3]) {
     let white = rng.gen_range(0.85..1.0);
     let board = [white * rng.gen_range(0.98..1.02), white, white * rng.gen_range(0.93..1.0)];
     let backdrop = rng.gen_bool(0.75).then(|| {
@@ -127,17 +189,24 @@ pub(super) fn draw_lab(objects: &mut [Object], size: usize, rng: &mut ChaCha8Rng
         } else {
             (random_colour(rng), rng.gen_range(0.0..0.35))
         };
-        o.colour = colour;
-        gloss.push(g);
+        if parts.palette {
+            o.colour = colour;
+        }
+        gloss.push(if parts.highlights { g } else { 0.0 });
         shininess.push(rng.gen_range(20.0..120.0));
     }
+    let (exposure, white_balance, noise) = (
+        rng.gen_range(0.9..1.2),
+        [rng.gen_range(0.96..1.04), 1.0, rng.gen_range(0.95..1.04)],
+        rng.gen_range(0.5..3.0),
+    );
     let look = Look {
-        backdrop,
+        backdrop: backdrop.filter(|_| parts.backdrop),
         gloss,
         shininess,
-        exposure: rng.gen_range(0.9..1.2),
-        white_balance: [rng.gen_range(0.96..1.04), 1.0, rng.gen_range(0.95..1.04)],
-        noise: rng.gen_range(0.5..3.0),
+        exposure: if parts.camera { exposure } else { 1.0 },
+        white_balance: if parts.camera { white_balance } else { [1.0; 3] },
+        noise: if parts.camera { noise } else { 0.0 },
     };
     (look, board)
 }
@@ -173,6 +242,17 @@ mod tests {
         }
         assert!("cornell".parse::<Appearance>().unwrap_err().contains("studio, lab or mixed"));
         assert!(Appearance::Studio.is_default() && !Appearance::Lab.is_default());
+    }
+
+    #[test]
+    fn lab_parts_are_switched_off_by_name() {
+        assert!(LabParts::without("").unwrap().is_all());
+        let p = LabParts::without("highlights, camera").unwrap();
+        assert_eq!(p, LabParts { highlights: false, camera: false, ..LabParts::default() });
+        assert!(LabParts::without("shadows").unwrap_err().contains("board, backdrop"));
+        let toml_like: LabParts = serde_json::from_str(r#"{"backdrop": false}"#).unwrap();
+        assert_eq!(toml_like, LabParts { backdrop: false, ..LabParts::default() });
+        assert!(serde_json::from_str::<LabParts>(r#"{"shadows": false}"#).is_err());
     }
 
     #[test]

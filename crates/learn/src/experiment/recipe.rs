@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use super::{ExperimentConfig, Folds, Kind, SynthPretrain};
 use crate::config::TrainConfig;
 use crate::run::{files, Progress};
-use gtpcl_data::synth::{Appearance, SynthConfig};
+use gtpcl_data::synth::{Appearance, LabParts, SynthConfig};
 
 /// A recipe file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,6 +124,9 @@ pub struct ScenesStage {
     /// whatever the look.
     #[serde(default, skip_serializing_if = "Appearance::is_default")]
     pub appearance: Appearance,
+    /// Parts of the lab look switched off, e.g. `lab = { highlights = false }`.
+    #[serde(default, skip_serializing_if = "LabParts::is_all")]
+    pub lab: LabParts,
 }
 
 /// Where PCL takes its images.
@@ -338,6 +341,12 @@ impl Recipe {
             if s.scenes < 2 {
                 return bad("scenes.scenes", format!("{} scenes: need at least 2", s.scenes));
             }
+            if s.appearance == Appearance::Studio && !s.lab.is_all() {
+                return bad(
+                    "scenes.lab",
+                    "parts of the lab look are switched off, but the appearance is studio".into(),
+                );
+            }
         }
         if self.data.first_folds == Some(0) {
             return bad("data.first_folds", "must be at least 1".into());
@@ -438,7 +447,7 @@ fn scenes_dir(shared: &Path, s: &ScenesStage) -> PathBuf {
 }
 
 fn synth_config(s: &ScenesStage) -> SynthConfig {
-    SynthConfig { size: s.size, seed: s.seed, appearance: s.appearance, ..SynthConfig::default() }
+    SynthConfig { size: s.size, seed: s.seed, appearance: s.appearance, lab: s.lab, ..SynthConfig::default() }
 }
 
 /// The scenes folder and stage of a recipe experiment that has one.
@@ -543,6 +552,14 @@ steps = 31
         let err =
             parse(&RECIPE.replace("size = 512\n", "size = 512\nappearance = \"cornell\"\n")).unwrap_err();
         assert!(err.to_string().contains("cornell"), "{err}");
+        // A part of the lab look switched off is another set of scenes; without the lab look, an error.
+        let part = "size = 512\nappearance = \"lab\"\nlab = { highlights = false }\n";
+        let part = parse(&RECIPE.replace("size = 512\n", part)).unwrap().scenes.unwrap();
+        assert!(!part.lab.highlights && part.lab.camera);
+        assert_ne!(scenes_dir(shared, &part), scenes_dir(shared, &lab));
+        let err =
+            parse(&RECIPE.replace("size = 512\n", "size = 512\nlab = { camera = false }\n")).unwrap_err();
+        assert!(err.to_string().contains("scenes.lab"), "{err}");
     }
 
     #[test]
