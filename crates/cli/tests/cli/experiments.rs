@@ -439,3 +439,38 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
     let err = fails(&["experiment", "--out", s(&t.path().join("x"))]);
     assert!(err.contains("--config") || err.contains("<NAME>"), "{err}");
 }
+
+/// The recipes in folders of `recipes/` (studies of one question, e.g. `recipes/look/`, not
+/// run in miniature here): each is named by its file and makes a plan.
+#[test]
+fn every_recipe_in_a_folder_of_recipes_makes_a_plan() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../recipes");
+    let Some(base) = shared_data("") else { return };
+    let t = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for dir in std::fs::read_dir(&root).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()) {
+        for file in std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()) {
+            if file.extension().is_none_or(|x| x != "toml") {
+                continue;
+            }
+            let text = std::fs::read_to_string(&file).unwrap();
+            let recipe: toml::Value = toml::from_str(&text).unwrap();
+            let name = recipe["name"].as_str().unwrap();
+            assert_eq!(
+                Some(name),
+                file.file_stem().and_then(|s| s.to_str()),
+                "a recipe is named by its file"
+            );
+            // The recipe's data path is from the repository root; here from wherever the data is.
+            let local = t.path().join(format!("{name}.toml"));
+            std::fs::write(&local, text.replace("\"../shared/data/", &format!("\"{}/", base.display())))
+                .unwrap();
+            let plan = t.path().join(format!("{name}.plan.json"));
+            let out = t.path().join(name);
+            ok(&["experiment", "--config", s(&local), "--out", s(&out), "--plan", s(&plan)]);
+            assert!(std::fs::read_to_string(&plan).unwrap().contains("\"zero-shot\""), "{name}");
+            n += 1;
+        }
+    }
+    assert!(n >= 5, "{n} recipes in folders");
+}
