@@ -346,6 +346,11 @@ pub struct ExperimentArgs {
     /// Write results.md, runs.json and the PNG from the runs that have finished so far.
     #[arg(long)]
     pub collect: bool,
+    /// Another experiment's output folder to compare with, arm by arm (e.g. the recipe this
+    /// one changes): the same arms', seeds' and folds' runs paired, per seed and image by
+    /// image, as a section of results.md.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["plan", "run"])]
+    pub against: Option<PathBuf>,
     /// REGRAD flags.
     #[command(flatten)]
     pub regrad: super::RegradArgs,

@@ -268,6 +268,11 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     };
     p.run.finish();
     p.bar.finish_and_clear();
+    let mut r = r;
+    if let Some(b) = &a.against {
+        r.table.push_str(&gtpcl_learn::experiment::against(&r, &a.out, b).context("--against")?);
+        gtpcl_data::io::write_atomic(&a.out.join("results.md"), r.table.as_bytes())?;
+    }
     println!("{}", r.table);
     if missing > 0 {
         println!("{missing} run(s) of the table have not finished yet");

@@ -429,9 +429,52 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
         ok(&collect);
         assert_eq!(std::fs::read_to_string(out.join("results.md")).unwrap(), results);
     }
-    // The scenes were made once, for every recipe that names the same ones.
+    // The scenes were made once for every recipe that names the same ones: one folder a look.
+    let looks: std::collections::BTreeSet<String> = files
+        .iter()
+        .map(|f| toml::from_str::<toml::Value>(&std::fs::read_to_string(f).unwrap()).unwrap())
+        .filter_map(|r| r.get("scenes").map(|s| format!("{:?} {:?}", s.get("appearance"), s.get("lab"))))
+        .collect();
     let scenes: Vec<_> = std::fs::read_dir(shared_stages.join("scenes")).unwrap().collect();
-    assert_eq!(scenes.len(), 1, "{scenes:?}");
+    assert_eq!(scenes.len(), looks.len(), "{scenes:?} for {looks:?}");
+    // One recipe against another: the arms they share paired seed by seed and image by image.
+    let (a, b) = (t.path().join("cornell-appearance"), t.path().join("cornell-folders"));
+    let local = t.path().join("cornell-appearance.toml");
+    let against = ok(&[
+        "experiment",
+        "--config",
+        s(&local),
+        "--miniature",
+        "--shared",
+        s(&shared_stages),
+        "--out",
+        s(&a),
+        "--collect",
+        "--against",
+        s(&b),
+    ]);
+    assert!(against.contains(&format!("## Against `{}`", b.display())), "{against}");
+    for arm in ["GT-PCL[J]", "GR-ConvNet"] {
+        assert!(
+            against.contains(&format!("**{arm} − {arm} (baseline)**, paired (zero-shot): seed 0: ")),
+            "{against}"
+        );
+    }
+    assert!(std::fs::read_to_string(a.join("results.md")).unwrap().contains("## Against"));
+    let err = fails(&[
+        "experiment",
+        "--config",
+        s(&local),
+        "--miniature",
+        "--shared",
+        s(&shared_stages),
+        "--out",
+        s(&a),
+        "--collect",
+        "--against",
+        s(&t.path().join("nowhere")),
+    ]);
+    assert!(err.contains("nowhere") && err.contains("no finished run"), "{err}");
     // A flag the recipe sets is refused beside it, not silently overridden.
     let err =
         fails(&["experiment", "--config", s(&files[0]), "--seeds", "5", "--out", s(&t.path().join("x"))]);
