@@ -63,7 +63,23 @@ pub fn render(a: RenderArgs) -> Result<()> {
     let ds = open_dataset(&a.dataset)?;
     let index = match (&a.id, a.index) {
         (Some(id), _) => {
-            ds.index_of(id).with_context(|| format!("no sample with id `{id}` in {}", ds.root.display()))?
+            ds.index_of(id).with_context(|| {
+                // The ids that contain what was given, else the first few: what an id looks like here.
+                let near: Vec<&str> =
+                    ds.samples.iter().map(|s| s.id.as_str()).filter(|s| s.contains(id.as_str())).collect();
+                let (what, ids) = if near.is_empty() {
+                    ("ids here look like", ds.samples.iter().map(|s| s.id.as_str()).take(3).collect())
+                } else {
+                    ("ids containing it", near)
+                };
+                let more = if ids.len() > 3 { format!(" and {} more", ids.len() - 3) } else { String::new() };
+                let shown: Vec<String> = ids.iter().take(3).map(|i| format!("`{i}`")).collect();
+                format!(
+                    "no sample with id `{id}` in {} ({what}: {}{more})",
+                    ds.root.display(),
+                    shown.join(", ")
+                )
+            })?
         }
         (None, Some(i)) if i < ds.samples.len() => i,
         (None, Some(i)) => bail!("--index {i} is past the last of {} samples", ds.samples.len()),

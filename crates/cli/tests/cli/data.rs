@@ -29,7 +29,10 @@ fn render_writes_png_and_json() {
     assert_eq!(j["label_ratio"], 0.3);
     assert!(j["kept_rectangles"].as_u64().unwrap() < j["grasps_in_view"].as_array().unwrap().len() as u64);
     let e = fails(&["dataset", "render", s(&jq), "--id", "nope", "-o", s(&png), "--force"]);
-    assert!(e.contains("no sample with id `nope`"), "{e}");
+    assert!(e.contains("no sample with id `nope`") && e.contains("ids here look like"), "{e}");
+    // Part of an id: the ids that contain it.
+    let e = fails(&["dataset", "render", s(&jq), "--id", "1a9fa4c2", "-o", s(&png), "--force"]);
+    assert!(e.contains("ids containing it"), "{e}");
 }
 
 #[test]
