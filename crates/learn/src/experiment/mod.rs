@@ -19,6 +19,7 @@
 //! synthetic scenes (one per network × modality × seed, shared by the folds); GT-PCL's
 //! encoder stays frozen through both stages, so only its decoder learns from either.
 
+mod against;
 mod arms;
 pub mod fit;
 mod maps;
@@ -38,6 +39,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tables::{axes, chart, table_markdown};
 
+pub use against::against;
 pub use tables::mean_std;
 
 /// Which experiment.
@@ -497,51 +499,6 @@ fn scored(
         seconds: r.train_seconds,
         dir,
     }
-}
-
-/// The runs of `report` (an experiment written to `out`) paired with the runs of the same
-/// arm, column, seed and fold that another experiment wrote to `baseline` (the same
-/// layout: `runs/<arm>--<column>/fold<F>-seed<S>`), e.g. a recipe that changes one stage
-/// against the recipe it changes. A markdown section: for each arm and column both have,
-/// the lead paired on each seed and fold and image by image; the runs the baseline lacks
-/// are named by their count. Errors when no run pairs.
-pub fn against(report: &ExperimentReport, out: &Path, baseline: &Path) -> Result<String> {
-    let mut runs = Vec::new();
-    let mut missing = 0;
-    for r in &report.runs {
-        let Ok(rel) = r.dir.strip_prefix(out) else { continue };
-        let dir = baseline.join(rel);
-        if !finished(&dir) {
-            missing += 1;
-            continue;
-        }
-        let b = read_report(&dir)?;
-        runs.push(r.clone());
-        runs.push(scored(format!("{} (baseline)", r.row), r.column.clone(), r.seed, r.fold, &b, dir));
-    }
-    if runs.is_empty() {
-        return Err(LearnError::config(
-            "against",
-            format!("{} has no finished run of this experiment's arms, seeds and folds", baseline.display()),
-        ));
-    }
-    let mut pairs: Vec<(String, String)> = Vec::new();
-    for r in runs.iter().filter(|r| !r.row.ends_with(" (baseline)")) {
-        if !pairs.contains(&(r.row.clone(), r.column.clone())) {
-            pairs.push((r.row.clone(), r.column.clone()));
-        }
-    }
-    let mut text = format!(
-        "\n## Against `{}`\n\nEach arm here less the same arm there, on the same seeds, folds and held-out images.\n",
-        baseline.display()
-    );
-    for (row, col) in pairs {
-        text.push_str(&tables::paired(&runs, &row, &format!("{row} (baseline)"), &col));
-    }
-    if missing > 0 {
-        text.push_str(&format!("\n{missing} run(s) have no finished counterpart there.\n"));
-    }
-    Ok(text)
 }
 
 #[cfg(test)]
