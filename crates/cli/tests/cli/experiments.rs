@@ -440,19 +440,17 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
     // One recipe against another: the arms they share paired seed by seed and image by image.
     let (a, b) = (t.path().join("cornell-appearance"), t.path().join("cornell-folders"));
     let local = t.path().join("cornell-appearance.toml");
-    let against = ok(&[
-        "experiment",
-        "--config",
-        s(&local),
-        "--miniature",
-        "--shared",
-        s(&shared_stages),
-        "--out",
-        s(&a),
-        "--collect",
-        "--against",
-        s(&b),
-    ]);
+    let run = |baseline: &Path, good: bool| {
+        let (shared, out) = (s(&shared_stages), s(&a));
+        let v = ["experiment", "--config", s(&local), "--miniature", "--shared", shared, "--out", out];
+        let v = [&v[..], &["--collect", "--against", s(baseline)]].concat();
+        if good {
+            ok(&v)
+        } else {
+            fails(&v)
+        }
+    };
+    let against = run(&b, true);
     assert!(against.contains(&format!("## Against `{}`", b.display())), "{against}");
     for arm in ["GT-PCL[J]", "GR-ConvNet"] {
         assert!(
@@ -461,19 +459,7 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
         );
     }
     assert!(std::fs::read_to_string(a.join("results.md")).unwrap().contains("## Against"));
-    let err = fails(&[
-        "experiment",
-        "--config",
-        s(&local),
-        "--miniature",
-        "--shared",
-        s(&shared_stages),
-        "--out",
-        s(&a),
-        "--collect",
-        "--against",
-        s(&t.path().join("nowhere")),
-    ]);
+    let err = run(&t.path().join("nowhere"), false);
     assert!(err.contains("nowhere") && err.contains("no finished run"), "{err}");
     // A flag the recipe sets is refused beside it, not silently overridden.
     let err =
