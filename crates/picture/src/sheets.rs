@@ -225,21 +225,6 @@ pub fn source_overlay(
     hstack(&[top, vstack(&panels, 4)], 4)
 }
 
-/// `img` enlarged `k` times, each pixel a `k × k` block.
-fn enlarge(img: &RgbImage, k: usize) -> RgbImage {
-    if k <= 1 {
-        return img.clone();
-    }
-    let mut out = RgbImage::new(img.width * k, img.height * k);
-    for y in 0..out.height {
-        for x in 0..out.width {
-            let (i, o) = (3 * ((y / k) * img.width + x / k), 3 * (y * out.width + x));
-            out.data[o..o + 3].copy_from_slice(&img.data[i..i + 3]);
-        }
-    }
-    out
-}
-
 /// One case of an evaluation grid.
 #[derive(Debug, Clone)]
 pub struct Case {
@@ -268,7 +253,7 @@ pub fn case_grid(cases: &[Case], per_row: usize) -> RgbImage {
             }
             draw_grasps(&mut img, &c.grasps[..c.grasps.len().min(1)], if c.correct { BEST } else { WRONG });
             // Small views are enlarged (nearest pixel) so that the captions fit.
-            let mut img = enlarge(&img, 224usize.div_ceil(img.width.max(1)));
+            let mut img = upscale(&img, 224usize.div_ceil(img.width.max(1)));
             for (k, line) in c.caption.lines().enumerate() {
                 draw_text(&mut img, 3, 3 + 10 * k as i64, line, [255, 255, 255], 1);
             }

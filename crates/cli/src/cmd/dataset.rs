@@ -65,15 +65,13 @@ pub fn render(a: RenderArgs) -> Result<()> {
         (Some(id), _) => {
             ds.index_of(id).with_context(|| {
                 // The ids that contain what was given, else the first few: what an id looks like here.
-                let near: Vec<&str> =
-                    ds.samples.iter().map(|s| s.id.as_str()).filter(|s| s.contains(id.as_str())).collect();
-                let (what, ids) = if near.is_empty() {
-                    ("ids here look like", ds.samples.iter().map(|s| s.id.as_str()).take(3).collect())
-                } else {
-                    ("ids containing it", near)
-                };
-                let more = if ids.len() > 3 { format!(" and {} more", ids.len() - 3) } else { String::new() };
+                let ids: Vec<&str> = ds.samples.iter().map(|s| s.id.as_str()).collect();
+                let near: Vec<&str> = ids.iter().copied().filter(|s| s.contains(id.as_str())).collect();
+                let (what, ids) =
+                    if near.is_empty() { ("ids here look like", ids) } else { ("ids containing it", near) };
                 let shown: Vec<String> = ids.iter().take(3).map(|i| format!("`{i}`")).collect();
+                let more = ids.len().saturating_sub(3);
+                let more = if more > 0 { format!(" and {more} more") } else { String::new() };
                 format!(
                     "no sample with id `{id}` in {} ({what}: {}{more})",
                     ds.root.display(),

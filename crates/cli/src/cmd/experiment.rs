@@ -261,14 +261,13 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         println!("job {k}: ran {} job(s) {ran:?} (the others were finished)", ran.len());
         return Ok(());
     }
-    let (r, missing) = if a.collect {
+    let (mut r, missing) = if a.collect {
         plan::collect(&e, &a.out).with_context(failed)?
     } else {
         (gtpcl_learn::experiment::run(&e, &a.out, &mut p).with_context(failed)?, 0)
     };
     p.run.finish();
     p.bar.finish_and_clear();
-    let mut r = r;
     if let Some(b) = &a.against {
         r.table.push_str(&gtpcl_learn::experiment::against(&r, &a.out, b).context("--against")?);
         gtpcl_data::io::write_atomic(&a.out.join("results.md"), r.table.as_bytes())?;

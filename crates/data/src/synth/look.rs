@@ -32,6 +32,9 @@ pub enum Appearance {
 }
 
 impl Appearance {
+    /// Every appearance.
+    pub const ALL: [Appearance; 3] = [Appearance::Studio, Appearance::Lab, Appearance::Mixed];
+
     /// The name settings and files use.
     pub fn name(self) -> &'static str {
         match self {
@@ -52,12 +55,10 @@ impl std::str::FromStr for Appearance {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "studio" => Ok(Appearance::Studio),
-            "lab" => Ok(Appearance::Lab),
-            "mixed" => Ok(Appearance::Mixed),
-            _ => Err(format!("`{s}` is not an appearance: give studio, lab or mixed")),
-        }
+        Appearance::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| format!("`{s}` is not an appearance: give studio, lab or mixed"))
     }
 }
 
@@ -92,6 +93,14 @@ impl LabParts {
     /// Whether every part is drawn (the settings then leave the field out).
     pub fn is_all(&self) -> bool {
         *self == LabParts::default()
+    }
+
+    /// Refuses parts switched off under an appearance that never draws the lab look.
+    pub fn check(&self, appearance: Appearance) -> Result<(), String> {
+        if appearance == Appearance::Studio && !self.is_all() {
+            return Err("parts of the lab look are switched off, but the appearance is studio".into());
+        }
+        Ok(())
     }
 
     /// Every part but those named in `without` (comma-separated, or empty).
@@ -236,7 +245,7 @@ mod tests {
 
     #[test]
     fn appearance_names_read_back() {
-        for a in [Appearance::Studio, Appearance::Lab, Appearance::Mixed] {
+        for a in Appearance::ALL {
             assert_eq!(a.name().parse::<Appearance>().unwrap(), a);
             assert_eq!(serde_json::to_string(&a).unwrap(), format!("\"{}\"", a.name()));
         }

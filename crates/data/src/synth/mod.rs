@@ -115,9 +115,7 @@ impl SynthConfig {
                 format!("opening range {}..{} mm is empty", g.min_opening_mm, g.max_opening_mm),
             );
         }
-        if self.appearance == Appearance::Studio && !self.lab.is_all() {
-            return bad("lab", "parts of the lab look are switched off, but the appearance is studio".into());
-        }
+        self.lab.check(self.appearance).or_else(|m| bad("lab", m))?;
         if !(0.0..=40.0).contains(&g.label_clearance_mm) {
             return bad("gripper.label_clearance_mm", format!("{} is not in 0..=40", g.label_clearance_mm));
         }
