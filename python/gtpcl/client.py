@@ -69,12 +69,14 @@ class Client:
         grasps: int = 5,
         crop: Optional[dict] = None,
         approach_distance: Optional[float] = None,
+        max_opening_mm: Optional[float] = None,
     ) -> dict:
         """``POST /v1/grasps``. ``rgb``: ``(H, W, 3)`` uint8; ``depth``: ``(H, W)`` float
         metres (NaN or 0: no reading), sent as a 16-bit PNG in units of ``depth_scale``
         metres. ``intrinsics`` (``{"fx", "fy", "cx", "cy"}``) adds camera-frame poses,
         ``extrinsics`` (a 4×4 camera-to-base matrix or ``{"position", "quaternion"}``)
-        poses in the robot's base frame. Returns the service's JSON answer; its
+        poses in the robot's base frame; ``max_opening_mm`` narrows wider grasps to the
+        gripper's range (with intrinsics and depth). Returns the service's JSON answer; its
         ``grasps`` are best first."""
         body: dict = {"grasps": int(grasps)}
         if rgb is not None:
@@ -92,6 +94,8 @@ class Client:
             body["crop"] = crop
         if approach_distance is not None:
             body["approach_distance"] = approach_distance
+        if max_opening_mm is not None:
+            body["max_opening_mm"] = max_opening_mm
         return self._call("POST", "/v1/grasps", body)
 
     @staticmethod

@@ -90,6 +90,27 @@ pub fn score_image(truth: &Truth, preds: &[Grasp], metric: &MetricConfig) -> Res
     Ok(ImageEval { id: truth.id.to_string(), result, trial })
 }
 
+/// `preds` with every opening wider than `max_mm` narrowed to it, at the scale of the
+/// image's synthetic scene (a gripper asked for more than its range opens to it). Only a
+/// synthetic scene says how many millimetres a pixel is: any other image is an error
+/// naming it and the setting.
+pub fn cap_openings(truth: &Truth, preds: &[Grasp], max_mm: f64) -> Result<Vec<Grasp>> {
+    let scene = truth.scene.ok_or_else(|| {
+        DataError::invalid(
+            "max_opening_mm",
+            format!(
+                "needs the image's scale in millimetres, which only a synthetic scene (its `_scene.json`) gives; image `{}` has none",
+                truth.id
+            ),
+        )
+    })?;
+    if !(max_mm.is_finite() && max_mm > 0.0) {
+        return Err(DataError::invalid("max_opening_mm", format!("{max_mm} mm is not a positive width")));
+    }
+    let max_px = max_mm / load_scene(scene)?.mm_per_px;
+    Ok(preds.iter().map(|g| g.with_opening_at_most(max_px)).collect())
+}
+
 /// The report over scored images, with the per-release-folder subsets of a REGRAD dataset.
 pub fn report(images: Vec<ImageEval>, metric: &MetricConfig, format: Format) -> EvalReport {
     let missing = images.iter().filter(|e| e.result.predictions == 0).count();
@@ -128,12 +149,14 @@ pub fn report(images: Vec<ImageEval>, metric: &MetricConfig, format: Format) -> 
 
 /// Scores `predictions` (image id → grasps in source pixels, best first) on the images
 /// `ids` of `ds`, loading each image's labels. Unknown ids are an error; images without
-/// predictions count as wrong.
+/// predictions count as wrong. With `max_opening_mm`, each grasp is first
+/// [`cap_openings`]'d.
 pub fn evaluate(
     ds: &Dataset,
     ids: &[String],
     predictions: &HashMap<String, Vec<Grasp>>,
     metric: &MetricConfig,
+    max_opening_mm: Option<f64>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<EvalReport> {
     let opts = LoadOptions { rgb: true, depth: false, mask: false, labels: Labels::Required };
@@ -146,7 +169,8 @@ pub fn evaluate(
         let sample = ds.load(i, &LoadOptions { rgb: r.rgb.is_some(), ..opts })?;
         let preds = predictions.get(id).map(Vec::as_slice).unwrap_or(&[]);
         let truth = Truth { id, rects: &sample.rects, scene: r.scene.as_deref() };
-        images.push(score_image(&truth, preds, metric)?);
+        let capped = max_opening_mm.map(|mm| cap_openings(&truth, preds, mm)).transpose()?;
+        images.push(score_image(&truth, capped.as_deref().unwrap_or(preds), metric)?);
         progress(k + 1, ids.len());
     }
     Ok(report(images, metric, ds.format))
@@ -171,4 +195,33 @@ pub fn load_predictions(path: &std::path::Path) -> Result<HashMap<String, Vec<Gr
         }
     }
     Ok(map)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{write_scene, SynthConfig};
+
+    #[test]
+    fn openings_are_capped_at_the_scenes_scale_and_other_images_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = SynthConfig { size: 64, max_labels: 20, ..Default::default() };
+        write_scene(dir.path(), &cfg, 0).unwrap();
+        let ds = Dataset::open(dir.path(), crate::ScanOptions::default()).unwrap();
+        let scene = ds.samples[0].scene.clone().unwrap();
+        let mmpp = load_scene(&scene).unwrap().mm_per_px;
+        let truth = Truth { id: "s", rects: &[], scene: Some(&scene) };
+        // 85 mm is 85 / mmpp px: a wider opening narrows to it, a narrower one stays.
+        let (wide, narrow) =
+            (Grasp::new(30.0, 30.0, 0.4, 200.0 / mmpp, 5.0), Grasp::new(30.0, 30.0, 0.4, 2.0, 5.0));
+        let capped = cap_openings(&truth, &[wide, narrow], 85.0).unwrap();
+        assert!((capped[0].opening - 85.0 / mmpp).abs() < 1e-9, "{:?}", capped[0]);
+        assert_eq!((capped[0].jaw, capped[0].angle, capped[0].x), (wide.jaw, wide.angle, wide.x));
+        assert_eq!(capped[1], narrow);
+        let real = Truth { id: "pcd0100r", rects: &[], scene: None };
+        let e = cap_openings(&real, &[wide], 85.0).unwrap_err().to_string();
+        assert!(e.contains("max_opening_mm") && e.contains("pcd0100r"), "{e}");
+        let e = cap_openings(&truth, &[wide], -1.0).unwrap_err().to_string();
+        assert!(e.contains("max_opening_mm") && e.contains("positive"), "{e}");
+    }
 }

@@ -87,6 +87,12 @@ impl Grasp {
     pub fn with_opening_scaled(&self, factor: f64) -> Grasp {
         Grasp { opening: self.opening * factor, ..*self }
     }
+
+    /// The same grasp with its opening at most `max` (jaw size kept): what a gripper asked
+    /// to open wider than its range does.
+    pub fn with_opening_at_most(&self, max: f64) -> Grasp {
+        Grasp { opening: self.opening.min(max), ..*self }
+    }
 }
 
 /// A grasp rectangle given by its four corners, p0→p1 along the opening axis.

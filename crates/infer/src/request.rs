@@ -67,6 +67,9 @@ pub struct DetectOptions {
     pub crop: Option<Crop>,
     /// Largest accepted image, pixels (width × height).
     pub max_pixels: u64,
+    /// The gripper's widest opening, mm: a grasp whose pose is wider is narrowed to it, as
+    /// the gripper opens no wider (needs intrinsics and depth, which give the scale).
+    pub max_opening_mm: Option<f64>,
 }
 
 impl Default for DetectOptions {
@@ -79,6 +82,7 @@ impl Default for DetectOptions {
             depth_scale: 0.001,
             crop: None,
             max_pixels: 4096 * 4096,
+            max_opening_mm: None,
         }
     }
 }
@@ -211,6 +215,17 @@ pub fn decode_inputs(
         Some(e) => Some(e.to_extrinsics().map_err(|e| bad(&format!("extrinsics.{}", e.field), e.msg))?),
         None => None,
     };
+    if let Some(mm) = opts.max_opening_mm {
+        if !(mm.is_finite() && mm > 0.0) {
+            return Err(bad("max_opening_mm", format!("{mm} mm is not a positive width")));
+        }
+        if opts.intrinsics.is_none() {
+            return Err(bad(
+                "max_opening_mm",
+                "needs the camera's intrinsics and a depth image, which give a grasp's width in millimetres",
+            ));
+        }
+    }
     if !(opts.approach_m.is_finite() && opts.approach_m >= 0.0) {
         return Err(bad("approach_distance", format!("{} m must be a number ≥ 0", opts.approach_m)));
     }
@@ -317,19 +332,28 @@ pub fn detect(
 ) -> Result<Detection, RequestError> {
     let DecodedInputs { sample, image_size: full, offset, depth_for_pose, extrinsics: base } =
         decode_inputs(p.card().modality, rgb, depth, opts)?;
-    let prediction = p
+    let mut prediction = p
         .predict(&sample, &PostprocessConfig::default(), opts.grasps)
         .map_err(|e| bad("image", e.to_string()))?;
     let grasps = prediction
         .grasps
-        .iter()
+        .iter_mut()
         .map(|g| {
-            let full_g = Grasp { x: g.x + offset.0, y: g.y + offset.1, ..*g };
-            let pose = match (&opts.intrinsics, &depth_for_pose) {
+            let mut full_g = Grasp { x: g.x + offset.0, y: g.y + offset.1, ..*g };
+            let mut pose = match (&opts.intrinsics, &depth_for_pose) {
                 (Some(k), Some(d)) => depth_at(&d.data, d.width, d.height, g.x, g.y, DEPTH_WINDOW)
-                    .and_then(|z| grasp_pose(&full_g, z, k).ok()),
+                    .and_then(|z| Some((z, k, grasp_pose(&full_g, z, k).ok()?))),
                 _ => None,
             };
+            if let (Some(mm), Some((z, k, p))) = (opts.max_opening_mm, pose) {
+                if 1000.0 * p.width_m > mm {
+                    // The opening in pixels that spans `mm` at this depth and angle.
+                    let at_most = full_g.opening * mm / (1000.0 * p.width_m);
+                    (*g, full_g) = (g.with_opening_at_most(at_most), full_g.with_opening_at_most(at_most));
+                    pose = grasp_pose(&full_g, z, k).ok().map(|p| (z, k, p));
+                }
+            }
+            let pose = pose.map(|(_, _, p)| p);
             let approach = pose.map(|p| approach_pose(&p, opts.approach_m));
             let in_base = |p: Option<GraspPose>| Some(base?.pose_to_base(&p?));
             DetectedGrasp {

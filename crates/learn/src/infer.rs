@@ -157,8 +157,8 @@ pub fn validate(
             loss_sum += l.double_value(&[]) * b.len as f64;
         }
         for (((maps, view), id), &i) in output_maps(&out).iter().zip(&b.views).zip(&b.ids).zip(items) {
-            let scene = if trials { ds.samples[i].scene.as_deref() } else { None };
-            let (eval_image, p) = score_view(id, maps, view, scene, eval)?;
+            let scene = ds.samples[i].scene.as_deref();
+            let (eval_image, p) = score_view(id, maps, view, scene, trials, eval)?;
             scored.push(eval_image);
             predictions.push(p);
         }
@@ -174,6 +174,7 @@ fn score_view(
     maps: &GraspMaps,
     view: &View,
     scene: Option<&Path>,
+    trials: bool,
     eval: &EvalConfig,
 ) -> Result<(ImageEval, ImagePrediction)> {
     let inv = view.affine.inverse();
@@ -181,9 +182,17 @@ fn score_view(
     // Smoothed once; the thresholded peaks and the diagnostic's strongest peak both
     // come from the same decoded maps.
     let decoded = decode_maps(maps, &eval.postprocess);
-    let view_grasps = grasps_from_decoded(&decoded, &eval.postprocess, eval.metric.top_k.max(1));
-    let grasps = to_source(&view_grasps);
-    let truth = Truth { id, rects: &view.source_rects, scene };
+    let mut view_grasps = grasps_from_decoded(&decoded, &eval.postprocess, eval.metric.top_k.max(1));
+    let mut grasps = to_source(&view_grasps);
+    if let Some(mm) = eval.max_opening_mm {
+        let capped = evaluate::cap_openings(&Truth { id, rects: &view.source_rects, scene }, &grasps, mm)?;
+        // The view's grasps narrowed by the same factors, so pictures show what is scored.
+        for ((v, g), c) in view_grasps.iter_mut().zip(&grasps).zip(&capped) {
+            v.opening *= c.opening / g.opening;
+        }
+        grasps = capped;
+    }
+    let truth = Truth { id, rects: &view.source_rects, scene: scene.filter(|_| trials) };
     let scored = evaluate::score_image(&truth, &grasps, &eval.metric)?;
     // Diagnostic: the strongest peak taken whatever its quality (no 0.2 floor), which
     // tells a map that ranks the right place but is still too weak from a wrong one.

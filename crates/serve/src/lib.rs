@@ -99,6 +99,10 @@ pub struct GraspRequest {
     /// Metres from a grasp back along its approach axis to the pre-grasp pose (0.1).
     #[serde(default)]
     pub approach_distance: Option<f64>,
+    /// The gripper's widest opening, millimetres: a grasp whose pose is wider is narrowed
+    /// to it (needs intrinsics and depth).
+    #[serde(default)]
+    pub max_opening_mm: Option<f64>,
     /// Also answer the view's decoded maps as PNG pictures (false).
     #[serde(default)]
     pub maps: bool,
@@ -368,6 +372,7 @@ pub fn parse_request(body: &[u8], cfg: &ServeConfig) -> Result<Inputs, ApiError>
         depth_scale: req.depth_scale.unwrap_or(0.001),
         crop: req.crop,
         max_pixels: cfg.max_pixels,
+        max_opening_mm: req.max_opening_mm,
     };
     Ok(Inputs { rgb, depth, opts, maps: req.maps })
 }

@@ -112,6 +112,7 @@ mod tests {
                 quaternion: [1.0, 0.0, 0.0, 0.0],
             })),
             approach_distance: Some(0.1),
+            max_opening_mm: Some(85.0),
             maps: true,
         };
         let schema =

@@ -325,6 +325,11 @@ pub struct EvalArgs {
     /// finger clearance the rectangle metric does not ask for and the trial does.
     #[arg(long, default_value_t = 1.0)]
     pub opening_scale: f32,
+    /// Synthetic scenes: every opening wider than this many millimetres is narrowed to it
+    /// before the metric and the trial, as a gripper asked for more than its range opens
+    /// to it (85 for the scenes' 2F-85). Applies to --checkpoint and --predictions.
+    #[arg(long, value_name = "MM")]
+    pub max_opening_mm: Option<f64>,
     /// With --checkpoint: the least quality of a grasp peak (SPEC §6: 0.2); lower finds
     /// grasps on images whose maps are weak everywhere.
     #[arg(long, default_value_t = 0.2)]
@@ -527,6 +532,10 @@ pub struct PredictArgs {
     /// Metres from a grasp back along its approach axis to the pre-grasp pose.
     #[arg(long, default_value_t = gtpcl_grasp::frames::DEFAULT_APPROACH_M)]
     pub approach_distance: f64,
+    /// The gripper's widest opening, mm (85 for a 2F-85): a grasp whose pose is wider is
+    /// narrowed to it, as the gripper opens no wider. Needs --intrinsics and depth.
+    #[arg(long, value_name = "MM")]
+    pub max_opening_mm: Option<f64>,
     /// Grasps to report.
     #[arg(long, default_value_t = 5)]
     pub grasps: usize,

@@ -37,6 +37,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let metric = MetricConfig { iou_mode: a.iou, top_k: a.top_k, ..MetricConfig::default() };
     metric.validate().map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
     let ds = Arc::new(ds);
+    if let Some(mm) = a.max_opening_mm {
+        println!("openings        at most {mm} mm (--max-opening-mm), then scored");
+    }
     // From a checkpoint, the validation path predicts and scores each image as it loads
     // it (once); a predictions file is scored by loading the labels. One scorer either way.
     let (preds, r): (HashMap<String, Vec<Grasp>>, EvalReport) = match (&a.checkpoint, &a.predictions) {
@@ -88,7 +91,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             postprocess
                 .validate()
                 .map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
-            let eval = EvalConfig { metric, postprocess, ..Default::default() };
+            let eval =
+                EvalConfig { metric, postprocess, max_opening_mm: a.max_opening_mm, ..Default::default() };
             let pb = bar(ids.len(), "predicting", "images");
             let forward = |x: &tch::Tensor| {
                 let outs: Vec<_> = models.iter().map(|m| m.forward(x, a.frame.tta)).collect();
@@ -109,7 +113,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         (None, Some(p)) => {
             let preds = load_predictions(p).context("cannot read the predictions")?;
             let pb = bar(ids.len(), "scoring", "images");
-            let r = evaluate(&ds, &ids, &preds, &metric, |i, _| pb.set_position(i as u64))?;
+            let r = evaluate(&ds, &ids, &preds, &metric, a.max_opening_mm, |i, _| pb.set_position(i as u64))?;
             pb.finish();
             (preds, r)
         }

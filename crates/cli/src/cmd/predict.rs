@@ -74,6 +74,7 @@ pub fn run(a: PredictArgs) -> Result<()> {
         extrinsics,
         approach_m: a.approach_distance,
         depth_scale: a.depth_scale,
+        max_opening_mm: a.max_opening_mm,
         ..Default::default()
     };
     let d = detect(&mut p, rgb.as_deref(), depth.as_deref(), &opts).map_err(|e| {
@@ -157,6 +158,11 @@ fn predict_folder(p: &mut gtpcl_infer::Detector, dir: &std::path::Path, a: &Pred
             "--dataset needs --json FILE for the predictions (`eval DIR --predictions FILE` scores them)"
         );
     };
+    if a.max_opening_mm.is_some() {
+        anyhow::bail!(
+            "--max-opening-mm needs each image's scale (--intrinsics and depth), which --dataset has not; `eval DIR --predictions FILE --max-opening-mm MM` applies it to synthetic scenes"
+        );
+    }
     let ds = Dataset::open(dir, ScanOptions::default())
         .with_context(|| format!("cannot open dataset {}", dir.display()))?;
     // Labels are not needed (an unlabelled folder is fine) and do not move the window: the

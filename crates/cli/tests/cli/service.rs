@@ -109,6 +109,19 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         let z = g["pose"]["position_m"][2].as_f64().unwrap();
         assert!((0.5..2.0).contains(&z), "a table-top depth in metres: {g}");
     }
+    // The gripper's range: the same grasps, none wider than 5 mm; without intrinsics, refused.
+    let mut narrow = good.clone();
+    narrow["max_opening_mm"] = serde_json::json!(5.0);
+    let n = post(a, &narrow).json();
+    assert_eq!(n["grasps"].as_array().unwrap().len(), v["grasps"].as_array().unwrap().len());
+    for (c, g) in n["grasps"].as_array().unwrap().iter().zip(v["grasps"].as_array().unwrap()) {
+        assert_eq!((&c["x_px"], &c["y_px"]), (&g["x_px"], &g["y_px"]));
+        let (cw, gw) = (c["pose"]["width_m"].as_f64().unwrap(), g["pose"]["width_m"].as_f64().unwrap());
+        assert!(cw <= 0.005 + 1e-9 && cw <= gw + 1e-12 && (gw > 0.005 || cw == gw), "{cw} from {gw}");
+    }
+    let mut no_k = narrow.clone();
+    no_k.as_object_mut().unwrap().remove("intrinsics");
+    api_error(&post(a, &no_k), 422, Some("max_opening_mm"), "intrinsics");
     let cropped = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth), "crop": {"x": 64, "y": 32, "width": 96, "height": 128}});
     let r = post(a, &cropped);
     assert_eq!(r.status, 200, "{}", r.json());
@@ -218,7 +231,7 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     assert!(codes.contains(&200));
     let h = get(a, "/healthz").unwrap().json();
     assert_eq!(h["status"], "ok", "alive after all of it");
-    assert_eq!(h["served"].as_u64().unwrap(), 2 + codes.iter().filter(|c| **c == 200).count() as u64);
+    assert_eq!(h["served"].as_u64().unwrap(), 3 + codes.iter().filter(|c| **c == 200).count() as u64);
 
     // A bounded load test against the live server: no errors.
     let out = ok(&[

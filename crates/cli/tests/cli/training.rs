@@ -147,6 +147,37 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     ok(&["eval", &data, "--predictions", s(&saved), "--split", s(&split_file), "--json", s(&again)]);
     let again: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
     assert_eq!(report, again);
+    // Openings capped below the gripper's 4 mm minimum: each image's one wide grasp reaches
+    // the trial at 1 mm and is out of range there.
+    let wide: serde_json::Map<String, serde_json::Value> = report["images"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            let g = serde_json::json!({"x_px": 96.0, "y_px": 96.0, "angle_rad": 0.0, "opening_px": 100.0, "jaw_px": 20.0, "quality": 0.9});
+            (e["id"].as_str().unwrap().to_string(), serde_json::json!([g]))
+        })
+        .collect();
+    let (wide_file, capped) = (t.path().join("wide.json"), t.path().join("capped.json"));
+    std::fs::write(&wide_file, serde_json::Value::Object(wide).to_string()).unwrap();
+    let out = ok(&[
+        "eval",
+        &data,
+        "--predictions",
+        s(&wide_file),
+        "--split",
+        s(&split_file),
+        "--max-opening-mm",
+        "1",
+        "--json",
+        s(&capped),
+    ]);
+    assert!(out.contains("at most 1 mm") && out.contains("trial success   0.0%"), "{out}");
+    let capped: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&capped).unwrap()).unwrap();
+    for e in capped["images"].as_array().unwrap() {
+        let (verdict, mm) = (&e["trial"]["verdict"], e["trial"]["opening_mm"].as_f64());
+        assert!(verdict == "opening-out-of-range" && mm.is_some_and(|mm| (mm - 1.0).abs() < 1e-9), "{e}");
+    }
     let split: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("split.json")).unwrap()).unwrap();
     assert_eq!(report["summary"]["images"], split["test"].as_array().unwrap().len());
@@ -184,6 +215,18 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     assert_eq!((w, h), (960 + 4 + 317, 960), "overlay {w}×{h}");
     let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
     assert!(e.contains("give --depth"), "{e}");
+    let e = fails(&[
+        "predict",
+        "--checkpoint",
+        s(&best),
+        "--rgb",
+        s(&scene),
+        "--depth",
+        s(&depth),
+        "--max-opening-mm",
+        "85",
+    ]);
+    assert!(e.contains("max-opening-mm") && e.contains("intrinsics"), "{e}");
 }
 
 #[test]

@@ -194,6 +194,11 @@ pub struct EvalConfig {
     /// configs without it keep their form and hashes.
     #[serde(default, skip_serializing_if = "crate::tta::Tta::is_off")]
     pub tta: crate::tta::Tta,
+    /// Every predicted opening wider than this many millimetres is narrowed to it before
+    /// the metric and the trial, as a gripper opens no wider than its range (synthetic
+    /// scenes only: they give the scale). None: not written, so configs keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_opening_mm: Option<f64>,
 }
 
 impl Default for EvalConfig {
@@ -205,6 +210,7 @@ impl Default for EvalConfig {
             batch_size: 8,
             validate_start: true,
             tta: crate::tta::Tta::Off,
+            max_opening_mm: None,
         }
     }
 }
