@@ -394,6 +394,8 @@ fn every_recipe_runs_in_miniature_and_its_table_holds_its_arms_and_comparisons()
             for arm in recipe["arms"].as_array().unwrap() {
                 assert!(table[at..].contains(&format!("| {} |", arm["name"].as_str().unwrap())), "{name}");
             }
+            // Beside it, what the validation part (not the held-out images) says of it.
+            assert!(table[at..].contains("What decides whether to keep it"), "{name}:\n{table}");
         }
         for arm in recipe["arms"].as_array().unwrap() {
             let arm = arm["name"].as_str().unwrap();

@@ -198,6 +198,10 @@ pub struct RunResult {
     /// Held-out top-1 of the chosen checkpoint with the recipe's test-time augmentation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tta_top1: Option<f64>,
+    /// Validation top-1 of the chosen checkpoint, plain and with that augmentation (the
+    /// choice whether to keep it, made without the held-out images).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_tta: Option<(f64, f64)>,
     /// Per held-out image: its id and whether the chosen checkpoint's top grasp matched
     /// (folds only; read from the run's report for the image-by-image comparisons, not
     /// written to `runs.json`).
@@ -485,6 +489,8 @@ fn scored(
         None => (r.best.map_or(0.0, |b| b.0), None, None, Default::default()),
     };
     let tta_top1 = r.test.as_ref().and_then(|t| t.tta.as_ref()).map(|s| s.top1());
+    let val_tta =
+        r.test.as_ref().and_then(|t| t.validation_tta.as_ref()).map(|v| (v.plain.top1(), v.tta.top1()));
     RunResult {
         row,
         column,
@@ -494,6 +500,7 @@ fn scored(
         no_grasp,
         last_top1,
         tta_top1,
+        val_tta,
         hits,
         steps: r.steps,
         seconds: r.train_seconds,

@@ -141,6 +141,10 @@ pub(super) fn table_markdown(
             serde_json::to_value(b.eval.tta).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
         ));
         grid(&mut s, runs, rows, cols, &|r| r.tta_top1.map(|v| 100.0 * v), 1);
+        if runs.iter().any(|r| r.val_tta.is_some()) {
+            s.push_str("\nWhat decides whether to keep it: the validation part's top-1 with it minus without (points; the chosen checkpoint, the held-out images unseen):\n");
+            grid(&mut s, runs, rows, cols, &|r| r.val_tta.map(|(plain, tta)| 100.0 * (tta - plain)), 1);
+        }
     }
     s.push_str("\nTraining steps done (the wall-clock budget makes them differ by arm):\n");
     grid(&mut s, runs, rows, cols, &|r| Some(r.steps as f64), 0);
@@ -302,6 +306,7 @@ mod tests {
             no_grasp: Some(0.0),
             last_top1: Some(top1 / 2.0),
             tta_top1: None,
+            val_tta: None,
             hits: h,
             steps: 1,
             seconds: 1.0,

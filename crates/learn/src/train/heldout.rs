@@ -29,6 +29,21 @@ pub struct TestReport {
     /// `eval.tta` averaged, when it asks for them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tta: Option<TestScore>,
+    /// The validation part (which chose `best`) scored by `best` plainly and with
+    /// `eval.tta`'s transforms, when it asks for them: what decides whether to keep them,
+    /// without looking at the held-out images.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_tta: Option<ValidationTta>,
+}
+
+/// The validation part scored by the chosen checkpoint without and with test-time
+/// augmentation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidationTta {
+    /// One plain pass.
+    pub plain: TestScore,
+    /// The maps averaged over `eval.tta`'s transforms.
+    pub tta: TestScore,
 }
 
 /// Accuracy on the held-out images.
@@ -152,7 +167,7 @@ pub fn score_checkpoint(cfg: &TrainConfig, checkpoint: &Path) -> Result<TestRepo
     let v = score(&run, &p.net, &run.test_idx, &mut Quiet)?;
     let s = TestScore::of(&v, 0, cfg.eval.metric.top_k);
     let tta = with_tta(&run, &p.net, 0, &mut Quiet)?;
-    Ok(TestReport { images: run.test_idx.len(), best: Some(s.clone()), last: s, tta })
+    Ok(TestReport { images: run.test_idx.len(), best: Some(s.clone()), last: s, tta, validation_tta: None })
 }
 
 /// Scores the held-out images with `best.safetensors` and with the final weights.
@@ -165,15 +180,26 @@ pub(super) fn score_test(
     let k = run.cfg.eval.metric.top_k;
     let last_epoch = state.epoch.saturating_sub(1);
     let last = TestScore::of(&score(run, &model.net, &run.test_idx, progress)?, last_epoch, k);
-    let (best, tta) = match state.best {
+    let (best, tta, validation_tta) = match state.best {
         Some((_, epoch)) => {
             let p = crate::infer::Predictor::load(&run.dir.join(files::BEST), run.device)?;
             let s = TestScore::of(&score(run, &p.net, &run.test_idx, progress)?, epoch, k);
-            (Some(TestScore { start: state.best_is_start, ..s }), with_tta(run, &p.net, epoch, progress)?)
+            let val = if run.cfg.eval.tta.is_off() || run.val_idx.is_empty() {
+                None
+            } else {
+                let plain = TestScore::of(&score(run, &p.net, &run.val_idx, progress)?, epoch, k);
+                let v = score_with(run, &p.net, &run.val_idx, run.cfg.eval.tta, progress)?;
+                Some(ValidationTta { plain, tta: TestScore::of(&v, epoch, k) })
+            };
+            (
+                Some(TestScore { start: state.best_is_start, ..s }),
+                with_tta(run, &p.net, epoch, progress)?,
+                val,
+            )
         }
-        None => (None, with_tta(run, &model.net, last_epoch, progress)?),
+        None => (None, with_tta(run, &model.net, last_epoch, progress)?, None),
     };
-    Ok(TestReport { images: run.test_idx.len(), best, last, tta })
+    Ok(TestReport { images: run.test_idx.len(), best, last, tta, validation_tta })
 }
 
 /// The held-out score of `net` with `eval.tta`'s transforms, when the config asks for them.
