@@ -13,11 +13,14 @@ export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 BIN=./target/release/gtpcl
 OUT=runs/demo
 mkdir -p "$OUT"
-$BIN synth --out "$OUT/scenes" --scenes 400 --size 512 --seed 0 --force
+# Labels with 10 mm of finger clearance each side (the default is 5), and openings capped at the
+# 2F-85's 85 mm when scored: the simulated trial holds on twice as many held-out scenes, on
+# every seed (results/trial-vs-metric.md).
+$BIN synth --out "$OUT/scenes" --scenes 400 --size 512 --seed 0 --label-clearance-mm 10 --force
 $BIN train "$OUT/scenes" --out "$OUT/train" --force --network gt-small --size 128 \
   --label-ratio 0.3 --val-fraction 0.1 --epochs 15 --batch-size 8 --lr 1e-3 --seed 0
 $BIN eval "$OUT/scenes" --checkpoint "$OUT/train/best.safetensors" --run-split --force \
-  --json "$OUT/eval.json" --cases "$OUT/cases.png" | tee "$OUT/eval.txt"
+  --max-opening-mm 85 --json "$OUT/eval.json" --cases "$OUT/cases.png" | tee "$OUT/eval.txt"
 first=$(find "$OUT/scenes" -name '*_RGB.png' | sort | tail -1)
 $BIN predict --checkpoint "$OUT/train/best.safetensors" --rgb "$first" --force \
   --depth "${first%_RGB.png}_perfect_depth.tiff" --json "$OUT/predict.json" --png "$OUT/predict.png" > /dev/null

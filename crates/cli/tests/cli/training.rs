@@ -195,19 +195,8 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
         .unwrap();
     let depth = PathBuf::from(scene.to_string_lossy().replace("_RGB.png", "_perfect_depth.tiff"));
     let (pj, pp) = (t.path().join("p.json"), t.path().join("p.png"));
-    ok(&[
-        "predict",
-        "--checkpoint",
-        s(&best),
-        "--rgb",
-        s(&scene),
-        "--depth",
-        s(&depth),
-        "--json",
-        s(&pj),
-        "--png",
-        s(&pp),
-    ]);
+    let predict = ["predict", "--checkpoint", s(&best), "--rgb", s(&scene), "--depth", s(&depth)];
+    ok(&[&predict[..], &["--json", s(&pj), "--png", s(&pp)]].concat());
     let p: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&pj).unwrap()).unwrap();
     assert!(p["grasps"].is_array());
     // The 192² source enlarged (5×, to 960 px) beside a column of three 317 px maps: readable.
@@ -215,17 +204,7 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     assert_eq!((w, h), (960 + 4 + 317, 960), "overlay {w}×{h}");
     let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
     assert!(e.contains("give --depth"), "{e}");
-    let e = fails(&[
-        "predict",
-        "--checkpoint",
-        s(&best),
-        "--rgb",
-        s(&scene),
-        "--depth",
-        s(&depth),
-        "--max-opening-mm",
-        "85",
-    ]);
+    let e = fails(&[&predict[..], &["--max-opening-mm", "85"]].concat());
     assert!(e.contains("max-opening-mm") && e.contains("intrinsics"), "{e}");
 }
 

@@ -127,6 +127,10 @@ pub struct ScenesStage {
     /// Parts of the lab look switched off, e.g. `lab = { highlights = false }`.
     #[serde(default, skip_serializing_if = "LabParts::is_all")]
     pub lab: LabParts,
+    /// Finger clearance each side of a label's opening, mm (the generator's 5 when absent,
+    /// which keeps the scenes' folder name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label_clearance_mm: Option<f64>,
 }
 
 /// Where PCL takes its images.
@@ -342,6 +346,7 @@ impl Recipe {
                 return bad("scenes.scenes", format!("{} scenes: need at least 2", s.scenes));
             }
             s.lab.check(s.appearance).or_else(|m| bad("scenes.lab", m))?;
+            synth_config(s).validate().or_else(|e| bad("scenes", e.to_string()))?;
         }
         if self.data.first_folds == Some(0) {
             return bad("data.first_folds", "must be at least 1".into());
@@ -442,7 +447,17 @@ fn scenes_dir(shared: &Path, s: &ScenesStage) -> PathBuf {
 }
 
 fn synth_config(s: &ScenesStage) -> SynthConfig {
-    SynthConfig { size: s.size, seed: s.seed, appearance: s.appearance, lab: s.lab, ..SynthConfig::default() }
+    let mut c = SynthConfig {
+        size: s.size,
+        seed: s.seed,
+        appearance: s.appearance,
+        lab: s.lab,
+        ..SynthConfig::default()
+    };
+    if let Some(mm) = s.label_clearance_mm {
+        c.gripper.label_clearance_mm = mm;
+    }
+    c
 }
 
 /// The scenes folder and stage of a recipe experiment that has one.

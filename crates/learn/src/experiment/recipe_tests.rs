@@ -78,6 +78,22 @@ fn the_scenes_look_is_part_of_their_folders_name() {
 }
 
 #[test]
+fn the_labels_clearance_is_part_of_the_scenes_folders_name_and_is_checked() {
+    let shared = Path::new("s");
+    let default = scenes_dir(shared, &parse(RECIPE).unwrap().scenes.unwrap());
+    let with = |mm: &str| {
+        parse(&RECIPE.replace("size = 512\n", &format!("size = 512\nlabel_clearance_mm = {mm}\n")))
+    };
+    // The generator's own 5 mm, named, is the same scenes; 10 mm are others.
+    assert_eq!(scenes_dir(shared, &with("5.0").unwrap().scenes.unwrap()), default);
+    let wide = with("10.0").unwrap().scenes.unwrap();
+    assert_eq!(wide.label_clearance_mm, Some(10.0));
+    assert_ne!(scenes_dir(shared, &wide), default);
+    let err = with("-1.0").unwrap_err().to_string();
+    assert!(err.contains("scenes") && err.contains("label_clearance_mm"), "{err}");
+}
+
+#[test]
 fn a_recipe_that_cannot_run_is_refused_naming_the_field() {
     let err = |text: &str| parse(text).unwrap_err().to_string();
     assert!(err(&RECIPE
