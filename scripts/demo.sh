@@ -41,6 +41,9 @@ fi
   echo
   echo "## Evaluation of best.safetensors on the held-out test scenes (not the validation scenes that chose it)"
   echo
+  echo "Openings capped at the gripper's 85 mm, as the robot would close them (the training report above scores"
+  echo "them as predicted):"
+  echo
   echo '```'
   cat "$OUT/eval.txt"
   echo '```'

@@ -104,11 +104,23 @@ pub fn cap_openings(truth: &Truth, preds: &[Grasp], max_mm: f64) -> Result<Vec<G
             ),
         )
     })?;
+    check_max_opening(max_mm)?;
+    let mmpp = load_scene(scene)?.mm_per_px;
+    // The widest opening in pixels that the trial, measuring `px · mmpp`, still finds within
+    // `max_mm`: the quotient can round up by an ulp (85 mm on 250 px of 300 mm does).
+    let mut max_px = max_mm / mmpp;
+    while max_px * mmpp > max_mm {
+        max_px = max_px.next_down();
+    }
+    Ok(preds.iter().map(|g| g.with_opening_at_most(max_px)).collect())
+}
+
+/// Refuses a gripper width that is not a positive number of millimetres.
+pub fn check_max_opening(max_mm: f64) -> Result<()> {
     if !(max_mm.is_finite() && max_mm > 0.0) {
         return Err(DataError::invalid("max_opening_mm", format!("{max_mm} mm is not a positive width")));
     }
-    let max_px = max_mm / load_scene(scene)?.mm_per_px;
-    Ok(preds.iter().map(|g| g.with_opening_at_most(max_px)).collect())
+    Ok(())
 }
 
 /// The report over scored images, with the per-release-folder subsets of a REGRAD dataset.
@@ -223,5 +235,20 @@ mod tests {
         assert!(e.contains("max_opening_mm") && e.contains("pcd0100r"), "{e}");
         let e = cap_openings(&truth, &[wide], -1.0).unwrap_err().to_string();
         assert!(e.contains("max_opening_mm") && e.contains("positive"), "{e}");
+    }
+
+    /// 85 mm over a 250 px scene of 300 mm: the plain quotient would come back from the trial
+    /// as 85.00000000000001 mm, out of the gripper's range.
+    #[test]
+    fn a_cap_at_the_grippers_range_stays_within_it_at_any_scale() {
+        let dir = tempfile::tempdir().unwrap();
+        write_scene(dir.path(), &SynthConfig { size: 250, max_labels: 5, ..Default::default() }, 0).unwrap();
+        let ds = Dataset::open(dir.path(), crate::ScanOptions::default()).unwrap();
+        let scene = ds.samples[0].scene.clone().unwrap();
+        let mmpp = load_scene(&scene).unwrap().mm_per_px;
+        assert!((85.0 / mmpp) * mmpp > 85.0, "the case this test is for");
+        let truth = Truth { id: "s", rects: &[], scene: Some(&scene) };
+        let capped = cap_openings(&truth, &[Grasp::new(100.0, 100.0, 0.0, 200.0, 10.0)], 85.0).unwrap();
+        assert!(capped[0].opening * mmpp <= 85.0 && capped[0].opening * mmpp > 84.999_999);
     }
 }

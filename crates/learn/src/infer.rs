@@ -188,7 +188,9 @@ fn score_view(
         let capped = evaluate::cap_openings(&Truth { id, rects: &view.source_rects, scene }, &grasps, mm)?;
         // The view's grasps narrowed by the same factors, so pictures show what is scored.
         for ((v, g), c) in view_grasps.iter_mut().zip(&grasps).zip(&capped) {
-            v.opening *= c.opening / g.opening;
+            if c.opening < g.opening {
+                v.opening *= c.opening / g.opening;
+            }
         }
         grasps = capped;
     }

@@ -87,6 +87,8 @@ pub fn run(a: PredictArgs) -> Result<()> {
         .map(|f| format!(" ({})", f.display()));
         let flag = match e.error.field.split('.').next().unwrap_or("") {
             "extrinsics" => "camera-pose".to_string(),
+            // The cap is refused for want of the camera, which is what to give.
+            "max_opening_mm" if opts.intrinsics.is_none() => "intrinsics".to_string(),
             f => f.replace('_', "-"),
         };
         anyhow::anyhow!("{e}{}; give --{flag}", file.unwrap_or_default())

@@ -109,17 +109,9 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
         let z = g["pose"]["position_m"][2].as_f64().unwrap();
         assert!((0.5..2.0).contains(&z), "a table-top depth in metres: {g}");
     }
-    // The gripper's range: the same grasps, none wider than 5 mm; without intrinsics, refused.
-    let mut narrow = good.clone();
-    narrow["max_opening_mm"] = serde_json::json!(5.0);
-    let n = post(a, &narrow).json();
-    assert_eq!(n["grasps"].as_array().unwrap().len(), v["grasps"].as_array().unwrap().len());
-    for (c, g) in n["grasps"].as_array().unwrap().iter().zip(v["grasps"].as_array().unwrap()) {
-        assert_eq!((&c["x_px"], &c["y_px"]), (&g["x_px"], &g["y_px"]));
-        let (cw, gw) = (c["pose"]["width_m"].as_f64().unwrap(), g["pose"]["width_m"].as_f64().unwrap());
-        assert!(cw <= 0.005 + 1e-9 && cw <= gw + 1e-12 && (gw > 0.005 || cw == gw), "{cw} from {gw}");
-    }
-    let mut no_k = narrow.clone();
+    // The gripper's range needs the camera's scale: without intrinsics, refused.
+    let mut no_k = good.clone();
+    no_k["max_opening_mm"] = serde_json::json!(5.0);
     no_k.as_object_mut().unwrap().remove("intrinsics");
     api_error(&post(a, &no_k), 422, Some("max_opening_mm"), "intrinsics");
     let cropped = serde_json::json!({"rgb": b64(&rgb), "depth": b64(&depth), "crop": {"x": 64, "y": 32, "width": 96, "height": 128}});
@@ -231,7 +223,7 @@ fn the_grasp_service_answers_every_endpoint_and_every_bad_input() {
     assert!(codes.contains(&200));
     let h = get(a, "/healthz").unwrap().json();
     assert_eq!(h["status"], "ok", "alive after all of it");
-    assert_eq!(h["served"].as_u64().unwrap(), 3 + codes.iter().filter(|c| **c == 200).count() as u64);
+    assert_eq!(h["served"].as_u64().unwrap(), 2 + codes.iter().filter(|c| **c == 200).count() as u64);
 
     // A bounded load test against the live server: no errors.
     let out = ok(&[
@@ -398,6 +390,27 @@ fn the_published_grconvnet_imports_predicts_serves_and_exports() {
     let r = post(&srv.addr, &body);
     let g = &r.json()["grasps"][0];
     assert!(near(&xyz(g, "base_pose"), &base) && near(&xyz(g, "base_approach"), &above), "{g}");
+    // The gripper's range: the same grasps, each posed one no wider than 5 mm, the wider ones
+    // narrowed to exactly that (pixels and pose together).
+    let wide = r.json();
+    body["max_opening_mm"] = serde_json::json!(5.0);
+    let n = post(&srv.addr, &body).json();
+    body.as_object_mut().unwrap().remove("max_opening_mm");
+    let (gs, ns) = (wide["grasps"].as_array().unwrap(), n["grasps"].as_array().unwrap());
+    assert_eq!(gs.len(), ns.len());
+    let mut narrowed = 0;
+    for (g, c) in gs.iter().zip(ns) {
+        assert_eq!((&c["x_px"], &c["y_px"]), (&g["x_px"], &g["y_px"]));
+        let (gw, cw) = (g["pose"]["width_m"].as_f64().unwrap(), c["pose"]["width_m"].as_f64().unwrap());
+        if gw > 0.005 {
+            assert!((cw - 0.005).abs() < 1e-9, "{cw} from {gw}");
+            assert!(c["opening_px"].as_f64().unwrap() < g["opening_px"].as_f64().unwrap());
+            narrowed += 1;
+        } else {
+            assert_eq!(cw, gw);
+        }
+    }
+    assert!(narrowed > 0, "no grasp was wider than 5 mm: {wide}");
     body["extrinsics"] = serde_json::json!({"position": [0.4, 0.0, 0.9]});
     api_error(&post(&srv.addr, &body), 400, Some("extrinsics"), "quaternion");
     let m = gtpcl_serve::client::get(&srv.addr, "/v1/model").unwrap();

@@ -205,7 +205,7 @@ fn train_writes_a_run_and_resume_after_kills_matches_an_uninterrupted_run() {
     let e = fails(&["predict", "--checkpoint", s(&best), "--rgb", s(&scene)]);
     assert!(e.contains("give --depth"), "{e}");
     let e = fails(&[&predict[..], &["--max-opening-mm", "85"]].concat());
-    assert!(e.contains("max-opening-mm") && e.contains("intrinsics"), "{e}");
+    assert!(e.contains("max_opening_mm") && e.contains("give --intrinsics"), "{e}");
 }
 
 #[test]
