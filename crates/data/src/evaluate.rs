@@ -8,6 +8,7 @@ use crate::error::{DataError, Result};
 use crate::formats::{Dataset, Labels, LoadOptions};
 use crate::synth::{height_map, load_scene, trial_scene};
 use crate::Format;
+use gtpcl_grasp::geometry::check_max_opening_mm;
 use gtpcl_grasp::metric::{evaluate_image, ImageResult, MetricConfig, MetricSummary};
 use gtpcl_grasp::trial::Verdict;
 use gtpcl_grasp::{Grasp, GraspRect};
@@ -104,7 +105,7 @@ pub fn cap_openings(truth: &Truth, preds: &[Grasp], max_mm: f64) -> Result<Vec<G
             ),
         )
     })?;
-    check_max_opening(max_mm)?;
+    check_max_opening_mm(max_mm).map_err(|e| DataError::invalid(e.field, e.msg))?;
     let mmpp = load_scene(scene)?.mm_per_px;
     // The widest opening in pixels that the trial, measuring `px · mmpp`, still finds within
     // `max_mm`: the quotient can round up by an ulp (85 mm on 250 px of 300 mm does).
@@ -113,14 +114,6 @@ pub fn cap_openings(truth: &Truth, preds: &[Grasp], max_mm: f64) -> Result<Vec<G
         max_px = max_px.next_down();
     }
     Ok(preds.iter().map(|g| g.with_opening_at_most(max_px)).collect())
-}
-
-/// Refuses a gripper width that is not a positive number of millimetres.
-pub fn check_max_opening(max_mm: f64) -> Result<()> {
-    if !(max_mm.is_finite() && max_mm > 0.0) {
-        return Err(DataError::invalid("max_opening_mm", format!("{max_mm} mm is not a positive width")));
-    }
-    Ok(())
 }
 
 /// The report over scored images, with the per-release-folder subsets of a REGRAD dataset.

@@ -95,6 +95,16 @@ impl Grasp {
     }
 }
 
+/// Refuses a gripper's widest opening (`max_opening_mm`) that is not a positive number of
+/// millimetres: the one check of `eval --max-opening-mm`, `predict` and the service.
+pub fn check_max_opening_mm(mm: f64) -> Result<(), crate::FieldError> {
+    if mm.is_finite() && mm > 0.0 {
+        Ok(())
+    } else {
+        Err(crate::FieldError::new("max_opening_mm", format!("{mm} mm is not a positive width")))
+    }
+}
+
 /// A grasp rectangle given by its four corners, p0→p1 along the opening axis.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GraspRect {

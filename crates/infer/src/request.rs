@@ -10,6 +10,7 @@ use gtpcl_data::io::{depth_png_from_bytes, depth_tiff_from_bytes, image_header, 
 use gtpcl_data::{Format, Modality, Sample};
 use gtpcl_grasp::camera::{depth_at, grasp_pose, GraspPose, Intrinsics, DEPTH_WINDOW};
 use gtpcl_grasp::frames::{approach_pose, CameraPose, Extrinsics, DEFAULT_APPROACH_M};
+use gtpcl_grasp::geometry::check_max_opening_mm;
 use gtpcl_grasp::postprocess::PostprocessConfig;
 use gtpcl_grasp::{FieldError, Grasp};
 use serde::{Deserialize, Serialize};
@@ -216,9 +217,7 @@ pub fn decode_inputs(
         None => None,
     };
     if let Some(mm) = opts.max_opening_mm {
-        if !(mm.is_finite() && mm > 0.0) {
-            return Err(bad("max_opening_mm", format!("{mm} mm is not a positive width")));
-        }
+        check_max_opening_mm(mm).map_err(|e| bad(&e.field, e.msg))?;
         if opts.intrinsics.is_none() {
             return Err(bad(
                 "max_opening_mm",
@@ -340,20 +339,21 @@ pub fn detect(
         .iter_mut()
         .map(|g| {
             let mut full_g = Grasp { x: g.x + offset.0, y: g.y + offset.1, ..*g };
-            let mut pose = match (&opts.intrinsics, &depth_for_pose) {
-                (Some(k), Some(d)) => depth_at(&d.data, d.width, d.height, g.x, g.y, DEPTH_WINDOW)
-                    .and_then(|z| Some((z, k, grasp_pose(&full_g, z, k).ok()?))),
+            let at = match (&opts.intrinsics, &depth_for_pose) {
+                (Some(k), Some(d)) => {
+                    depth_at(&d.data, d.width, d.height, g.x, g.y, DEPTH_WINDOW).map(|z| (z, k))
+                }
                 _ => None,
             };
-            if let (Some(mm), Some((z, k, p))) = (opts.max_opening_mm, pose) {
+            let mut pose = at.and_then(|(z, k)| grasp_pose(&full_g, z, k).ok());
+            if let (Some(mm), Some(p), Some((z, k))) = (opts.max_opening_mm, pose, at) {
                 if 1000.0 * p.width_m > mm {
                     // The opening in pixels that spans `mm` at this depth and angle.
                     let at_most = full_g.opening * mm / (1000.0 * p.width_m);
                     (*g, full_g) = (g.with_opening_at_most(at_most), full_g.with_opening_at_most(at_most));
-                    pose = grasp_pose(&full_g, z, k).ok().map(|p| (z, k, p));
+                    pose = grasp_pose(&full_g, z, k).ok();
                 }
             }
-            let pose = pose.map(|(_, _, p)| p);
             let approach = pose.map(|p| approach_pose(&p, opts.approach_m));
             let in_base = |p: Option<GraspPose>| Some(base?.pose_to_base(&p?));
             DetectedGrasp {

@@ -38,7 +38,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     metric.validate().map_err(|e| anyhow::anyhow!("--{}: {}", e.field.replace('_', "-"), e.msg))?;
     let ds = Arc::new(ds);
     if let Some(mm) = a.max_opening_mm {
-        gtpcl_data::evaluate::check_max_opening(mm).map_err(|e| anyhow::anyhow!("--max-opening-mm: {e}"))?;
+        gtpcl_grasp::geometry::check_max_opening_mm(mm)
+            .map_err(|e| anyhow::anyhow!("--max-opening-mm: {}", e.msg))?;
         println!("openings        at most {mm} mm (--max-opening-mm), then scored");
     }
     // From a checkpoint, the validation path predicts and scores each image as it loads

@@ -489,8 +489,11 @@ fn scored(
         None => (r.best.map_or(0.0, |b| b.0), None, None, Default::default()),
     };
     let tta_top1 = r.test.as_ref().and_then(|t| t.tta.as_ref()).map(|s| s.top1());
-    let val_tta =
-        r.test.as_ref().and_then(|t| t.validation_tta.as_ref()).map(|v| (v.plain.top1(), v.tta.top1()));
+    // The plain figure is the validation top-1 that chose the checkpoint.
+    let val_tta = r
+        .best
+        .zip(r.test.as_ref().and_then(|t| t.validation_tta.as_ref()))
+        .map(|((plain, _), v)| (plain, v.top1()));
     RunResult {
         row,
         column,

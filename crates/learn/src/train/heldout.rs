@@ -29,21 +29,11 @@ pub struct TestReport {
     /// `eval.tta` averaged, when it asks for them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tta: Option<TestScore>,
-    /// The validation part (which chose `best`) scored by `best` plainly and with
-    /// `eval.tta`'s transforms, when it asks for them: what decides whether to keep them,
-    /// without looking at the held-out images.
+    /// The validation part (which chose `best`) scored by `best` with `eval.tta`'s
+    /// transforms, when it asks for them; against the report's `best` (the same part, one
+    /// plain pass) it decides whether to keep them, without the held-out images.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub validation_tta: Option<ValidationTta>,
-}
-
-/// The validation part scored by the chosen checkpoint without and with test-time
-/// augmentation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ValidationTta {
-    /// One plain pass.
-    pub plain: TestScore,
-    /// The maps averaged over `eval.tta`'s transforms.
-    pub tta: TestScore,
+    pub validation_tta: Option<TestScore>,
 }
 
 /// Accuracy on the held-out images.
@@ -187,9 +177,8 @@ pub(super) fn score_test(
             let val = if run.cfg.eval.tta.is_off() || run.val_idx.is_empty() {
                 None
             } else {
-                let plain = TestScore::of(&score(run, &p.net, &run.val_idx, progress)?, epoch, k);
                 let v = score_with(run, &p.net, &run.val_idx, run.cfg.eval.tta, progress)?;
-                Some(ValidationTta { plain, tta: TestScore::of(&v, epoch, k) })
+                Some(TestScore::of(&v, epoch, k))
             };
             (
                 Some(TestScore { start: state.best_is_start, ..s }),
