@@ -69,6 +69,9 @@ pub struct Frame {
     /// A crop's side in source pixels; `None`: the view's side (one source pixel per
     /// view pixel, the Cornell convention).
     pub crop_side: Option<usize>,
+    /// Level the table plane out of the view's depth ([`crate::level::level_table`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
 }
 
 /// The dataset's protocol: what training sees, and what a checkpoint's card records.
@@ -81,12 +84,12 @@ impl From<Framing> for Frame {
 impl Frame {
     /// The dataset's protocol: a crop centred on the labels.
     pub fn protocol(framing: Framing) -> Frame {
-        Frame { framing, centre: CropCentre::Labels, crop_side: None }
+        Frame { framing, centre: CropCentre::Labels, crop_side: None, level_depth: false }
     }
 
     /// For images without labels: a crop centred on the image.
     pub fn deploy(framing: Framing) -> Frame {
-        Frame { framing, centre: CropCentre::Image, crop_side: None }
+        Frame { framing, centre: CropCentre::Image, crop_side: None, level_depth: false }
     }
 
     /// The card's framing (`card`) with the user's overrides; a crop is centred on the
@@ -110,7 +113,7 @@ impl Frame {
         if crop_side == Some(0) {
             return Err(DataError::invalid("crop-size", "must be at least 1 pixel"));
         }
-        Ok(Frame { framing, centre: centre.unwrap_or(CropCentre::Image), crop_side })
+        Ok(Frame { framing, centre: centre.unwrap_or(CropCentre::Image), crop_side, level_depth: false })
     }
 
     /// The square of a `src_w × src_h` image this frame shows in a `size²` view.
@@ -153,7 +156,8 @@ impl Frame {
 
     /// In words, for logs: "crop 224² around the image centre".
     pub fn describe(&self, size: usize) -> String {
-        match self.framing {
+        let level = if self.level_depth { ", the table levelled out of its depth" } else { "" };
+        let what = match self.framing {
             Framing::Resize => format!("the image's centred square resized to {size}²"),
             Framing::CropAroundLabels => {
                 let side = self.crop_side.unwrap_or(size);
@@ -165,7 +169,8 @@ impl Frame {
                 let scale = if side == size { String::new() } else { format!(" resized to {size}²") };
                 format!("a {side}² crop around {around}{scale}")
             }
-        }
+        };
+        what + level
     }
 }
 

@@ -17,6 +17,7 @@ pub mod image;
 pub mod inpaint;
 pub mod inspect;
 pub mod io;
+pub mod level;
 pub mod pipeline;
 pub mod sample;
 pub mod sparse;

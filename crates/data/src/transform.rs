@@ -237,6 +237,9 @@ pub fn make_view(sample: &Sample, frame: impl Into<Frame>, aug: &Augmentation, s
                     "depth has no valid pixel in the view",
                 ));
             }
+            if frame.level_depth {
+                crate::level::level_table(&mut v.data, size);
+            }
             Some(v.data)
         }
         None => None,

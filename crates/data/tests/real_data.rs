@@ -37,6 +37,50 @@ fn jacquard_samples_all_load() {
     assert!(total > 1000, "{total} grasps");
 }
 
+/// Jacquard's camera is tilted: its table is a ramp of about 14 cm from the image's top to its
+/// bottom. Levelled, the table's rows lie within a few millimetres of each other, and the
+/// objects keep their height above it.
+#[test]
+fn jacquard_tables_come_out_level() {
+    use gtpcl_data::transform::{make_view, Augmentation};
+    use gtpcl_data::{Frame, Framing};
+    let Some(dir) = shared_data("jacquard-samples") else { return };
+    let ds = Dataset::open(&dir, ScanOptions::default()).unwrap();
+    let size = 128;
+    // The median depth of each band of 16 rows (the table dominates every band).
+    let bands = |d: &[f32]| -> Vec<f32> {
+        d.chunks(16 * size)
+            .map(|b| {
+                let mut v = b.to_vec();
+                v.sort_by(f32::total_cmp);
+                v[v.len() / 2]
+            })
+            .collect()
+    };
+    for i in [0, 9, 27] {
+        let s = ds.load(i, &LoadOptions::default()).unwrap();
+        let plain = Frame::protocol(Framing::Resize);
+        let level = Frame { level_depth: true, ..plain };
+        let (a, b) = (
+            make_view(&s, plain, &Augmentation::NONE, size).unwrap(),
+            make_view(&s, level, &Augmentation::NONE, size).unwrap(),
+        );
+        let (da, db) = (a.depth.unwrap(), b.depth.unwrap());
+        let (ra, rb) = (bands(&da), bands(&db));
+        let span = |r: &[f32]| {
+            r.iter().cloned().fold(f32::MIN, f32::max) - r.iter().cloned().fold(f32::MAX, f32::min)
+        };
+        assert!(ra[0] - ra[7] > 0.10, "{}: the table's ramp {ra:?}", s.id);
+        assert!(span(&rb) < 0.005, "{}: levelled rows {rb:?}", s.id);
+        // The levelled view's nearest point is the top of an object (the tilted view's is the
+        // table's near edge); it keeps its height above the table around it (the band's median,
+        // within the 1.75 cm that the ramp spans in a band).
+        let k = db.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1)).unwrap().0;
+        let (ha, hb) = (ra[k / size / 16] - da[k], rb[k / size / 16] - db[k]);
+        assert!(hb > 0.02 && (ha - hb).abs() < 0.015, "{}: object height {ha} → {hb}", s.id);
+    }
+}
+
 #[test]
 fn jacquard_stereo_depth_has_holes_that_inpaint() {
     let opts = ScanOptions { jacquard_depth: JacquardDepth::Stereo, ..Default::default() };

@@ -28,6 +28,10 @@ struct Cli {
     /// Test-time augmentation: maps averaged over flips and quarter turns (2, 4 or 8 passes).
     #[arg(long, value_enum, default_value = "off")]
     tta: Tta,
+    /// Level the table out of the depth before the network sees it (a plane fitted to the
+    /// view's table pixels is subtracted): for a camera not square to the table.
+    #[arg(long)]
+    level_depth: bool,
     /// ONNX Runtime's intra-op threads per worker (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -70,6 +74,14 @@ fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..cli.service.workers.max(1) {
         let mut d = Detector::new(Box::new(OnnxEngine::load(model, &opts)?));
         d.tta = cli.tta;
+        d.frame.level_depth = cli.level_depth;
+        if cli.level_depth && !d.card().modality.uses_depth() {
+            return Err(format!(
+                "--level-depth: this model sees no depth (its card says {})",
+                d.card().modality.name()
+            )
+            .into());
+        }
         detectors.push(d);
     }
     let lib = gtpcl_infer::onnx::load_library()?;

@@ -19,6 +19,11 @@ pub struct FramingArgs {
     /// dataset's protocol (the field's Cornell evaluation crops around the grasps).
     #[arg(long, value_name = "image|labels|X,Y", allow_hyphen_values = true)]
     pub crop_centre: Option<gtpcl_data::CropCentre>,
+    /// Level the table out of the depth before the network sees it: a plane fitted to the
+    /// view's table pixels is subtracted (for a camera that is not square to the table, as
+    /// Jacquard's; a level table is left as it is). Depth and RGB-D models only.
+    #[arg(long)]
+    pub level_depth: bool,
     /// Test-time augmentation: the maps averaged over the image's mirror (flip, 2 passes),
     /// its quarter turns (turns, 4) or both (d4, 8), each turned back first.
     #[arg(long, value_enum, default_value = "off")]
@@ -35,17 +40,30 @@ pub enum FramingKind {
 }
 
 impl FramingArgs {
-    /// The frame for a model whose card says `card`; `labels` only where the images have them.
-    pub fn resolve(&self, card: gtpcl_data::Framing, labels: bool) -> anyhow::Result<gtpcl_data::Frame> {
+    /// The frame for a model whose card says `card` and `modality`; `labels` only where the
+    /// images have them.
+    pub fn resolve(
+        &self,
+        card: gtpcl_data::Framing,
+        modality: gtpcl_data::Modality,
+        labels: bool,
+    ) -> anyhow::Result<gtpcl_data::Frame> {
         use gtpcl_data::{CropCentre, Frame};
         if !labels && self.crop_centre == Some(CropCentre::Labels) {
             anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
         }
+        if self.level_depth && !modality.uses_depth() {
+            anyhow::bail!(
+                "--level-depth: this model sees no depth (its card says {}); it levels depth only",
+                modality.name()
+            );
+        }
         let framing = self.framing.map(FramingKind::framing);
-        Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| match e {
+        let frame = Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| match e {
             gtpcl_data::DataError::Invalid(f) => anyhow::anyhow!("--{}: {}", f.field, f.msg),
             e => e.into(),
-        })
+        })?;
+        Ok(Frame { level_depth: self.level_depth, ..frame })
     }
 }
 

@@ -76,7 +76,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 augment: None,
                 label_ratio: 1.0,
                 seed: 0,
-                frame: Some(a.frame.resolve(card.framing, true)?),
+                frame: Some(a.frame.resolve(card.framing, card.modality, true)?),
             };
             if let Some(f) = &pcfg.frame {
                 println!(

@@ -145,6 +145,18 @@ fn eval_predict_and_serve_frame_an_image_alike_for_a_crop_model_and_a_resize_mod
     assert_eq!(p["window"]["side_px"].as_f64(), Some(400.0), "{}", p["window"]);
     assert!(p["framing"].as_str().unwrap().contains("400² crop around (600, 500)"), "{}", p["framing"]);
 
+    // Levelling the table out of the depth: Jacquard's camera is tilted, its table a ramp
+    // across the image. The same through all three, said in the framing, and other grasps.
+    let plain = through_all_three(t.path(), &resize_model, &jacquard, &j_rgb, &j_depth, &[]);
+    let level = through_all_three(t.path(), &resize_model, &jacquard, &j_rgb, &j_depth, &["--level-depth"]);
+    assert!(
+        level["framing"].as_str().unwrap().contains("the table levelled out of its depth"),
+        "{}",
+        level["framing"]
+    );
+    assert!(!plain["framing"].as_str().unwrap().contains("levelled"), "{}", plain["framing"]);
+    assert_ne!(grasps(&plain["grasps"]), grasps(&level["grasps"]), "levelling changed nothing");
+
     // The Jacquard-framed model on a 640×480 Cornell frame: the centred 480² resized.
     let (rgb, depth) = (cornell.join("01/pcd0100r.png"), cornell.join("01/pcd0100d.tiff"));
     let p = through_all_three(t.path(), &resize_model, &cornell, &rgb, &depth, &[]);
