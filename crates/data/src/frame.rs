@@ -116,6 +116,18 @@ impl Frame {
         Ok(Frame { framing, centre: centre.unwrap_or(CropCentre::Image), crop_side, level_depth: false })
     }
 
+    /// This frame with the table levelled out of the depth (`on`), for a model of `modality`;
+    /// a model that sees no depth is refused (field `level-depth`).
+    pub fn levelled(self, on: bool, modality: crate::Modality) -> Result<Frame> {
+        if on && !modality.uses_depth() {
+            return Err(DataError::invalid(
+                "level-depth",
+                format!("this model sees no depth (its card says {}); it levels depth only", modality.name()),
+            ));
+        }
+        Ok(Frame { level_depth: on, ..self })
+    }
+
     /// The square of a `src_w × src_h` image this frame shows in a `size²` view.
     pub fn window(&self, src_w: usize, src_h: usize, rects: &[GraspRect], size: usize) -> Window {
         match self.framing {
@@ -230,6 +242,19 @@ mod tests {
     fn a_resize_shows_the_centred_square_of_the_shorter_side() {
         let w = Frame::deploy(Framing::Resize).window(640, 480, &[], 224);
         assert_eq!((w.left_px, w.top_px, w.side_px), (80.0, 0.0, 480.0));
+    }
+
+    #[test]
+    fn levelling_needs_a_model_that_sees_depth() {
+        use crate::Modality;
+        let f = Frame::deploy(Framing::Resize);
+        let on = f.levelled(true, Modality::Rgbd).unwrap();
+        assert!(on.level_depth && on.describe(128).ends_with(", the table levelled out of its depth"));
+        assert_eq!(f.levelled(false, Modality::Rgb).unwrap(), f);
+        match f.levelled(true, Modality::Rgb) {
+            Err(DataError::Invalid(e)) => assert!(e.field == "level-depth" && e.msg.contains("rgb"), "{e}"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

@@ -74,14 +74,10 @@ fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..cli.service.workers.max(1) {
         let mut d = Detector::new(Box::new(OnnxEngine::load(model, &opts)?));
         d.tta = cli.tta;
-        d.frame.level_depth = cli.level_depth;
-        if cli.level_depth && !d.card().modality.uses_depth() {
-            return Err(format!(
-                "--level-depth: this model sees no depth (its card says {})",
-                d.card().modality.name()
-            )
-            .into());
-        }
+        d.frame = d.frame.levelled(cli.level_depth, d.card().modality).map_err(|e| match e {
+            gtpcl_data::DataError::Invalid(f) => format!("--{}: {}", f.field, f.msg),
+            e => e.to_string(),
+        })?;
         detectors.push(d);
     }
     let lib = gtpcl_infer::onnx::load_library()?;

@@ -52,18 +52,13 @@ impl FramingArgs {
         if !labels && self.crop_centre == Some(CropCentre::Labels) {
             anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
         }
-        if self.level_depth && !modality.uses_depth() {
-            anyhow::bail!(
-                "--level-depth: this model sees no depth (its card says {}); it levels depth only",
-                modality.name()
-            );
-        }
         let framing = self.framing.map(FramingKind::framing);
-        let frame = Frame::resolve(card, framing, self.crop_size, self.crop_centre).map_err(|e| match e {
-            gtpcl_data::DataError::Invalid(f) => anyhow::anyhow!("--{}: {}", f.field, f.msg),
-            e => e.into(),
-        })?;
-        Ok(Frame { level_depth: self.level_depth, ..frame })
+        Frame::resolve(card, framing, self.crop_size, self.crop_centre)
+            .and_then(|f| f.levelled(self.level_depth, modality))
+            .map_err(|e| match e {
+                gtpcl_data::DataError::Invalid(f) => anyhow::anyhow!("--{}: {}", f.field, f.msg),
+                e => e.into(),
+            })
     }
 }
 
