@@ -122,10 +122,19 @@ impl Frame {
         if on && !modality.uses_depth() {
             return Err(DataError::invalid(
                 "level-depth",
-                format!("this model sees no depth (its card says {}); it levels depth only", modality.name()),
+                format!(
+                    "the input is {}, which has no depth; levelling works on depth only",
+                    modality.name()
+                ),
             ));
         }
         Ok(Frame { level_depth: on, ..self })
+    }
+
+    /// This frame levelled (`on`) or not, unchecked: for settings whose modality was
+    /// checked where they were read ([`Frame::levelled`] checks).
+    pub fn levelled_as(self, on: bool) -> Frame {
+        Frame { level_depth: on, ..self }
     }
 
     /// The square of a `src_w × src_h` image this frame shows in a `size²` view.

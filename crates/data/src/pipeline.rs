@@ -31,6 +31,10 @@ pub struct PipelineConfig {
     /// `eval` of a checkpoint frames by the model's card instead (see [`crate::frame`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub frame: Option<Frame>,
+    /// Level the table out of the depth of the protocol's views ([`Frame::level_depth`]);
+    /// a given `frame` says it itself.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
 }
 
 impl Default for PipelineConfig {
@@ -42,6 +46,7 @@ impl Default for PipelineConfig {
             label_ratio: 1.0,
             seed: 0,
             frame: None,
+            level_depth: false,
         }
     }
 }
@@ -79,7 +84,8 @@ pub fn make_example(
         }
         _ => Augmentation::NONE,
     };
-    let frame = cfg.frame.unwrap_or_else(|| Frame::protocol(ds.format.framing()));
+    let frame =
+        cfg.frame.unwrap_or_else(|| Frame::protocol(ds.format.framing()).levelled_as(cfg.level_depth));
     let view = make_view(&sample, frame, &aug, cfg.size)?;
     let mut kept: Vec<_> = if training && cfg.label_ratio < 1.0 {
         sparse_indices(view.rects.len(), cfg.label_ratio, cfg.seed, &sample.id)

@@ -65,6 +65,7 @@ fn jacquard_tables_come_out_level() {
             make_view(&s, plain, &Augmentation::NONE, size).unwrap(),
             make_view(&s, level, &Augmentation::NONE, size).unwrap(),
         );
+        let want = b.input(gtpcl_data::Modality::Rgbd).unwrap();
         let (da, db) = (a.depth.unwrap(), b.depth.unwrap());
         let (ra, rb) = (bands(&da), bands(&db));
         let span = |r: &[f32]| {
@@ -78,6 +79,10 @@ fn jacquard_tables_come_out_level() {
         let k = db.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1)).unwrap().0;
         let (ha, hb) = (ra[k / size / 16] - da[k], rb[k / size / 16] - db[k]);
         assert!(hb > 0.02 && (ha - hb).abs() < 0.015, "{}: object height {ha} → {hb}", s.id);
+        // A training pipeline that levels frames its views so (its depth channel, normalised).
+        let cfg = PipelineConfig { size, augment: None, level_depth: true, ..Default::default() };
+        let ex = make_example(&ds, i, &cfg, 0, false).unwrap();
+        assert_eq!(ex.input, want, "{}", s.id);
     }
 }
 

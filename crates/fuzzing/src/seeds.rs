@@ -218,6 +218,7 @@ pub fn checkpoint_bytes(preset: Preset, modality: Modality) -> Result<Vec<u8>> {
         modality,
         input_size: config.data.size,
         framing: Framing::Resize,
+        level_depth: false,
         normalisation: "depth in metres minus its mean, clipped to [-1, 1]".to_string(),
         data: CardData {
             dir: config.data.dir.clone(),

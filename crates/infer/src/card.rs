@@ -58,6 +58,10 @@ pub struct ModelCard<N = serde_json::Value> {
     pub input_size: usize,
     /// How an image becomes the network's input.
     pub framing: Framing,
+    /// The table levelled out of the depth of every view it learned from, so that every
+    /// image it sees is levelled too ([`gtpcl_data::level`]; absent: not levelled).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
     /// The normalisation, in words (SPEC §3).
     pub normalisation: String,
     /// The data it learned from.
@@ -111,6 +115,7 @@ impl<N> ModelCard<N> {
             modality: Modality::Rgbd,
             input_size,
             framing: Format::Jacquard.framing(),
+            level_depth: false,
             normalisation: NORMALISATION.into(),
             data: CardData {
                 dir: dir.into(),
@@ -123,6 +128,18 @@ impl<N> ModelCard<N> {
             metric: CardMetric { config: Default::default(), val_top1: None, epoch: 0 },
             source: None,
         }
+    }
+
+    /// How an image without labels is framed for this model: its framing, crops centred on
+    /// the image, and levelled if it learned levelled.
+    pub fn deploy_frame(&self) -> gtpcl_data::Frame {
+        gtpcl_data::Frame::deploy(self.framing).levelled_as(self.level_depth)
+    }
+
+    /// Whether images are levelled for this model: as its card says, unless the user turns
+    /// it on (`on`) or off (`off`).
+    pub fn levelling(&self, on: bool, off: bool) -> bool {
+        !off && (on || self.level_depth)
     }
 }
 
@@ -138,6 +155,7 @@ impl<N: Serialize> ModelCard<N> {
             modality: self.modality,
             input_size: self.input_size,
             framing: self.framing,
+            level_depth: self.level_depth,
             normalisation: self.normalisation.clone(),
             data: self.data.clone(),
             metric: self.metric.clone(),
@@ -150,5 +168,24 @@ impl ModelCard {
     /// The network's name as its card gives it (`gt`, `gr-conv-net`, `gg-cnn`).
     pub fn network_name(&self) -> &str {
         self.network.get("network").and_then(|v| v.as_str()).unwrap_or("unknown")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_levelled_card_frames_levelled_unless_told_not_to() {
+        let mut card = ModelCard::untrained(serde_json::Value::Null, 0, 64, "d");
+        assert!(!card.deploy_frame().level_depth);
+        assert_eq!((card.levelling(false, false), card.levelling(true, false)), (false, true));
+        // Not written when off: cards made before the field read and write as before.
+        assert!(!serde_json::to_string(&card).unwrap().contains("level_depth"));
+        card.level_depth = true;
+        assert!(card.deploy_frame().level_depth);
+        assert_eq!((card.levelling(false, false), card.levelling(false, true)), (true, false));
+        let back: ModelCard = serde_json::from_str(&serde_json::to_string(&card).unwrap()).unwrap();
+        assert!(back.level_depth && back.untyped().level_depth);
     }
 }

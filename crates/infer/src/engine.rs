@@ -86,7 +86,7 @@ impl std::fmt::Debug for Detector {
 impl Detector {
     /// `engine` with its card's deployment framing and no test-time augmentation.
     pub fn new(engine: Box<dyn Engine>) -> Self {
-        let frame = Frame::deploy(engine.card().framing);
+        let frame = engine.card().deploy_frame();
         Detector { engine, frame, tta: Tta::Off }
     }
 

@@ -40,6 +40,9 @@ pub struct ImportOptions {
     /// authors' Cornell models). `Resize` for a model trained on whole resized frames
     /// (the authors' Jacquard models).
     pub framing: Option<Framing>,
+    /// The weights' training images had the table levelled out of their depth (see
+    /// [`gtpcl_data::level`]): the card says so, and inference levels too.
+    pub level_depth: bool,
 }
 
 /// What `import` wrote.
@@ -146,6 +149,7 @@ pub fn import_checkpoint(src: &Path, out: &Path, opts: &ImportOptions) -> Result
     config.data.format = Some(Format::Cornell);
     config.data.modality = modality;
     config.data.size = size;
+    config.data.level_depth = opts.level_depth;
     config.network = net.clone();
     config.validate()?;
     let mut tensors: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
@@ -159,6 +163,7 @@ pub fn import_checkpoint(src: &Path, out: &Path, opts: &ImportOptions) -> Result
         modality,
         input_size: size,
         framing: opts.framing.unwrap_or(Format::Cornell.framing()),
+        level_depth: opts.level_depth,
         normalisation: NORMALISATION.to_string(),
         data: CardData {
             dir: config.data.dir.clone(),

@@ -131,12 +131,9 @@ fn load_fold(cfg: &TrainConfig) -> Result<FoldData> {
     let ds = open_dataset(cfg)?;
     let split = resolve_split(&ds, cfg)?;
     let pipe = PipelineConfig {
-        size: cfg.data.size,
-        modality: cfg.data.modality,
         augment: None,
         label_ratio: cfg.data.label_ratio,
-        seed: cfg.seed,
-        frame: None,
+        ..cfg.data.pipeline(cfg.seed, false)
     };
     let ids: Vec<String> = split.train.iter().chain(&split.val).cloned().collect();
     // Training images with their sparse labels (no augmentation), held-out with all.

@@ -29,9 +29,13 @@ struct Cli {
     #[arg(long, value_enum, default_value = "off")]
     tta: Tta,
     /// Level the table out of the depth before the network sees it (a plane fitted to the
-    /// view's table pixels is subtracted): for a camera not square to the table.
-    #[arg(long)]
+    /// view's table pixels is subtracted): for a camera not square to the table. On by
+    /// default for a model that learned levelled (its card says so).
+    #[arg(long, overrides_with = "no_level_depth")]
     level_depth: bool,
+    /// Do not level, even for a model that learned levelled.
+    #[arg(long, overrides_with = "level_depth")]
+    no_level_depth: bool,
     /// ONNX Runtime's intra-op threads per worker (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -74,7 +78,8 @@ fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..cli.service.workers.max(1) {
         let mut d = Detector::new(Box::new(OnnxEngine::load(model, &opts)?));
         d.tta = cli.tta;
-        d.frame = d.frame.levelled(cli.level_depth, d.card().modality).map_err(|e| match e {
+        let level = d.card().levelling(cli.level_depth, cli.no_level_depth);
+        d.frame = d.frame.levelled(level, d.card().modality).map_err(|e| match e {
             gtpcl_data::DataError::Invalid(f) => format!("--{}: {}", f.field, f.msg),
             e => e.to_string(),
         })?;

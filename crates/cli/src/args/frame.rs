@@ -21,9 +21,13 @@ pub struct FramingArgs {
     pub crop_centre: Option<gtpcl_data::CropCentre>,
     /// Level the table out of the depth before the network sees it: a plane fitted to the
     /// view's table pixels is subtracted (for a camera that is not square to the table, as
-    /// Jacquard's; a level table is left as it is). Depth and RGB-D models only.
-    #[arg(long)]
+    /// Jacquard's; a level table is left as it is). Depth and RGB-D models only. On by
+    /// default for a model that learned levelled (its card says so).
+    #[arg(long, overrides_with = "no_level_depth")]
     pub level_depth: bool,
+    /// Do not level, even for a model that learned levelled.
+    #[arg(long, overrides_with = "level_depth")]
+    pub no_level_depth: bool,
     /// Test-time augmentation: the maps averaged over the image's mirror (flip, 2 passes),
     /// its quarter turns (turns, 4) or both (d4, 8), each turned back first.
     #[arg(long, value_enum, default_value = "off")]
@@ -40,12 +44,10 @@ pub enum FramingKind {
 }
 
 impl FramingArgs {
-    /// The frame for a model whose card says `card` and `modality`; `labels` only where the
-    /// images have them.
-    pub fn resolve(
+    /// The frame for a model with `card`; `labels` only where the images have them.
+    pub fn resolve<N>(
         &self,
-        card: gtpcl_data::Framing,
-        modality: gtpcl_data::Modality,
+        card: &gtpcl_infer::ModelCard<N>,
         labels: bool,
     ) -> anyhow::Result<gtpcl_data::Frame> {
         use gtpcl_data::{CropCentre, Frame};
@@ -53,8 +55,9 @@ impl FramingArgs {
             anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
         }
         let framing = self.framing.map(FramingKind::framing);
-        Frame::resolve(card, framing, self.crop_size, self.crop_centre)
-            .and_then(|f| f.levelled(self.level_depth, modality))
+        let level = card.levelling(self.level_depth, self.no_level_depth);
+        Frame::resolve(card.framing, framing, self.crop_size, self.crop_centre)
+            .and_then(|f| f.levelled(level, card.modality))
             .map_err(|e| match e {
                 gtpcl_data::DataError::Invalid(f) => anyhow::anyhow!("--{}: {}", f.field, f.msg),
                 e => e.into(),

@@ -34,6 +34,10 @@ pub struct TrainArgs {
     /// Share of each training image's rectangles kept (0.3 = the paper's sparse setting).
     #[arg(long)]
     pub label_ratio: Option<f64>,
+    /// Level the table out of the depth of every view, and record it in the model card so
+    /// that eval, predict and serve level too (for a camera not square to the table).
+    #[arg(long)]
+    pub level_depth: bool,
     /// View side in pixels (a multiple of 32 for GT, of 4 for GR-ConvNet and GG-CNN).
     #[arg(long)]
     pub size: Option<usize>,
@@ -436,4 +440,12 @@ pub struct FitArgs {
     /// libtorch threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Level the table out of the depth in training, and in the model's card so that
+    /// predict and serve level too: for a camera not square to the table (default: as the
+    /// recipe says).
+    #[arg(long, overrides_with = "no_level_depth")]
+    pub level_depth: bool,
+    /// Do not level, whatever the recipe says.
+    #[arg(long, overrides_with = "level_depth")]
+    pub no_level_depth: bool,
 }

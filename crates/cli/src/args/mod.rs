@@ -388,6 +388,10 @@ pub struct ImportArgs {
     /// Cornell models; resize for a model trained on whole resized frames).
     #[arg(long, value_enum)]
     pub framing: Option<FramingKind>,
+    /// The weights learned from depth with the table levelled out (eval, predict and serve
+    /// then level every image; depth and RGB-D models only).
+    #[arg(long)]
+    pub level_depth: bool,
     /// Replace OUT if it exists.
     #[arg(long)]
     pub force: bool,

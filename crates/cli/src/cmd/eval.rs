@@ -53,16 +53,21 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let card = models[0].card();
             for (m, path) in models.iter().zip(std::iter::once(c).chain(&a.ensemble)).skip(1) {
                 let k = m.card();
-                if (k.modality, k.input_size, k.framing) != (card.modality, card.input_size, card.framing) {
+                let key =
+                    |c: &gtpcl_infer::ModelCard<_>| (c.modality, c.input_size, c.framing, c.level_depth);
+                if key(&k) != key(&card) {
+                    let lv = |on: bool| if on { ", levelled" } else { "" };
                     bail!(
-                        "--ensemble {}: its card takes {} at {}² ({:?}); --checkpoint's takes {} at {}² ({:?})",
+                        "--ensemble {}: its card takes {} at {}² ({:?}{}); --checkpoint's takes {} at {}² ({:?}{})",
                         path.display(),
                         k.modality.name(),
                         k.input_size,
                         k.framing,
+                        lv(k.level_depth),
                         card.modality.name(),
                         card.input_size,
-                        card.framing
+                        card.framing,
+                        lv(card.level_depth)
                     );
                 }
             }
@@ -76,7 +81,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 augment: None,
                 label_ratio: 1.0,
                 seed: 0,
-                frame: Some(a.frame.resolve(card.framing, card.modality, true)?),
+                frame: Some(a.frame.resolve(&card, true)?),
+                level_depth: false,
             };
             if let Some(f) = &pcfg.frame {
                 println!(

@@ -8,7 +8,8 @@ pub fn run(a: ImportArgs) -> Result<()> {
     super::fresh_outputs([a.out.as_path()], a.force)?;
     super::make_parent(&a.out)?;
     let framing = a.framing.map(|k| k.framing());
-    let opts = ImportOptions { modality: a.modality, input_size: a.input_size, framing };
+    let opts =
+        ImportOptions { modality: a.modality, input_size: a.input_size, framing, level_depth: a.level_depth };
     let r = import_checkpoint(&a.file, &a.out, &opts)
         .with_context(|| format!("cannot import {}", a.file.display()))?;
     let c = &r.card;
@@ -31,6 +32,9 @@ pub fn run(a: ImportArgs) -> Result<()> {
         c.input_size,
         c.framing
     );
+    if c.level_depth {
+        println!("  levelled  the table levelled out of the depth, as eval, predict and serve will");
+    }
     println!("  expects   {}", src.preprocessing);
     println!("wrote {}", r.out.display());
     Ok(())

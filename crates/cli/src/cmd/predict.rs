@@ -46,7 +46,7 @@ fn units() -> serde_json::Value {
 pub fn run(a: PredictArgs) -> Result<()> {
     super::fresh_outputs([&a.json, &a.png].into_iter().flatten().map(|p| p.as_path()), a.overwrite.force)?;
     let mut p = super::load_detector(&a.checkpoint, &a.compute, None)?;
-    p.frame = a.frame.resolve(p.card().framing, p.card().modality, false)?;
+    p.frame = a.frame.resolve(p.card(), false)?;
     p.tta = a.frame.tta;
     if let Some(dir) = &a.dataset {
         return predict_folder(&mut p, dir, &a);

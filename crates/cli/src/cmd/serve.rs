@@ -17,7 +17,7 @@ pub fn run(a: ServeArgs) -> Result<()> {
     let mut detectors = (0..a.service.workers)
         .map(|_| super::load_detector(&a.checkpoint, &a.compute, a.threads))
         .collect::<Result<Vec<_>>>()?;
-    let frame = a.frame.resolve(detectors[0].card().framing, detectors[0].card().modality, false)?;
+    let frame = a.frame.resolve(detectors[0].card(), false)?;
     for d in &mut detectors {
         (d.frame, d.tta) = (frame, a.frame.tta);
     }

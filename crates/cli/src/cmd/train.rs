@@ -39,6 +39,9 @@ pub fn resolve(a: &TrainArgs) -> Result<TrainConfig> {
     if let Some(s) = a.size {
         c.data.size = s;
     }
+    if a.level_depth {
+        c.data.level_depth = true;
+    }
     let frac = a.test_fraction.unwrap_or(0.1);
     if let Some(k) = a.split {
         c.data.split = super::split_kind(k, frac, a.folds.unwrap_or(5), a.fold.unwrap_or(0), 0);

@@ -156,6 +156,24 @@ fn eval_predict_and_serve_frame_an_image_alike_for_a_crop_model_and_a_resize_mod
     );
     assert!(!plain["framing"].as_str().unwrap().contains("levelled"), "{}", plain["framing"]);
     assert_ne!(grasps(&plain["grasps"]), grasps(&level["grasps"]), "levelling changed nothing");
+    // A model whose card says it learned levelled is levelled unless told not to.
+    let levelled_model = t.path().join("levelled.safetensors");
+    let out = ok(&["import", s(&weights), "-o", s(&levelled_model), "--framing", "resize", "--level-depth"]);
+    assert!(out.contains("levelled"), "{out}");
+    let predict = |flags: &[&str]| {
+        let json = t.path().join("levelled.json");
+        let mut a =
+            vec!["predict", "--checkpoint", s(&levelled_model), "--rgb", s(&j_rgb), "--depth", s(&j_depth)];
+        a.extend(["--json", s(&json), "--grasps", "5", "--force"]);
+        a.extend(flags);
+        ok(&a);
+        serde_json::from_slice::<serde_json::Value>(&std::fs::read(&json).unwrap()).unwrap()
+    };
+    let by_card = predict(&[]);
+    same(&grasps(&by_card["grasps"]), &grasps(&level["grasps"]), "a levelled card against --level-depth");
+    assert!(by_card["framing"].as_str().unwrap().contains("levelled"), "{}", by_card["framing"]);
+    let off = predict(&["--no-level-depth"]);
+    same(&grasps(&off["grasps"]), &grasps(&plain["grasps"]), "--no-level-depth against a plain card");
 
     // The Jacquard-framed model on a 640×480 Cornell frame: the centred 480² resized.
     let (rgb, depth) = (cornell.join("01/pcd0100r.png"), cornell.join("01/pcd0100d.tiff"));

@@ -101,6 +101,11 @@ pub struct DataConfig {
     /// kept labels (left out of the JSON when absent, so other configs hash as before).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pseudo: Option<PseudoLabels>,
+    /// Level the table out of every view's depth, in training and validation, and record it
+    /// in the model card so that `eval`, `predict` and `serve` level too
+    /// ([`gtpcl_data::level`]; left out of the JSON when off, so other configs hash as before).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
 }
 
 fn default_split() -> SplitKind {
@@ -133,6 +138,7 @@ impl DataConfig {
             max_train_images: None,
             val_fraction: None,
             pseudo: None,
+            level_depth: false,
         }
     }
 
@@ -145,6 +151,7 @@ impl DataConfig {
             label_ratio: if training { self.label_ratio } else { 1.0 },
             seed,
             frame: None,
+            level_depth: self.level_depth,
         }
     }
 }
@@ -298,6 +305,17 @@ pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), Strin
     }
 }
 
+/// Refuses levelling (`on`) for a `modality` without depth, naming `field`: the check is
+/// the frame's own ([`gtpcl_data::Frame::levelled`]).
+pub fn check_levelling(on: bool, modality: Modality, field: &str) -> Result<()> {
+    gtpcl_data::Frame::protocol(gtpcl_data::Framing::Resize).levelled(on, modality).map(drop).map_err(|e| {
+        match e {
+            gtpcl_data::DataError::Invalid(f) => LearnError::config(field, f.msg),
+            e => e.into(),
+        }
+    })
+}
+
 /// Rejects a network config that cannot be built, naming the field under `network.`
 /// (the checks are the network's own: [`NetworkConfig::validate`]).
 pub fn validate_network(n: &NetworkConfig) -> Result<()> {
@@ -351,6 +369,7 @@ impl TrainConfig {
         if let Some(a) = &d.augment {
             a.validate().map_err(|e| LearnError::config("data.augment", e.to_string()))?;
         }
+        check_levelling(d.level_depth, d.modality, "data.level_depth")?;
         if d.max_train_images == Some(0) {
             return bad("data.max_train_images", "must be at least 1".into());
         }
@@ -461,6 +480,14 @@ mod tests {
             (Box::new(|c| c.data.size = 100), "data.size"),
             (Box::new(|c| c.data.label_ratio = 0.0), "data.label_ratio"),
             (Box::new(|c| c.data.modality = Modality::Rgb), "network.in_channels"),
+            (
+                Box::new(|c| {
+                    c.data.modality = Modality::Rgb;
+                    c.network = Preset::Gt.config(3);
+                    c.data.level_depth = true;
+                }),
+                "data.level_depth",
+            ),
             (Box::new(|c| c.schedule.epochs = 0), "schedule.epochs"),
             (Box::new(|c| c.schedule.max_minutes = Some(0.0)), "schedule.max_minutes"),
             (Box::new(|c| c.data.val_fraction = Some(1.0)), "data.val_fraction"),

@@ -62,6 +62,10 @@ pub struct FitConfig {
     pub cache: PathBuf,
     /// libtorch threads (`None`: every core).
     pub threads: Option<usize>,
+    /// Level the table out of the depth (`Some(true)`) or not (`Some(false)`); `None`: as
+    /// the recipe says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level_depth: Option<bool>,
 }
 
 /// What `fit` made.
@@ -123,6 +127,10 @@ pub fn fit(cfg: &FitConfig, out: &Path, progress: &mut dyn ExperimentProgress) -
     r.data.dir = cfg.data.clone();
     r.data.modality = modality;
     r.data.label_ratio = cfg.label_ratio;
+    if let Some(l) = cfg.level_depth {
+        r.data.level_depth = l;
+    }
+    crate::config::check_levelling(r.data.level_depth, modality, "level_depth")?;
     r.data.first_folds = None;
     std::fs::create_dir_all(out).map_err(|e| LearnError::io(out, e))?;
     let (split_file, held_out) = match &cfg.split_file {

@@ -242,6 +242,7 @@ fn pcl_config(e: &ExperimentConfig, arm: &TrainConfig, eta: f64, seed: u64) -> P
         p.seed = stage.seed.unwrap_or(seed);
     }
     p.runtime = arm.runtime;
+    p.level_depth = arm.data.level_depth;
     p
 }
 
@@ -257,6 +258,7 @@ fn synth_config(s: &SynthPretrain, arm: &TrainConfig, seed: u64) -> TrainConfig 
         modality: arm.data.modality,
         size: arm.data.size,
         augment: arm.data.augment,
+        level_depth: arm.data.level_depth,
         ..crate::config::DataConfig::new(s.dir.clone())
     };
     c.strategy = match &arm.strategy {

@@ -107,6 +107,11 @@ pub struct RecipeData {
     /// Run the first this many folds only (`--miniature` sets it; `None`: every fold).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub first_folds: Option<usize>,
+    /// Level the table out of the depth of every stage's views (scenes, PCL, real images)
+    /// and of every scored image; the models' cards say so, and `eval`, `predict` and
+    /// `serve` follow them (false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
 }
 
 /// Synthetic scenes.
@@ -295,6 +300,7 @@ impl Recipe {
         if self.arms.is_empty() {
             return bad("arms", "a recipe needs at least one [[arms]]".into());
         }
+        crate::config::check_levelling(self.data.level_depth, self.data.modality, "data.level_depth")?;
         for (i, a) in self.arms.iter().enumerate() {
             if self.arms[..i].iter().any(|b| b.name == a.name) {
                 return bad("arms.name", format!("`{}` names two arms", a.name));
@@ -396,6 +402,7 @@ impl Recipe {
         base.data.modality = d.modality;
         base.data.size = d.size;
         base.data.val_fraction = Some(d.val_fraction);
+        base.data.level_depth = d.level_depth;
         base.network = Preset::Gt.config(d.modality.channels() as i64);
         base.optim.batch_size = d.batch_size;
         let first = self.synthetic.map_or((self.finetune.lr, self.finetune.loss), |s| (s.lr, s.loss));

@@ -19,6 +19,40 @@ fn a_recipes_test_time_augmentation_reaches_the_runs_but_not_the_shared_stages()
     assert_eq!(hash_of(&synth_config(s, &a.base, 0)), hash_of(&synth_config(s, &b.base, 0)));
 }
 
+#[test]
+fn a_levelled_recipe_levels_every_stage_and_keeps_the_plain_stages_keys() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../recipes/jacquard-loo.toml"))
+            .unwrap();
+    let plain: super::recipe::Recipe = toml::from_str(&text).unwrap();
+    let level: super::recipe::Recipe =
+        toml::from_str(&text.replace("batch_size = 8\n", "batch_size = 8\nlevel_depth = true\n")).unwrap();
+    level.validate().unwrap();
+    let (a, b) = (plain.experiment(Path::new("s")), level.experiment(Path::new("s")));
+    assert!(!a.base.data.level_depth && b.base.data.level_depth);
+    // PCL, the synthetic stage and the runs all level; each is another job than the plain one.
+    let (sa, sb) = (
+        synth_config(a.synth.as_ref().unwrap(), &a.base, 0),
+        synth_config(b.synth.as_ref().unwrap(), &b.base, 0),
+    );
+    assert!(sb.data.level_depth && sb.data.pipeline(0, true).level_depth);
+    assert_ne!(hash_of(&sa), hash_of(&sb));
+    let (pa, pb) = (pcl_config(&a, &a.base, DEFAULT_ETA, 0), pcl_config(&b, &b.base, DEFAULT_ETA, 0));
+    assert!(!pa.level_depth && pb.level_depth);
+    // Off is not written: the plain stages keep the keys they had before the setting.
+    assert!(!serde_json::to_string(&sa).unwrap().contains("level_depth"));
+    assert!(!serde_json::to_string(&pa).unwrap().contains("level_depth"));
+    // An RGB recipe cannot level, and says which field.
+    let rgb: super::recipe::Recipe = toml::from_str(
+        &text
+            .replace("batch_size = 8\n", "batch_size = 8\nlevel_depth = true\n")
+            .replace("\"rgbd\"", "\"rgb\""),
+    )
+    .unwrap();
+    let e = rgb.validate().unwrap_err().to_string();
+    assert!(e.contains("data.level_depth") && e.contains("rgb"), "{e}");
+}
+
 use crate::pcl::DEFAULT_ETA;
 use gtpcl_data::Modality;
 use gtpcl_nets::NetworkConfig;

@@ -92,6 +92,10 @@ pub struct PclConfig {
     pub seed: u64,
     /// Threads, workers, device.
     pub runtime: Runtime,
+    /// Level the table out of the views' depth, as the supervised stages that follow do
+    /// (left out of the JSON when off, so other configs hash as before).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub level_depth: bool,
 }
 
 impl PclConfig {
@@ -116,6 +120,7 @@ impl PclConfig {
             schedule: Schedule { epochs: 30, ..Default::default() },
             seed: 0,
             runtime: Runtime::default(),
+            level_depth: false,
         }
     }
 
@@ -127,6 +132,7 @@ impl PclConfig {
             return bad("encoder.in_channels", format!("does not match modality {}", self.modality.name()));
         }
         crate::config::check_size(self.size, 32).map_err(|m| LearnError::config("size", m))?;
+        crate::config::check_levelling(self.level_depth, self.modality, "level_depth")?;
         if !(self.eta.is_finite() && self.eta > 0.0) {
             return bad("eta", format!("{} must be positive", self.eta));
         }

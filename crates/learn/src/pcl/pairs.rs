@@ -6,7 +6,7 @@ use crate::error::Result;
 use gtpcl_data::image::RgbImage;
 use gtpcl_data::sparse::keyed_seed;
 use gtpcl_data::transform::{make_view, Affine, Augmentation, View};
-use gtpcl_data::{Dataset, Labels, LoadOptions};
+use gtpcl_data::{Dataset, Frame, Labels, LoadOptions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -88,7 +88,8 @@ pub(super) fn make_view_pair(
         let key = format!("{}#pcl{epoch}#{k}", sample.id);
         let mut rng = ChaCha8Rng::seed_from_u64(keyed_seed(cfg.seed, &key));
         let aug = Augmentation::random(&cfg.augment, &mut rng);
-        let mut view = make_view(&sample, ds.format.framing(), &aug, cfg.size)?;
+        let frame = Frame::protocol(ds.format.framing()).levelled_as(cfg.level_depth);
+        let mut view = make_view(&sample, frame, &aug, cfg.size)?;
         if let Some(rgb) = view.rgb.as_mut() {
             colour_jitter(rgb, cfg.colour_jitter, &mut rng);
         }

@@ -231,6 +231,7 @@ impl Run {
             modality: c.data.modality,
             input_size: c.data.size,
             framing: self.ds.format.framing(),
+            level_depth: c.data.level_depth,
             normalisation: checkpoint::NORMALISATION.to_string(),
             data: CardData {
                 dir: c.data.dir.clone(),
