@@ -176,13 +176,18 @@ fn report_markdown(r: &FitReport) -> String {
     let _ = writeln!(s, "# gtpcl fit of {}\n", r.config.data.display());
     let _ = writeln!(
         s,
-        "- model: `{}` — {} ({} parameters), {} input {}², framing {:?}",
+        "- model: `{}` — {} ({} parameters), {} input {}², framing {:?}{}",
         r.model.display(),
         r.config.arm,
         c.parameters,
         r.modality.name(),
         c.input_size,
-        c.framing
+        c.framing,
+        if c.level_depth {
+            ", the table levelled out of its depth (predict and serve level too)"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         s,

@@ -190,11 +190,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let start = if a.resume { Start::Resume } else { Start::Fresh { force: a.force } };
     if !a.resume {
         println!(
-            "training {} ({}) on {} · {} · labels {:.0}% · run folder {}",
+            "training {} ({}) on {} · {}{} · labels {:.0}% · run folder {}",
             cfg.network.name(),
             cfg.strategy.label(&cfg.network),
             cfg.data.dir.display(),
             cfg.data.modality.name(),
+            if cfg.data.level_depth { ", the table levelled out of its depth" } else { "" },
             100.0 * cfg.data.label_ratio,
             a.out.display()
         );
