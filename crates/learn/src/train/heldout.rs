@@ -129,6 +129,18 @@ pub(super) fn check_card(
             ),
         ));
     }
+    if card.level_depth != cfg.data.level_depth {
+        let says = |on: bool| if on { "levelled out of" } else { "left in" };
+        return Err(LearnError::checkpoint(
+            checkpoint,
+            format!(
+                "learned with the table {} its depth, and the run has it {} (data.level_depth = {})",
+                says(card.level_depth),
+                says(cfg.data.level_depth),
+                cfg.data.level_depth
+            ),
+        ));
+    }
     Ok(())
 }
 
@@ -199,4 +211,21 @@ fn with_tta(run: &Run, net: &Network, epoch: u64, progress: &mut dyn Progress) -
     }
     let v = score_with(run, net, &run.test_idx, tta, progress)?;
     Ok(Some(TestScore::of(&v, epoch, run.cfg.eval.metric.top_k)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_is_scored_only_on_views_framed_as_it_learned() {
+        let mut cfg = TrainConfig::new("d".into());
+        let mut card = crate::checkpoint::ModelCard::untrained(cfg.network.clone(), 0, cfg.data.size, "d");
+        check_card(&card, &cfg, Path::new("m.safetensors")).unwrap();
+        card.level_depth = true;
+        let e = check_card(&card, &cfg, Path::new("m.safetensors")).unwrap_err().to_string();
+        assert!(e.contains("m.safetensors") && e.contains("data.level_depth = false"), "{e}");
+        cfg.data.level_depth = true;
+        check_card(&card, &cfg, Path::new("m.safetensors")).unwrap();
+    }
 }
