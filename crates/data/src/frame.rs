@@ -119,15 +119,7 @@ impl Frame {
     /// This frame with the table levelled out of the depth (`on`), for a model of `modality`;
     /// a model that sees no depth is refused (field `level-depth`).
     pub fn levelled(self, on: bool, modality: crate::Modality) -> Result<Frame> {
-        if on && !modality.uses_depth() {
-            return Err(DataError::invalid(
-                "level-depth",
-                format!(
-                    "the input is {}, which has no depth; levelling works on depth only",
-                    modality.name()
-                ),
-            ));
-        }
+        crate::level::check_input(on, modality)?;
         Ok(Frame { level_depth: on, ..self })
     }
 

@@ -17,6 +17,18 @@ pub const TABLE_BAND_M: f64 = 0.01;
 /// Rounds of the fit, each on the last round's table pixels.
 const ROUNDS: usize = 3;
 
+/// Refuses levelling (`on`) for a `modality` without depth (field `level-depth`): the one
+/// check, for inference flags and training settings alike.
+pub fn check_input(on: bool, modality: crate::Modality) -> crate::error::Result<()> {
+    if on && !modality.uses_depth() {
+        return Err(crate::error::DataError::invalid(
+            "level-depth",
+            format!("the input is {}, which has no depth; levelling works on depth only", modality.name()),
+        ));
+    }
+    Ok(())
+}
+
 /// Levels the table plane out of a `size × size` depth view (metres, no holes: the view is
 /// inpainted first). Returns the plane that was removed, `[a, b, c]` for depth
 /// `a·x + b·y + c` at pixel `(x, y)`, or `None` (the view unchanged) when there are too

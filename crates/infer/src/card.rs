@@ -136,10 +136,37 @@ impl<N> ModelCard<N> {
         gtpcl_data::Frame::deploy(self.framing).levelled_as(self.level_depth)
     }
 
-    /// Whether images are levelled for this model: as its card says, unless the user turns
-    /// it on (`on`) or off (`off`).
-    pub fn levelling(&self, on: bool, off: bool) -> bool {
-        !off && (on || self.level_depth)
+    /// Whether images are levelled for this model: as the user chose ([`LevelArgs::choice`]),
+    /// else as its card says.
+    pub fn levelling(&self, choice: Option<bool>) -> bool {
+        choice.unwrap_or(self.level_depth)
+    }
+}
+
+/// `--level-depth` and `--no-level-depth`, for every binary that takes them.
+#[cfg(feature = "clap")]
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct LevelArgs {
+    /// Level the table out of the depth: a plane fitted to the view's table pixels is
+    /// subtracted, for a camera that is not square to the table (Jacquard's; a level table is
+    /// left as it is). Depth and RGB-D only. Default: as the model's card says (for fit, as
+    /// the recipe says; the card then records it).
+    #[arg(long, overrides_with = "no_level_depth")]
+    pub level_depth: bool,
+    /// Do not level, whatever the model's card (or fit's recipe) says.
+    #[arg(long, overrides_with = "level_depth")]
+    pub no_level_depth: bool,
+}
+
+#[cfg(feature = "clap")]
+impl LevelArgs {
+    /// `Some(true)`, `Some(false)`, or `None` where neither flag was given.
+    pub fn choice(&self) -> Option<bool> {
+        match (self.level_depth, self.no_level_depth) {
+            (true, _) => Some(true),
+            (_, true) => Some(false),
+            _ => None,
+        }
     }
 }
 
@@ -179,12 +206,12 @@ mod tests {
     fn a_levelled_card_frames_levelled_unless_told_not_to() {
         let mut card = ModelCard::untrained(serde_json::Value::Null, 0, 64, "d");
         assert!(!card.deploy_frame().level_depth);
-        assert_eq!((card.levelling(false, false), card.levelling(true, false)), (false, true));
+        assert_eq!((card.levelling(None), card.levelling(Some(true))), (false, true));
         // Not written when off: cards made before the field read and write as before.
         assert!(!serde_json::to_string(&card).unwrap().contains("level_depth"));
         card.level_depth = true;
         assert!(card.deploy_frame().level_depth);
-        assert_eq!((card.levelling(false, false), card.levelling(false, true)), (true, false));
+        assert_eq!((card.levelling(None), card.levelling(Some(false))), (true, false));
         let back: ModelCard = serde_json::from_str(&serde_json::to_string(&card).unwrap()).unwrap();
         assert!(back.level_depth && back.untyped().level_depth);
     }

@@ -28,14 +28,8 @@ struct Cli {
     /// Test-time augmentation: maps averaged over flips and quarter turns (2, 4 or 8 passes).
     #[arg(long, value_enum, default_value = "off")]
     tta: Tta,
-    /// Level the table out of the depth before the network sees it (a plane fitted to the
-    /// view's table pixels is subtracted): for a camera not square to the table. On by
-    /// default for a model that learned levelled (its card says so).
-    #[arg(long, overrides_with = "no_level_depth")]
-    level_depth: bool,
-    /// Do not level, even for a model that learned levelled.
-    #[arg(long, overrides_with = "level_depth")]
-    no_level_depth: bool,
+    #[command(flatten)]
+    level: gtpcl_infer::card::LevelArgs,
     /// ONNX Runtime's intra-op threads per worker (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -78,7 +72,7 @@ fn start(cli: &Cli) -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..cli.service.workers.max(1) {
         let mut d = Detector::new(Box::new(OnnxEngine::load(model, &opts)?));
         d.tta = cli.tta;
-        let level = d.card().levelling(cli.level_depth, cli.no_level_depth);
+        let level = d.card().levelling(cli.level.choice());
         d.frame = d.frame.levelled(level, d.card().modality).map_err(|e| match e {
             gtpcl_data::DataError::Invalid(f) => format!("--{}: {}", f.field, f.msg),
             e => e.to_string(),

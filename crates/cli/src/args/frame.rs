@@ -19,15 +19,8 @@ pub struct FramingArgs {
     /// dataset's protocol (the field's Cornell evaluation crops around the grasps).
     #[arg(long, value_name = "image|labels|X,Y", allow_hyphen_values = true)]
     pub crop_centre: Option<gtpcl_data::CropCentre>,
-    /// Level the table out of the depth before the network sees it: a plane fitted to the
-    /// view's table pixels is subtracted (for a camera that is not square to the table, as
-    /// Jacquard's; a level table is left as it is). Depth and RGB-D models only. On by
-    /// default for a model that learned levelled (its card says so).
-    #[arg(long, overrides_with = "no_level_depth")]
-    pub level_depth: bool,
-    /// Do not level, even for a model that learned levelled.
-    #[arg(long, overrides_with = "level_depth")]
-    pub no_level_depth: bool,
+    #[command(flatten)]
+    pub level: gtpcl_infer::card::LevelArgs,
     /// Test-time augmentation: the maps averaged over the image's mirror (flip, 2 passes),
     /// its quarter turns (turns, 4) or both (d4, 8), each turned back first.
     #[arg(long, value_enum, default_value = "off")]
@@ -55,7 +48,7 @@ impl FramingArgs {
             anyhow::bail!("--crop-centre labels: this command's images have no labels; give image or X,Y");
         }
         let framing = self.framing.map(FramingKind::framing);
-        let level = card.levelling(self.level_depth, self.no_level_depth);
+        let level = card.levelling(self.level.choice());
         Frame::resolve(card.framing, framing, self.crop_size, self.crop_centre)
             .and_then(|f| f.levelled(level, card.modality))
             .map_err(|e| match e {

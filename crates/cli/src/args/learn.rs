@@ -440,12 +440,6 @@ pub struct FitArgs {
     /// libtorch threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Level the table out of the depth in training, and in the model's card so that
-    /// predict and serve level too: for a camera not square to the table (default: as the
-    /// recipe says).
-    #[arg(long, overrides_with = "no_level_depth")]
-    pub level_depth: bool,
-    /// Do not level, whatever the recipe says.
-    #[arg(long, overrides_with = "level_depth")]
-    pub no_level_depth: bool,
+    #[command(flatten)]
+    pub level: gtpcl_infer::card::LevelArgs,
 }

@@ -52,11 +52,7 @@ pub fn run(a: FitArgs) -> Result<()> {
         split_file: a.split.clone(),
         cache,
         threads: a.threads,
-        level_depth: match (a.level_depth, a.no_level_depth) {
-            (true, _) => Some(true),
-            (_, true) => Some(false),
-            _ => None,
-        },
+        level_depth: a.level.choice(),
     };
     super::warn_if_bf16_emulated(cfg.recipe.precision, gtpcl_learn::config::DeviceKind::Cpu);
     eprintln!(

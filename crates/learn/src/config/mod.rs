@@ -305,14 +305,12 @@ pub fn check_size(size: usize, multiple: usize) -> std::result::Result<(), Strin
     }
 }
 
-/// Refuses levelling (`on`) for a `modality` without depth, naming `field`: the check is
-/// the frame's own ([`gtpcl_data::Frame::levelled`]).
+/// Refuses levelling (`on`) for a `modality` without depth, naming `field`
+/// ([`gtpcl_data::level::check_input`]).
 pub fn check_levelling(on: bool, modality: Modality, field: &str) -> Result<()> {
-    gtpcl_data::Frame::protocol(gtpcl_data::Framing::Resize).levelled(on, modality).map(drop).map_err(|e| {
-        match e {
-            gtpcl_data::DataError::Invalid(f) => LearnError::config(field, f.msg),
-            e => e.into(),
-        }
+    gtpcl_data::level::check_input(on, modality).map_err(|e| match e {
+        gtpcl_data::DataError::Invalid(f) => LearnError::config(field, f.msg),
+        e => e.into(),
     })
 }
 
