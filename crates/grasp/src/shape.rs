@@ -156,11 +156,17 @@ pub enum ObjectKind {
     Mug,
     /// A thin tool: a long handle and a wider head.
     Tool,
+    /// A lattice of thin bars lying flat: parallel rails crossed by rungs (a trellis, a
+    /// ladder, a rack), its gaps wide enough for a finger.
+    Lattice,
+    /// A single thin bar lying flat (a pen, a chopstick, a cable tie).
+    Rod,
 }
 
 impl ObjectKind {
-    /// Every kind, in a fixed order.
-    pub const ALL: [ObjectKind; 8] = [
+    /// The kinds of every scene set before thin objects existed, in a fixed order (the
+    /// generator draws from this array, so its order keeps earlier scenes the same).
+    pub const CLASSIC: [ObjectKind; 8] = [
         ObjectKind::Box,
         ObjectKind::Cylinder,
         ObjectKind::Ellipse,
@@ -169,6 +175,20 @@ impl ObjectKind {
         ObjectKind::Ring,
         ObjectKind::Mug,
         ObjectKind::Tool,
+    ];
+
+    /// The classic kinds and the thin ones.
+    pub const WITH_THIN: [ObjectKind; 10] = [
+        ObjectKind::Box,
+        ObjectKind::Cylinder,
+        ObjectKind::Ellipse,
+        ObjectKind::LShape,
+        ObjectKind::TShape,
+        ObjectKind::Ring,
+        ObjectKind::Mug,
+        ObjectKind::Tool,
+        ObjectKind::Lattice,
+        ObjectKind::Rod,
     ];
 }
 

@@ -282,6 +282,11 @@ pub struct SynthArgs {
     /// highlights, camera (each part measured on its own).
     #[arg(long, value_parser = gtpcl_data::synth::LabParts::without, default_value = "")]
     pub lab_without: gtpcl_data::synth::LabParts,
+    /// Which object kinds the scenes draw: `classic` (boxes, cylinders, ellipses, L and T
+    /// shapes, rings, mugs, tools) or `with-thin` (those and thin ones: lattices of bars,
+    /// rods).
+    #[arg(long, default_value = "classic")]
+    pub shapes: gtpcl_data::synth::Shapes,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

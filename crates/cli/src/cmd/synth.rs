@@ -15,6 +15,7 @@ pub fn run(a: SynthArgs) -> Result<()> {
         seed: a.seed,
         appearance: a.appearance,
         lab: a.lab_without,
+        shapes: a.shapes,
         gripper: Gripper {
             max_opening_mm: a.max_opening_mm,
             friction: a.friction,

@@ -16,19 +16,21 @@
 
 mod labels;
 mod look;
+mod objects;
 mod render;
 mod texture;
 
 pub use labels::{make_labels, trial_scene};
 pub use look::{Appearance, Backdrop, LabParts, Look};
+use objects::make_object;
+pub use objects::Shapes;
 pub use render::{height_map, render, Rendered};
-use texture::{random_colour, random_texture};
 
 use crate::error::{DataError, Result};
 use crate::formats::jacquard::format_grasp;
 use crate::io;
 use crate::sparse::keyed_seed;
-use gtpcl_grasp::shape::{Object, ObjectKind, Part, Pose, Primitive, Texture};
+use gtpcl_grasp::shape::{Object, Pose, Texture};
 use gtpcl_grasp::trial::Gripper;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -72,6 +74,10 @@ pub struct SynthConfig {
     /// Which parts of the lab look are drawn (every one unless switched off).
     #[serde(default, skip_serializing_if = "LabParts::is_all")]
     pub lab: LabParts,
+    /// Which object kinds the scenes draw from ([`Shapes`]). Left out of the settings when
+    /// it is the default, so that earlier scenes keep their folders' names.
+    #[serde(default, skip_serializing_if = "Shapes::is_default")]
+    pub shapes: Shapes,
 }
 
 impl Default for SynthConfig {
@@ -91,6 +97,7 @@ impl Default for SynthConfig {
             seed: 0,
             appearance: Appearance::Studio,
             lab: LabParts::default(),
+            shapes: Shapes::Classic,
         }
     }
 }
@@ -164,81 +171,6 @@ pub struct Scene {
     pub look: Option<Look>,
 }
 
-/// Builds an object of `kind` centred at `pose`, sizes drawn in mm and converted to px.
-fn make_object(id: usize, kind: ObjectKind, pose: Pose, mmpp: f64, rng: &mut ChaCha8Rng) -> Object {
-    let px = |mm: f64| mm / mmpp;
-    let part = |primitive, local: Pose, height_mm| Part { primitive, pose: pose.compose(&local), height_mm };
-    let at = |x: f64, y: f64| Pose { x, y, angle: 0.0 };
-    let h = rng.gen_range(20.0..110.0);
-    let parts = match kind {
-        ObjectKind::Box => {
-            let (hx, hy) = (px(rng.gen_range(12.0..60.0)), px(rng.gen_range(10.0..35.0)));
-            vec![part(Primitive::Rect { hx, hy, round: px(rng.gen_range(0.5..4.0)) }, at(0.0, 0.0), h)]
-        }
-        ObjectKind::Cylinder => {
-            vec![part(Primitive::Circle { r: px(rng.gen_range(12.0..38.0)) }, at(0.0, 0.0), h)]
-        }
-        ObjectKind::Ellipse => {
-            let a = px(rng.gen_range(18.0..55.0));
-            vec![part(Primitive::Ellipse { a, b: a * rng.gen_range(0.35..0.8) }, at(0.0, 0.0), h * 0.6)]
-        }
-        ObjectKind::LShape | ObjectKind::TShape => {
-            let len = px(rng.gen_range(30.0..65.0));
-            let w = px(rng.gen_range(8.0..18.0));
-            let hh = h * 0.5;
-            let bar = Primitive::Rect { hx: len, hy: w, round: px(1.0) };
-            let stem_len = px(rng.gen_range(20.0..50.0));
-            let stem = Primitive::Rect { hx: w, hy: stem_len, round: px(1.0) };
-            let x = if kind == ObjectKind::LShape { -len + w } else { 0.0 };
-            vec![part(bar, at(0.0, 0.0), hh), part(stem, at(x, stem_len - w), hh)]
-        }
-        ObjectKind::Ring => {
-            let r_out = px(rng.gen_range(20.0..42.0));
-            let wall = px(rng.gen_range(4.0..12.0));
-            vec![part(
-                Primitive::Annulus { r_out, r_in: r_out - wall },
-                at(0.0, 0.0),
-                rng.gen_range(15.0..50.0),
-            )]
-        }
-        ObjectKind::Mug => {
-            let r_out = px(rng.gen_range(22.0..40.0));
-            let wall = px(rng.gen_range(2.5..5.0));
-            let hr = px(rng.gen_range(9.0..15.0));
-            let hw = px(rng.gen_range(2.5..4.0));
-            vec![
-                part(Primitive::Annulus { r_out, r_in: r_out - wall }, at(0.0, 0.0), h.max(60.0)),
-                part(Primitive::Circle { r: r_out - wall }, at(0.0, 0.0), 6.0),
-                part(
-                    Primitive::Annulus { r_out: hr, r_in: hr - hw },
-                    at(r_out + hr - 1.5 * hw, 0.0),
-                    h.max(60.0) * 0.75,
-                ),
-            ]
-        }
-        ObjectKind::Tool => {
-            let handle_len = px(rng.gen_range(45.0..90.0));
-            let handle_w = px(rng.gen_range(5.0..11.0));
-            let head_len = px(rng.gen_range(12.0..28.0));
-            let head_w = px(rng.gen_range(12.0..30.0));
-            let hh = rng.gen_range(12.0..30.0);
-            vec![
-                part(
-                    Primitive::Rect { hx: handle_len, hy: handle_w, round: handle_w * 0.8 },
-                    at(0.0, 0.0),
-                    hh,
-                ),
-                part(
-                    Primitive::Rect { hx: head_len, hy: head_w, round: px(2.0) },
-                    at(handle_len + head_len * 0.8, 0.0),
-                    hh * 0.6,
-                ),
-            ]
-        }
-    };
-    Object { id, kind, parts, colour: random_colour(rng), texture: random_texture(rng) }
-}
-
 /// Draws scene `index` of the configuration.
 pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     let seed = keyed_seed(cfg.seed, &format!("scene-{index}"));
@@ -251,7 +183,7 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> Scene {
     let mut tries = 0;
     while objects.len() < n && tries < 200 {
         tries += 1;
-        let kind = *ObjectKind::ALL.choose(&mut rng).expect("kinds are not empty");
+        let kind = *cfg.shapes.kinds().choose(&mut rng).expect("kinds are not empty");
         let spread = if n == 1 { 0.12 } else { 0.3 };
         let pose = Pose {
             x: s * rng.gen_range(0.5 - spread..0.5 + spread),

@@ -3,6 +3,7 @@
 use super::*;
 use crate::formats::{Dataset, LoadOptions, ScanOptions};
 use crate::Format;
+use gtpcl_grasp::shape::{ObjectKind, Part, Primitive};
 use gtpcl_grasp::trial::Verdict;
 use gtpcl_grasp::Grasp;
 
@@ -273,4 +274,47 @@ fn bad_configs_are_refused() {
         .to_string()
         .contains("friction"));
     assert!(SynthConfig::default().validate().is_ok());
+}
+
+#[test]
+fn the_classic_shapes_are_the_default_and_keep_the_settings_as_they_were() {
+    let cfg = SynthConfig::default();
+    assert_eq!(cfg.shapes, Shapes::Classic);
+    let json = serde_json::to_string(&cfg).unwrap();
+    assert!(!json.contains("shapes"), "the default is left out of the settings: {json}");
+    let thin = SynthConfig { shapes: Shapes::WithThin, ..cfg };
+    assert!(serde_json::to_string(&thin).unwrap().contains("\"shapes\":\"with-thin\""));
+    assert_eq!("with-thin".parse::<Shapes>(), Ok(Shapes::WithThin));
+    assert!("thin".parse::<Shapes>().unwrap_err().contains("classic or with-thin"));
+    // Classic scenes never draw a thin kind; with thin ones, both thin kinds come up.
+    let kinds = |c: &SynthConfig| -> Vec<ObjectKind> {
+        (0..60).flat_map(|i| generate_scene(c, i).objects.into_iter().map(|o| o.kind)).collect()
+    };
+    assert!(kinds(&small()).iter().all(|k| ObjectKind::CLASSIC.contains(k)));
+    let with = kinds(&SynthConfig { shapes: Shapes::WithThin, ..small() });
+    for k in [ObjectKind::Lattice, ObjectKind::Rod] {
+        assert!(with.contains(&k), "{k:?} in {with:?}");
+    }
+}
+
+#[test]
+fn a_lattice_is_thin_bars_and_its_labels_close_across_one_bar() {
+    let cfg = SynthConfig { shapes: Shapes::WithThin, size: 512, ..Default::default() };
+    let scene = (0..400)
+        .map(|i| generate_scene(&cfg, i))
+        .find(|s| s.objects.len() == 1 && s.objects[0].kind == ObjectKind::Lattice)
+        .expect("a scene of one lattice");
+    let o = &scene.objects[0];
+    assert!(o.parts.len() >= 4, "rails and rungs: {:?}", o.parts);
+    for p in &o.parts {
+        let Primitive::Rect { hx, hy, .. } = p.primitive else { panic!("a bar is a rectangle: {p:?}") };
+        let width_mm = 2.0 * hx.min(hy) * scene.mm_per_px;
+        assert!((3.0..=7.0).contains(&width_mm), "a bar {width_mm} mm wide");
+    }
+    let labels = make_labels(&scene, &render(&scene).heights, &cfg);
+    assert!(labels.len() > 20, "{} labels", labels.len());
+    // Most labels hold one bar: its width and the clearance on each side.
+    let one_bar_mm = 7.0 + 2.0 * cfg.gripper.label_clearance_mm + 0.5;
+    let across = labels.iter().filter(|g| g.opening * scene.mm_per_px <= one_bar_mm).count();
+    assert!(2 * across > labels.len(), "{across} of {} labels across one bar", labels.len());
 }

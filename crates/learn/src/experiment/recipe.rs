@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use super::{ExperimentConfig, Folds, Kind, SynthPretrain};
 use crate::config::TrainConfig;
 use crate::run::{files, Progress};
-use gtpcl_data::synth::{Appearance, LabParts, SynthConfig};
+use gtpcl_data::synth::{Appearance, LabParts, Shapes, SynthConfig};
 
 /// A recipe file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -132,6 +132,10 @@ pub struct ScenesStage {
     /// Parts of the lab look switched off, e.g. `lab = { highlights = false }`.
     #[serde(default, skip_serializing_if = "LabParts::is_all")]
     pub lab: LabParts,
+    /// Which object kinds they draw (`"classic"`, the default, or `"with-thin"`, which adds
+    /// lattices and rods).
+    #[serde(default, skip_serializing_if = "Shapes::is_default")]
+    pub shapes: Shapes,
     /// Finger clearance each side of a label's opening, mm (the generator's 5 when absent,
     /// which keeps the scenes' folder name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -459,6 +463,7 @@ fn synth_config(s: &ScenesStage) -> SynthConfig {
         seed: s.seed,
         appearance: s.appearance,
         lab: s.lab,
+        shapes: s.shapes,
         ..SynthConfig::default()
     };
     if let Some(mm) = s.label_clearance_mm {

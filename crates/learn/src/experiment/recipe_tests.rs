@@ -78,6 +78,21 @@ fn the_scenes_look_is_part_of_their_folders_name() {
 }
 
 #[test]
+fn the_shape_set_is_part_of_the_scenes_folders_name() {
+    let shared = Path::new("s");
+    let with = |v: &str| parse(&RECIPE.replace("size = 512\n", &format!("size = 512\nshapes = \"{v}\"\n")));
+    let default = parse(RECIPE).unwrap().scenes.unwrap();
+    assert_eq!(default.shapes, Shapes::Classic);
+    // Naming the classic set keeps the folder of the recipes that do not name it.
+    assert_eq!(scenes_dir(shared, &with("classic").unwrap().scenes.unwrap()), scenes_dir(shared, &default));
+    let thin = with("with-thin").unwrap().scenes.unwrap();
+    assert_eq!(thin.shapes, Shapes::WithThin);
+    assert_ne!(scenes_dir(shared, &thin), scenes_dir(shared, &default));
+    let err = with("thin").unwrap_err().to_string();
+    assert!(err.contains("thin"), "{err}");
+}
+
+#[test]
 fn the_labels_clearance_is_part_of_the_scenes_folders_name_and_is_checked() {
     let shared = Path::new("s");
     let default = scenes_dir(shared, &parse(RECIPE).unwrap().scenes.unwrap());
