@@ -164,21 +164,9 @@ pub enum ObjectKind {
 }
 
 impl ObjectKind {
-    /// The kinds of every scene set before thin objects existed, in a fixed order (the
-    /// generator draws from this array, so its order keeps earlier scenes the same).
-    pub const CLASSIC: [ObjectKind; 8] = [
-        ObjectKind::Box,
-        ObjectKind::Cylinder,
-        ObjectKind::Ellipse,
-        ObjectKind::LShape,
-        ObjectKind::TShape,
-        ObjectKind::Ring,
-        ObjectKind::Mug,
-        ObjectKind::Tool,
-    ];
-
-    /// The classic kinds and the thin ones.
-    pub const WITH_THIN: [ObjectKind; 10] = [
+    /// Every kind, in a fixed order: the eight classic kinds first (the generator draws from
+    /// these slices, so the order keeps earlier scenes the same), then the thin ones.
+    pub const ALL: [ObjectKind; 10] = [
         ObjectKind::Box,
         ObjectKind::Cylinder,
         ObjectKind::Ellipse,
@@ -190,6 +178,9 @@ impl ObjectKind {
         ObjectKind::Lattice,
         ObjectKind::Rod,
     ];
+
+    /// The kinds of every scene set before thin objects existed.
+    pub const CLASSIC: &'static [ObjectKind] = ObjectKind::ALL.split_at(8).0;
 }
 
 /// Surface pattern of an object or the table.

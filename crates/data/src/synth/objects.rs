@@ -19,7 +19,7 @@ pub enum Shapes {
     /// The eight kinds of every scene set before 2026-12-25 ([`ObjectKind::CLASSIC`]).
     #[default]
     Classic,
-    /// The classic kinds and the thin ones, lattices and rods ([`ObjectKind::WITH_THIN`]).
+    /// The classic kinds and the thin ones, lattices and rods ([`ObjectKind::ALL`]).
     WithThin,
 }
 
@@ -38,8 +38,8 @@ impl Shapes {
     /// The kinds drawn, in the fixed order the draw uses.
     pub fn kinds(self) -> &'static [ObjectKind] {
         match self {
-            Shapes::Classic => &ObjectKind::CLASSIC,
-            Shapes::WithThin => &ObjectKind::WITH_THIN,
+            Shapes::Classic => ObjectKind::CLASSIC,
+            Shapes::WithThin => &ObjectKind::ALL,
         }
     }
 
