@@ -159,11 +159,8 @@ pub(super) fn make_object(
                 .collect();
             let first = -half_len + rail_past + w;
             let step = (2.0 * (half_len - rail_past - w)) / (rungs - 1) as f64;
-            for k in 0..rungs {
-                let x = first + step * k as f64;
-                let hy = span_y / 2.0 + w + rung_past;
-                parts.push(part(Primitive::Rect { hx: w, hy, round: w * 0.3 }, at(x, 0.0), rung_h));
-            }
+            let rung = Primitive::Rect { hx: w, hy: span_y / 2.0 + w + rung_past, round: w * 0.3 };
+            parts.extend((0..rungs).map(|k| part(rung, at(first + step * k as f64, 0.0), rung_h)));
             parts
         }
         ObjectKind::Rod => {

@@ -89,7 +89,7 @@ fn the_shape_set_is_part_of_the_scenes_folders_name() {
     assert_eq!(thin.shapes, Shapes::WithThin);
     assert_ne!(scenes_dir(shared, &thin), scenes_dir(shared, &default));
     let err = with("thin").unwrap_err().to_string();
-    assert!(err.contains("thin"), "{err}");
+    assert!(err.contains("thin") && err.contains("with-thin"), "the error names the choices: {err}");
 }
 
 #[test]
